@@ -1,0 +1,97 @@
+# SMA actuator ROS 2 Jazzy workspace.
+#
+#   make setup   .venv with the pinned requirements (ROS 2 Jazzy wheels, colcon, numpy, ...),
+#                the wheels' CMake exports repaired, and `colcon build --symlink-install`.
+#                Incremental: pip runs only when requirements*.txt or the setup tools change
+#                (stamp keyed on their hash); colcon runs only when a package's build inputs
+#                (package.xml, setup.py, setup.cfg, CMakeLists.txt, msg/, resource/, config/,
+#                launch/) change. Python sources need no rebuild (symlink install).
+#   make test    setup when needed, then ruff and pytest over src/*/test and test/.
+#   make clean   remove build/, install/, log/ and caches; `make distclean` also removes .venv.
+#   make lock    regenerate requirements-lock.txt from requirements.txt.
+
+SHELL := /bin/bash
+.SHELLFLAGS := -e -o pipefail -c
+.DEFAULT_GOAL := setup
+
+PYTHON ?= python3
+VENV := .venv
+VENV_ABS := $(abspath $(VENV))
+
+# Stamp of the installed requirements, keyed on the hash of what determines the venv.
+REQ_INPUTS := requirements.txt requirements-lock.txt tools/repair_cmake_exports.py \
+              tools/write_venv_setup.py
+REQ_HASH := $(shell cat $(REQ_INPUTS) | sha256sum | cut -c1-16)
+REQ_STAMP := $(VENV)/.sma-requirements-$(REQ_HASH).stamp
+
+# Everything colcon turns into the install space (Python sources are symlinked, not copied).
+BUILD_INPUTS := $(sort $(shell find src -type f \( -name package.xml -o -name setup.py \
+  -o -name setup.cfg -o -name CMakeLists.txt -o -name COLCON_IGNORE -o -path '*/msg/*' \
+  -o -path '*/resource/*' -o -path '*/config/*' -o -path '*/launch/*' \) \
+  -not -path '*/__pycache__/*' 2>/dev/null))
+BUILD_LIST := build/.sma-build-inputs
+BUILD_STAMP := install/.sma-build.stamp
+
+COLCON_ARGS := --symlink-install --base-paths src \
+  --event-handlers console_cohesion- desktop_notification- status- \
+  --cmake-args -DPython3_EXECUTABLE=$(VENV_ABS)/bin/python -DBUILD_TESTING=OFF
+
+PYTEST_ARGS ?=
+
+.PHONY: setup build test lint pytest clean distclean lock FORCE
+
+setup: $(BUILD_STAMP)
+
+build: $(BUILD_STAMP)
+
+$(VENV)/bin/python:
+	$(PYTHON) -m venv $(VENV)
+
+$(REQ_STAMP): $(VENV)/bin/python
+	@echo "setup: installing pinned requirements into $(VENV)"
+	$(VENV)/bin/python -m pip install --disable-pip-version-check --no-input -q \
+	  -r requirements.txt -c requirements-lock.txt 2>&1 \
+	  | { grep -v "is ignored: it is neither a file nor a directory" || true; }
+	$(VENV)/bin/python tools/repair_cmake_exports.py
+	$(VENV)/bin/python tools/write_venv_setup.py
+	rm -f $(VENV)/.sma-requirements-*.stamp
+	touch $@
+
+# Rewritten only when the set of build inputs changes (a file added or removed).
+$(BUILD_LIST): FORCE
+	@mkdir -p build
+	@echo '$(BUILD_INPUTS)' | cmp -s - $@ || echo '$(BUILD_INPUTS)' > $@
+
+$(BUILD_STAMP): $(REQ_STAMP) $(BUILD_LIST) $(BUILD_INPUTS)
+	@echo "setup: colcon build"
+	. $(VENV)/local_setup.sh && colcon build $(COLCON_ARGS)
+	touch $@
+
+lint: setup
+	. ./env.sh && ruff check src test tools
+
+# pytest exit status 5 ("no tests collected") is a failure here, never a pass.
+pytest: setup
+	. ./env.sh && export ROS_DOMAIN_ID="$${ROS_DOMAIN_ID:-$$(( RANDOM % 100 + 1 ))}" && \
+	rc=0 && pytest $(PYTEST_ARGS) || rc=$$?; \
+	if [ "$$rc" -eq 5 ]; then echo "make test: pytest collected no tests" >&2; exit 1; fi; \
+	exit "$$rc"
+
+# Both run even when lint fails, so that one run shows everything; either failing fails.
+test: setup
+	lint=0 && $(MAKE) --no-print-directory lint || lint=$$?; \
+	tests=0 && $(MAKE) --no-print-directory pytest || tests=$$?; \
+	if [ "$$lint" -ne 0 ]; then echo "make test: ruff check failed" >&2; fi; \
+	if [ "$$lint" -ne 0 ] || [ "$$tests" -ne 0 ]; then exit 1; fi
+
+clean:
+	rm -rf build install log .pytest_cache .ruff_cache .hypothesis
+	find src test tools -name __pycache__ -type d -prune -exec rm -rf {} + 2>/dev/null || true
+
+distclean: clean
+	rm -rf $(VENV)
+
+lock:
+	PYTHON=$(PYTHON) tools/make_lock.sh
+
+FORCE:

@@ -1,0 +1,30 @@
+# Output of the extended Kalman filter, topic "estimate" (MODEL.md section 8).
+
+# Estimator zones (MODEL.md section 8).
+uint8 EST_ZONE_NONE = 0   # no transformation
+uint8 EST_ZONE_A = 1      # a: austenite transformation (heating)
+uint8 EST_ZONE_B = 2      # b: stress-induced martensite (cooling)
+uint8 EST_ZONE_C = 3      # c: thermal martensite (plant zone 3 merged with 5''')
+
+# Stamp = tick time (tick * t_s) of the strain sample used in the update.
+std_msgs/Header header
+
+uint64 tick               # [tick count] tick index k of the strain sample used in the update
+float64 t1                # [degC] estimated wire temperature T1
+float64 t2                # [degC] estimated coating temperature T2
+float64 xi_s              # [dimensionless fraction, 0..1] estimated stress-induced martensite
+float64 xi_t              # [dimensionless fraction, 0..1] estimated thermal martensite
+float64 xi                # [dimensionless fraction, 0..1] estimated total martensite
+float64 strain            # [dimensionless fraction, 0.01 = 1 %] estimated strain
+float64 r_el              # [ohm] estimated electrical resistance
+float64 sigma             # [MPa] estimated stress
+float64 h                 # [W/(m^2 K)] estimated convection coefficient
+
+# 9x9 estimate covariance P, row-major, in the state order
+# [t1, t2, xi_s, xi_t, xi, strain, r_el, sigma, h]; entry (i, j) = P[9 i + j].
+float64[81] covariance    # [unit(i) * unit(j)] units of the two states of entry (i, j)
+
+uint8 estimator_zone      # [zone code] estimator zone, one of EST_ZONE_* above
+float64 innovation        # [dimensionless fraction] measured minus predicted strain
+float64 nis               # [dimensionless] normalised innovation squared
+bool stale                # true when no new strain sample arrived for this estimate

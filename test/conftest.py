@@ -1,0 +1,82 @@
+"""Shared fixtures of the graph-level tests (test/).
+
+- Every pytest run gets its own ROS domain (unless ROS_DOMAIN_ID is set), so that test runs
+  of several people on one machine do not see each other's topics.
+- ``ros2run`` resolves executables exactly as ``ros2 run <pkg> <exe>`` does on a Jazzy
+  install (ros2pkg's get_executable_paths / ros2run's get_executable_path): the package
+  prefix from the ament index, then the executable files under ``<prefix>/lib/<pkg>``.
+  Use it to start nodes in graph tests::
+
+      def test_graph(ros2run):
+          exe = ros2run.resolve("sma_plant", "plant_node")
+          subprocess.Popen([exe, "--ros-args", "-p", "lockstep:=true"])
+"""
+
+from __future__ import annotations
+
+import os
+import random
+from pathlib import Path
+from types import SimpleNamespace
+
+import pytest
+
+REPO_ROOT = Path(__file__).resolve().parents[1]
+
+if "ROS_DOMAIN_ID" not in os.environ:
+    # Valid Linux domain ids are 0..101; 0 is everybody's default, keep away from it.
+    os.environ["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+
+
+class ExecutableNotFound(LookupError):
+    """No executable of that name in lib/<pkg> (ros2run: 'No executable found')."""
+
+
+class MultipleExecutables(LookupError):
+    """Several executables of that name in lib/<pkg> (ros2run: 'Multiple executables found')."""
+
+
+def executable_paths(package: str) -> list[str]:
+    """All executables of ``package``, as ros2pkg lists them (``ros2 pkg executables``).
+
+    Walks ``<prefix>/lib/<package>`` (skipping folders that start with '.' or '_') and keeps
+    the files the user may execute. Raises
+    ``ament_index_python.packages.PackageNotFoundError`` for an unknown package.
+    """
+    from ament_index_python.packages import get_package_prefix
+
+    base = os.path.join(get_package_prefix(package), "lib", package)
+    found: list[str] = []
+    for dirpath, dirnames, filenames in os.walk(base):
+        dirnames[:] = sorted(d for d in dirnames if d[0] not in "._")
+        for name in sorted(filenames):
+            path = os.path.join(dirpath, name)
+            if os.path.isfile(path) and os.access(path, os.X_OK):
+                found.append(path)
+    return found
+
+
+def resolve_executable(package: str, executable: str) -> str:
+    """The path that ``ros2 run <package> <executable>`` would execute."""
+    matches = [p for p in executable_paths(package) if os.path.basename(p) == executable]
+    if not matches:
+        raise ExecutableNotFound(f"no executable {executable!r} in package {package!r}")
+    if len(matches) > 1:
+        raise MultipleExecutables(f"several executables {executable!r}: {matches}")
+    return matches[0]
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return REPO_ROOT
+
+
+@pytest.fixture(scope="session")
+def ros2run() -> SimpleNamespace:
+    """``ros2run.resolve(pkg, exe)`` and ``ros2run.executables(pkg)``, the ros2run way."""
+    return SimpleNamespace(
+        resolve=resolve_executable,
+        executables=executable_paths,
+        ExecutableNotFound=ExecutableNotFound,
+        MultipleExecutables=MultipleExecutables,
+    )

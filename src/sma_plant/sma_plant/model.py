@@ -1,0 +1,897 @@
+"""The actuator model: a NiTiCu wire coated with silicone rubber (no rclpy).
+
+This module is the single place where the physics is written (``MODEL.md`` sections 1-7):
+
+* :class:`Parameters`: the material, geometry and thermal parameters (MODEL.md section 2),
+* :func:`strain`, :func:`strain_partials`: the constitutive law (thesis eq. 2.9, MODEL.md 4),
+* :func:`resistance`, :func:`resistance_partials`: the electrical resistance (thesis eq. 5.31),
+* :func:`plant_zone`: the transformation zones 0-5 with the corrected conditions (MODEL.md 5),
+* :func:`fractions`: the continuous kinetics of every zone with their exact derivatives,
+* :func:`thermal_rates`: the two-node thermal model with exact latent heat (eqs. 5.29-5.35),
+* :class:`Actuator`: the simulated plant that integrates all of the above at 200 Hz.
+
+The estimator (``sma_ekf.filter``) calls these functions; it does not copy them.
+
+Units everywhere (MODEL.md section 1): temperatures in degC, stresses and moduli in MPa,
+Clausius-Clapeyron slopes in MPa/degC, strain as a dimensionless fraction (0.01 = 1 %),
+h in W/(m^2 K), volts, ohms, watts, joules, metres and kilograms.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import asdict, dataclass, field, fields, replace
+from functools import cached_property
+from pathlib import Path
+from typing import Any
+
+# --------------------------------------------------------------------------------------
+# Zone codes of the plant (MODEL.md section 5). They equal sma_msgs/ActuatorState.ZONE_*.
+ZONE_NONE = 0
+ZONE_AUSTENITE = 1
+ZONE_STRESS_MARTENSITE = 2
+ZONE_THERMAL_MARTENSITE = 3
+ZONE_CONSTANT_STRESS_MARTENSITE = 4
+ZONE_OVERLAP_COOLING_LOADING = 5  # 5'
+ZONE_OVERLAP_HEATING_LOADING = 6  # 5''
+ZONE_OVERLAP_COOLING_UNLOADING = 7  # 5'''
+
+ZONE_NAMES = {
+    ZONE_NONE: "0 none",
+    ZONE_AUSTENITE: "1 austenite",
+    ZONE_STRESS_MARTENSITE: "2 stress-induced martensite",
+    ZONE_THERMAL_MARTENSITE: "3 thermal martensite",
+    ZONE_CONSTANT_STRESS_MARTENSITE: "4 constant-stress martensite",
+    ZONE_OVERLAP_COOLING_LOADING: "5' overlap, cooling and loading",
+    ZONE_OVERLAP_HEATING_LOADING: "5'' overlap, heating and loading",
+    ZONE_OVERLAP_COOLING_UNLOADING: "5''' overlap, cooling and unloading",
+}
+
+_PI = math.pi
+_HALF_PI = 0.5 * math.pi
+
+
+class ParameterError(ValueError):
+    """A parameter value is invalid; the message names the field and the reason."""
+
+
+# --------------------------------------------------------------------------------------
+# Parameters (MODEL.md section 2)
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """Model parameters. Defaults: thesis Table 4 (optimised) + Tables 2, 3 + section 1.6.3.
+
+    Field names follow MODEL.md section 2. Derived quantities (areas, masses, thermal
+    resistances) are computed properties so that they can never disagree with the fields.
+    """
+
+    # Transformation temperatures [degC] (Table 4)
+    M_F: float = 32.08
+    M_S: float = 47.0
+    A_S: float = 49.4
+    A_F: float = 56.6
+    # Maximum recoverable strain [fraction]
+    eps_L: float = 0.03953
+    # Young's moduli of austenite and martensite [MPa]
+    D_A: float = 37000.0
+    D_M: float = 12500.0
+    # Critical stresses of detwinning start / finish [MPa]
+    sigma_S_cr: float = 36.7
+    sigma_F_cr: float = 136.7
+    # Clausius-Clapeyron slopes [MPa/degC]
+    C_A: float = 7.4
+    C_M: float = 6.7
+    # Thermoelastic coefficient [MPa/degC]
+    Theta: float = 0.55
+    # Two-way retransformation fraction [-]
+    chi: float = 0.8
+    # NiTi density [kg/m^3]
+    density_niti: float = 6540.0
+    # Electrical resistivities of austenite / martensite [ohm m]
+    rho_A: float = 1.0e-6
+    rho_M: float = 0.8e-6
+    # NiTi specific heat [J/(kg K)] and latent heat [J/kg]
+    c1: float = 836.8
+    L_h: float = 24184.0
+    # Poisson ratio [-]
+    nu: float = 0.33
+    # Silicone density [kg/m^3], specific heat [J/(kg K)], conductivity [W/(m K)]
+    density_si: float = 1100.0
+    c2: float = 1300.0
+    k_si: float = 0.2
+    # Geometry [m]: wire length, wire diameter, coating thickness
+    L0: float = 0.10
+    d_wire: float = 0.65e-3
+    t_coat: float = 1.0e-3
+    # Ambient temperature [degC]
+    T_inf: float = 25.0
+    # Supply saturation [V] and sample time [s]
+    V_SAT: float = 1.0
+    t_s: float = 0.005
+    # Nominal load [MPa], convection coefficient nominal / range [W/(m^2 K)]
+    sigma_nominal: float = 200.0
+    h_nominal: float = 15.0
+    h_min: float = 5.0
+    h_max: float = 35.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    # ---- named parameter sets ----------------------------------------------------
+    @classmethod
+    def thesis(cls) -> Parameters:
+        """Thesis Table 4 (the optimised values used for every result): the default."""
+        return cls()
+
+    @classmethod
+    def dsc(cls) -> Parameters:
+        """Thesis Table 1: the un-optimised values from DSC, tensile and recovery tests."""
+        return cls(
+            M_F=28.88, M_S=42.90, A_S=44.47, A_F=56.84, eps_L=0.055,
+            D_A=59780.0, D_M=17920.0, sigma_S_cr=30.0, sigma_F_cr=180.0, C_A=7.0, C_M=6.5,
+        )
+
+    @classmethod
+    def named(cls, name: str) -> Parameters:
+        """``'thesis'`` (Table 4) or ``'dsc'`` (Table 1)."""
+        sets = {"thesis": cls.thesis, "table4": cls.thesis, "dsc": cls.dsc, "table1": cls.dsc}
+        try:
+            return sets[name.lower()]()
+        except KeyError:
+            raise ParameterError(
+                f"unknown parameter set {name!r}; known: thesis, dsc") from None
+
+    # ---- (de)serialisation -----------------------------------------------------------
+    def to_dict(self) -> dict[str, float]:
+        """All fields as a plain dict of floats (derived quantities excluded)."""
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any], base: Parameters | None = None) -> Parameters:
+        """Parameters from a mapping of field names; fields not given keep ``base``'s value.
+
+        Unknown keys are refused (a typo must not silently fall back to a default).
+        """
+        names = set(cls.field_names())
+        unknown = sorted(set(values) - names)
+        if unknown:
+            raise ParameterError(f"unknown model parameter(s): {', '.join(unknown)}")
+        clean: dict[str, float] = {}
+        for k, v in values.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ParameterError(f"{k}: expected a number, got {v!r}")
+            clean[k] = float(v)
+        return replace(base or cls(), **clean)
+
+    @classmethod
+    def from_yaml(cls, path: str | Path) -> Parameters:
+        """Load a YAML file.
+
+        Accepted layouts: a flat mapping of fields; ``{model: {...}}``, optionally with
+        ``parameter_set: dsc`` beside it as the base; or a ROS 2 parameter file
+        ``{<node or /**>: {ros__parameters: {model: {...}}}}`` as written by
+        ``sma_plant.identify`` and loaded by ``plant_node``.
+        """
+        import yaml
+
+        with open(path, encoding="utf-8") as fh:
+            doc = yaml.safe_load(fh) or {}
+        if not isinstance(doc, dict):
+            raise ParameterError(f"{path}: expected a mapping at the top level")
+        return cls.from_mapping(doc)
+
+    @classmethod
+    def from_mapping(cls, doc: dict[str, Any]) -> Parameters:
+        """See :meth:`from_yaml`; ``doc`` is the already parsed document."""
+        # ROS parameter file: a single node key holding ros__parameters.
+        for value in doc.values():
+            if isinstance(value, dict) and "ros__parameters" in value:
+                return cls.from_mapping(value["ros__parameters"])
+        base = cls.named(doc["parameter_set"]) if "parameter_set" in doc else None
+        if "model" in doc:
+            model = doc["model"]
+            if not isinstance(model, dict):
+                raise ParameterError("'model' must be a mapping of parameter names")
+            return cls.from_dict(model, base)
+        flat = {k: v for k, v in doc.items() if k != "parameter_set"}
+        return cls.from_dict(flat, base)
+
+    def to_yaml(self, path: str | Path, node_name: str = "/**") -> None:
+        """Write a ROS 2 parameter file (``model.<field>`` under ``node_name``)."""
+        import yaml
+
+        doc = {node_name: {"ros__parameters": {"model": self.to_dict()}}}
+        with open(path, "w", encoding="utf-8") as fh:
+            yaml.safe_dump(doc, fh, sort_keys=False)
+
+    # ---- validation --------------------------------------------------------------
+    def validate(self) -> None:
+        """Raise :class:`ParameterError` naming the first bad field and why."""
+        for f in fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f"{f.name}: must be a finite number, got {v!r}")
+        positive = (
+            "eps_L", "D_A", "D_M", "C_A", "C_M", "density_niti", "rho_A", "rho_M", "c1",
+            "density_si", "c2", "k_si", "L0", "d_wire", "V_SAT", "t_s", "h_nominal",
+            "h_min", "h_max",
+        )
+        for name in positive:
+            if getattr(self, name) <= 0.0:
+                raise ParameterError(f"{name}: must be > 0, got {getattr(self, name)}")
+        nonneg = ("L_h", "t_coat", "sigma_S_cr")
+        for name in nonneg:
+            if getattr(self, name) < 0.0:
+                raise ParameterError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not self.A_S < self.A_F:
+            raise ParameterError(f"A_S: must be < A_F (A_S={self.A_S}, A_F={self.A_F})")
+        if not self.M_F < self.M_S:
+            raise ParameterError(f"M_F: must be < M_S (M_F={self.M_F}, M_S={self.M_S})")
+        if not self.sigma_S_cr < self.sigma_F_cr:
+            raise ParameterError(
+                f"sigma_S_cr: must be < sigma_F_cr ({self.sigma_S_cr} >= {self.sigma_F_cr})")
+        if not 0.0 <= self.chi <= 1.0:
+            raise ParameterError(f"chi: must be in [0, 1], got {self.chi}")
+        if not 0.0 <= self.nu < 0.5:
+            raise ParameterError(f"nu: must be in [0, 0.5), got {self.nu}")
+        if not self.eps_L < 0.2:
+            raise ParameterError(f"eps_L: is a fraction (0.04 = 4 %), got {self.eps_L}")
+        if not self.h_min <= self.h_nominal <= self.h_max:
+            raise ParameterError(
+                f"h_nominal: must lie in [h_min, h_max] = [{self.h_min}, {self.h_max}]")
+
+    # ---- derived quantities (MODEL.md section 2, "check your code against these") ------
+    @cached_property
+    def a1(self) -> float:
+        """Wire radius [m]."""
+        return 0.5 * self.d_wire
+
+    @cached_property
+    def a2(self) -> float:
+        """Outer radius of the coating [m]."""
+        return self.a1 + self.t_coat
+
+    @cached_property
+    def A0(self) -> float:
+        """Wire cross-section [m^2] (3.318e-7 for the thesis wire)."""
+        return _PI * self.a1 * self.a1
+
+    @cached_property
+    def m1(self) -> float:
+        """Wire mass [kg] (2.170e-4)."""
+        return self.density_niti * self.A0 * self.L0
+
+    @cached_property
+    def m2(self) -> float:
+        """Coating mass [kg] (5.702e-4)."""
+        return self.density_si * _PI * (self.a2 ** 2 - self.a1 ** 2) * self.L0
+
+    @cached_property
+    def m1c1(self) -> float:
+        """Wire heat capacity [J/K] (0.1816)."""
+        return self.m1 * self.c1
+
+    @cached_property
+    def m2c2(self) -> float:
+        """Coating heat capacity [J/K] (0.7413)."""
+        return self.m2 * self.c2
+
+    @cached_property
+    def m1Lh(self) -> float:
+        """Latent heat of the whole wire [J] per unit of martensite fraction."""
+        return self.m1 * self.L_h
+
+    @cached_property
+    def R_t1(self) -> float:
+        """Conduction resistance of the coating [K/W], eqs. 5.32, 5.34 (11.18)."""
+        if self.t_coat <= 0.0:
+            return 0.0
+        return math.log(self.a2 / self.a1) / (2.0 * _PI * self.k_si * self.L0)
+
+    def R_t2(self, h: float) -> float:
+        """Convection resistance of the coated wire [K/W], eqs. 5.33, 5.35 (80.08 at h=15)."""
+        return 1.0 / (2.0 * _PI * self.a2 * h * self.L0)
+
+    def R_w(self, h: float) -> float:
+        """Convection resistance of the naked wire [K/W] (MODEL.md section 3)."""
+        return 1.0 / (2.0 * _PI * self.a1 * h * self.L0)
+
+    @cached_property
+    def geometry_factor(self) -> float:
+        """L0 / A0 [1/m]: resistance per unit resistivity at zero strain."""
+        return self.L0 / self.A0
+
+    def t_aust(self, T1: float, sigma: float) -> float:
+        """Austenitic temperature T_aust = T1 - sigma / C_A [degC] (thesis eq. 7.12)."""
+        return T1 - sigma / self.C_A
+
+    def sigma_mart(self, T1: float, sigma: float) -> float:
+        """Martensitic stress sigma_mart = sigma - C_M (T1 - M_S) [MPa] (eq. 7.13, with C_M)."""
+        return sigma - self.C_M * (T1 - self.M_S)
+
+    def austenite_window(self, sigma: float) -> tuple[float, float]:
+        """Wire temperatures [degC] where zone 1 starts and finishes at load ``sigma``."""
+        return self.A_S + sigma / self.C_A, self.A_F + sigma / self.C_A
+
+    def martensite_window(self, sigma: float) -> tuple[float, float]:
+        """Wire temperatures [degC] where zone 2 starts and finishes on cooling at ``sigma``.
+
+        Only meaningful for ``sigma > sigma_S_cr``; the finish is clipped to M_S below
+        ``sigma_F_cr`` (there the rest of the transformation is zone 5'''/3).
+        """
+        start = self.M_S + (sigma - self.sigma_S_cr) / self.C_M
+        finish = self.M_S + (sigma - self.sigma_F_cr) / self.C_M
+        return start, max(finish, self.M_S)
+
+
+# --------------------------------------------------------------------------------------
+# Zone-entry memory (MODEL.md section 6)
+
+
+class Memory:
+    """Values stored at the last zone change (thesis 5.3.4): the subscript-i variables.
+
+    ``T1`` [degC], ``T_aust`` [degC], ``sigma`` [MPa], ``sigma_mart`` [MPa],
+    ``xi_s``, ``xi_t`` [fraction], ``eps`` [fraction].
+    """
+
+    __slots__ = ("T1", "T_aust", "sigma", "sigma_mart", "xi_s", "xi_t", "eps")
+
+    def __init__(self, T1: float, T_aust: float, sigma: float, sigma_mart: float,
+                 xi_s: float, xi_t: float, eps: float) -> None:
+        self.T1 = T1
+        self.T_aust = T_aust
+        self.sigma = sigma
+        self.sigma_mart = sigma_mart
+        self.xi_s = xi_s
+        self.xi_t = xi_t
+        self.eps = eps
+
+    @classmethod
+    def at(cls, p: Parameters, T1: float, sigma: float, xi_s: float, xi_t: float,
+           eps: float) -> Memory:
+        """Memory of the state (T1, sigma, xi_s, xi_t, eps)."""
+        return cls(T1, T1 - sigma / p.C_A, sigma, sigma - p.C_M * (T1 - p.M_S), xi_s, xi_t, eps)
+
+    def copy(self) -> Memory:
+        return Memory(self.T1, self.T_aust, self.sigma, self.sigma_mart,
+                      self.xi_s, self.xi_t, self.eps)
+
+    def as_tuple(self) -> tuple[float, ...]:
+        return (self.T1, self.T_aust, self.sigma, self.sigma_mart, self.xi_s, self.xi_t, self.eps)
+
+    def __repr__(self) -> str:
+        vals = ", ".join(f"{k}={getattr(self, k):.6g}" for k in self.__slots__)
+        return f"Memory({vals})"
+
+
+# --------------------------------------------------------------------------------------
+# Constitutive law and resistance
+
+
+def modulus(p: Parameters, xi: float) -> float:
+    """Young's modulus D(xi) = D_A + xi (D_M - D_A) [MPa] (thesis 2.3.1)."""
+    return p.D_A + xi * (p.D_M - p.D_A)
+
+
+def strain(p: Parameters, sigma: float, T1: float, xi_s: float, xi_t: float,
+           mem: Memory) -> float:
+    """Strain [fraction] from the constitutive law, thesis eq. 2.9 (MODEL.md section 4).
+
+    eps = [sigma - sigma_i + D(xi_i) eps_i - Omega(xi) xi_S + Omega(xi_i) xi_Si
+           - Theta (T1 - T1_i)] / D(xi),  Omega(xi) = -eps_L D(xi),  xi = xi_S + xi_T.
+    """
+    dD = p.D_M - p.D_A
+    D = p.D_A + (xi_s + xi_t) * dD
+    Di = p.D_A + (mem.xi_s + mem.xi_t) * dD
+    num = (sigma - mem.sigma + Di * mem.eps + p.eps_L * (D * xi_s - Di * mem.xi_s)
+           - p.Theta * (T1 - mem.T1))
+    return num / D
+
+
+def strain_partials(p: Parameters, sigma: float, T1: float, xi_s: float, xi_t: float,
+                    mem: Memory) -> tuple[float, float, float, float, float]:
+    """eps and its partial derivatives (d/dsigma [1/MPa], d/dT1 [1/degC], d/dxi_s, d/dxi_t).
+
+    Exact derivatives of :func:`strain` with the zone memory held constant.
+    """
+    eps = strain(p, sigma, T1, xi_s, xi_t, mem)
+    dD = p.D_M - p.D_A
+    D = p.D_A + (xi_s + xi_t) * dD
+    common = (p.eps_L * xi_s - eps) * dD / D
+    return eps, 1.0 / D, -p.Theta / D, p.eps_L + common, common
+
+
+def rest_fractions(p: Parameters, sigma: float) -> tuple[float, float]:
+    """(xi_s, xi_t) of the fully martensitic rest state at load ``sigma`` (MODEL.md 6).
+
+    Twinned below sigma_S_cr, fully detwinned above sigma_F_cr, and in between the
+    detwinned share follows the same cosine law as the stress-induced kinetics (Brinson),
+    so the rest state is continuous in sigma.
+    """
+    if sigma <= p.sigma_S_cr:
+        xs = 0.0
+    elif sigma >= p.sigma_F_cr:
+        xs = 1.0
+    else:
+        r = (sigma - p.sigma_S_cr) / (p.sigma_F_cr - p.sigma_S_cr)
+        xs = 0.5 - 0.5 * math.cos(_PI * r)
+    return xs, 1.0 - xs
+
+
+def rest_strain(p: Parameters, sigma: float, xi_s: float, xi_t: float) -> float:
+    """Strain of a rest state [fraction]: eq. 2.9 from the stress-free, twinned state.
+
+    With sigma_i = 0, eps_i = 0, xi_Si = 0 and T1 = T1_i the law gives
+    eps = sigma / D(xi) + eps_L xi_S (5.55 % at 200 MPa with Table 4).
+    """
+    return sigma / modulus(p, xi_s + xi_t) + p.eps_L * xi_s
+
+
+def resistance(p: Parameters, eps: float, xi: float) -> float:
+    """Electrical resistance [ohm], thesis eq. 5.31.
+
+    R_el = L0 (1 + eps) / (A0 (1 - nu eps)^2) * (rho_A + xi (rho_M - rho_A)).
+    """
+    c = 1.0 - p.nu * eps
+    return p.geometry_factor * (1.0 + eps) / (c * c) * (p.rho_A + xi * (p.rho_M - p.rho_A))
+
+
+def resistance_partials(p: Parameters, eps: float, xi: float) -> tuple[float, float, float]:
+    """R_el [ohm] and its derivatives d/deps [ohm], d/dxi [ohm] (eq. 5.31)."""
+    c = 1.0 - p.nu * eps
+    geo = p.geometry_factor * (1.0 + eps) / (c * c)
+    rho = p.rho_A + xi * (p.rho_M - p.rho_A)
+    r = geo * rho
+    return r, r * (1.0 / (1.0 + eps) + 2.0 * p.nu / c), geo * (p.rho_M - p.rho_A)
+
+
+# --------------------------------------------------------------------------------------
+# Zones (MODEL.md section 5, corrected conditions)
+
+
+def plant_zone(p: Parameters, T1: float, sigma: float, dT1: float, dsigma: float,
+               xi_s: float, xi_t: float) -> int:
+    """Transformation zone of the plant, MODEL.md section 5 (thesis 5.1.3 corrected).
+
+    ``dT1`` [degC/s] and ``dsigma`` [MPa/s] are the rates (only their signs and the signs of
+    dT_aust = dT1 - dsigma/C_A and dsigma_mart = dsigma - C_M dT1 matter). The zones are
+    tested in the order 1, 2, 3, 4, 5; the first whose condition holds is returned.
+    """
+    xi = xi_s + xi_t
+    t_aust = T1 - sigma / p.C_A
+    if p.A_S < t_aust < p.A_F and dT1 - dsigma / p.C_A > 0.0 and xi > 0.0:
+        return ZONE_AUSTENITE
+    if T1 > p.M_S:
+        s_mart = sigma - p.C_M * (T1 - p.M_S)
+        if (p.sigma_S_cr < s_mart < p.sigma_F_cr and dsigma - p.C_M * dT1 > 0.0
+                and xi_s < 1.0):
+            return ZONE_STRESS_MARTENSITE
+        return ZONE_NONE
+    if p.M_F < T1 < p.M_S:
+        if sigma < p.sigma_S_cr:
+            return ZONE_THERMAL_MARTENSITE if dT1 < 0.0 else ZONE_NONE
+        if sigma < p.sigma_F_cr:
+            if dsigma > 0.0:
+                return ZONE_OVERLAP_COOLING_LOADING if dT1 < 0.0 else ZONE_OVERLAP_HEATING_LOADING
+            if dT1 < 0.0:
+                return ZONE_OVERLAP_COOLING_UNLOADING
+        return ZONE_NONE
+    if T1 < p.M_F and p.sigma_S_cr < sigma < p.sigma_F_cr and dsigma > 0.0:
+        return ZONE_CONSTANT_STRESS_MARTENSITE
+    return ZONE_NONE
+
+
+def _cos_progress(x: float, x_entry: float, x_finish: float) -> tuple[float, float, float]:
+    """Progress of a cosine law from the entry point to the finish line.
+
+    Returns (c, s, dr_dx): c = cos(pi r), s = d(cos(pi r))/dr = -pi sin(pi r), and
+    dr/dx, where r = (x - x_finish) / (x_entry - x_finish) runs from 1 at entry to 0 at
+    the finish. r is clamped to [0, 1]; outside that range (and when entry lies on or past
+    the finish line: nothing to transform) the derivatives are zero. The cosine laws of
+    MODEL.md section 5 are all ``mid + half * cos(pi r)`` in this variable; for zone 1 the
+    thesis argument a_A (T_aust - T_aust_i) = pi (1 - r) gives the same law.
+    """
+    span = x_entry - x_finish
+    if span == 0.0:
+        return -1.0, 0.0, 0.0
+    r = (x - x_finish) / span
+    if r >= 1.0:
+        return -1.0, 0.0, 0.0
+    if r <= 0.0:
+        return 1.0, 0.0, 0.0
+    a = _PI * r
+    return math.cos(a), -_PI * math.sin(a), 1.0 / span
+
+
+def fractions(p: Parameters, zone: int, T1: float, sigma: float,
+              mem: Memory) -> tuple[float, float, float, float, float, float]:
+    """Martensite fractions of a zone and their exact derivatives (MODEL.md section 5).
+
+    Returns ``(xi_s, xi_t, dxi_s/dT1, dxi_t/dT1, dxi_s/dsigma, dxi_t/dsigma)``, with the
+    derivatives in 1/degC and 1/MPa, the memory ``mem`` held constant. Every law equals
+    the memory at zone entry (continuity) and is clamped at its finish line. A final
+    projection keeps 0 <= xi_s, xi_t and xi_s + xi_t <= 1 (it is inactive at entry).
+
+    Zone 1 (eqs. 5.2-5.4, corrected argument): xi = xi_i/2 (cos(a_A (T_aust - T_aust_i)) + 1),
+    a_A = pi / (A_F - T_aust_i); xi_s, xi_t scale with xi.
+    Zone 2 (5.5-5.6): xi_s = (1 + xi_si)/2 + (1 - xi_si)/2 cos(a_M (sigma_mart - sigma_F_cr)),
+    a_M = pi / (sigma_mart_i - sigma_F_cr); xi_t = xi_ti (1 - xi_s)/(1 - xi_si).
+    Zones 3 and 5''' (5.7-5.10, 5.21-5.24): thermal martensite towards M_F, with the
+    two-way effect on the increment: a share chi of it is detwinned.
+    Zone 4 (5.11-5.12) and 5' / 5'' (5.13-5.20) as written in MODEL.md section 5.
+    """
+    xs_i = mem.xi_s
+    xt_i = mem.xi_t
+    if zone == ZONE_NONE:
+        return xs_i, xt_i, 0.0, 0.0, 0.0, 0.0
+
+    if zone == ZONE_AUSTENITE:
+        xi_i = xs_i + xt_i
+        if xi_i <= 0.0:
+            return xs_i, xt_i, 0.0, 0.0, 0.0, 0.0
+        # r = 1 at entry (T_aust_i), 0 at A_F
+        c, s, drdx = _cos_progress(T1 - sigma / p.C_A, mem.T_aust, p.A_F)
+        # xi = xi_i/2 (1 - cos(pi r))  [= xi_i/2 (cos(pi (1 - r)) + 1)]
+        g = 0.5 * (1.0 - c)
+        dg = -0.5 * s * drdx  # d g / d T_aust
+        xs = xs_i * g
+        xt = xt_i * g
+        return xs, xt, xs_i * dg, xt_i * dg, -xs_i * dg / p.C_A, -xt_i * dg / p.C_A
+
+    if zone == ZONE_STRESS_MARTENSITE:
+        s_mart = sigma - p.C_M * (T1 - p.M_S)
+        c, s, drdx = _cos_progress(s_mart, mem.sigma_mart, p.sigma_F_cr)
+        rem = 1.0 - xs_i
+        xs = 0.5 * (1.0 + xs_i) + 0.5 * rem * c
+        dxs = 0.5 * rem * s * drdx  # d xi_s / d sigma_mart
+        if rem > 1e-12:
+            k = xt_i / rem
+            xt = k * (1.0 - xs)
+        else:
+            k = 0.0
+            xt = xt_i
+        dxs_dT = -p.C_M * dxs
+        return _project(xs, xt, dxs_dT, -k * dxs_dT, dxs, -k * dxs)
+
+    if zone == ZONE_THERMAL_MARTENSITE or zone == ZONE_OVERLAP_COOLING_UNLOADING:
+        c, s, drdx = _cos_progress(T1, mem.T1, p.M_F)
+        rem = 1.0 - xs_i
+        xtp = 0.5 * (rem + xt_i) + 0.5 * (rem - xt_i) * c
+        dd = 0.5 * (rem - xt_i) * s * drdx  # d xi_T' / d T1
+        d = xtp - xt_i
+        chi = p.chi
+        return _project(xs_i + chi * d, xt_i + (1.0 - chi) * d,
+                        chi * dd, (1.0 - chi) * dd, 0.0, 0.0)
+
+    # Zones 4, 5', 5'': detwinning with the stress towards sigma_F_cr (eqs. 5.11, 5.13, 5.17)
+    c, s, drdx = _cos_progress(sigma, mem.sigma, p.sigma_F_cr)
+    rem = 1.0 - xs_i
+    xsp = 0.5 * (1.0 + xs_i) + 0.5 * rem * c
+    dxsp = 0.5 * rem * s * drdx  # d xi_s' / d sigma
+    if zone == ZONE_OVERLAP_COOLING_LOADING:
+        # 5': thermal martensite forms in what the detwinning leaves (eq. 5.14 with xi_s')
+        cT, sT, drdT = _cos_progress(T1, mem.T1, p.M_F)
+        free = 1.0 - xsp
+        xtp = 0.5 * (free + xt_i) + 0.5 * (free - xt_i) * cT
+        dxtp_dT = 0.5 * (free - xt_i) * sT * drdT
+        dxtp_dxsp = -0.5 - 0.5 * cT
+        d = xtp - xt_i
+        chi = p.chi
+        dd_ds = dxtp_dxsp * dxsp
+        return _project(xsp + chi * d, xt_i + (1.0 - chi) * d,
+                        chi * dxtp_dT, (1.0 - chi) * dxtp_dT,
+                        dxsp + chi * dd_ds, (1.0 - chi) * dd_ds)
+    # Zones 4 and 5'': the twinned fraction is converted in proportion (eqs. 5.12, 5.18)
+    k = xt_i / rem if rem > 1e-12 else 0.0
+    xt = k * (1.0 - xsp) if rem > 1e-12 else xt_i
+    return _project(xsp, xt, 0.0, 0.0, dxsp, -k * dxsp)
+
+
+def _project(xs: float, xt: float, dxs_dT: float, dxt_dT: float, dxs_ds: float,
+             dxt_ds: float) -> tuple[float, float, float, float, float, float]:
+    """Keep 0 <= xi_s, xi_t <= 1 and xi_s + xi_t <= 1 (stress-induced share has priority)."""
+    if xs > 1.0:
+        xs, dxs_dT, dxs_ds = 1.0, 0.0, 0.0
+    elif xs < 0.0:
+        xs, dxs_dT, dxs_ds = 0.0, 0.0, 0.0
+    if xt < 0.0:
+        xt, dxt_dT, dxt_ds = 0.0, 0.0, 0.0
+    if xs + xt > 1.0:
+        xt, dxt_dT, dxt_ds = 1.0 - xs, -dxs_dT, -dxs_ds
+    return xs, xt, dxs_dT, dxt_dT, dxs_ds, dxt_ds
+
+
+# --------------------------------------------------------------------------------------
+# Thermal model (MODEL.md section 3, thesis eqs. 5.29-5.35)
+
+
+def heat_flows(p: Parameters, V: float, T1: float, T2: float, r_el: float, h: float,
+               t_inf: float, coated: bool) -> tuple[float, float, float]:
+    """(P_in, Q_12, Q_amb) [W]: Joule power V^2/R_el, wire-to-coating conduction
+    (T1 - T2)/R_t1 and heat lost to the ambient (T2 - T_inf)/R_t2(h).
+
+    For the naked wire Q_12 is the wire's own convection (T1 - T_inf)/R_w(h) and equals
+    Q_amb.
+    """
+    p_in = V * V / r_el
+    if coated:
+        return p_in, (T1 - T2) / p.R_t1, (T2 - t_inf) / p.R_t2(h)
+    q = (T1 - t_inf) / p.R_w(h)
+    return p_in, q, q
+
+
+def thermal_rates(p: Parameters, V: float, T1: float, T2: float, r_el: float, h: float,
+                  t_inf: float, coated: bool, dxi_dT1: float = 0.0, dxi_dsigma: float = 0.0,
+                  dsigma_dt: float = 0.0) -> tuple[float, float]:
+    """(dT1/dt, dT2/dt) [degC/s]: eqs. 5.29-5.30 with the exact latent heat (MODEL.md 3).
+
+    m1 c1 dT1/dt = V^2/R_el - (T1 - T2)/R_t1 + m1 L_h dxi/dt, with
+    dxi/dt = (dxi/dT1) dT1/dt + (dxi/dsigma) dsigma/dt inside a zone, hence
+    dT1/dt = (P_in - Q_12 + m1 L_h (dxi/dsigma) dsigma/dt) / (m1 c1 - m1 L_h dxi/dT1);
+    m2 c2 dT2/dt = (T1 - T2)/R_t1 - (T2 - T_inf)/R_t2(h). Naked wire: one node, dT2 = 0.
+    """
+    p_in, q12, q_amb = heat_flows(p, V, T1, T2, r_el, h, t_inf, coated)
+    m1lh = p.m1Lh
+    dT1 = (p_in - q12 + m1lh * dxi_dsigma * dsigma_dt) / (p.m1c1 - m1lh * dxi_dT1)
+    dT2 = (q12 - q_amb) / p.m2c2 if coated else 0.0
+    return dT1, dT2
+
+
+def steady_temperatures(p: Parameters, power: float, h: float, t_inf: float,
+                        coated: bool = True) -> tuple[float, float]:
+    """Analytic steady state (T1, T2) [degC] of the lumped model for a constant power [W]
+    with no transformation: the thermal resistances in series."""
+    if coated:
+        t2 = t_inf + power * p.R_t2(h)
+        return t2 + power * p.R_t1, t2
+    return t_inf + power * p.R_w(h), t_inf
+
+
+# --------------------------------------------------------------------------------------
+# The simulated plant
+
+
+@dataclass(frozen=True, slots=True)
+class ActuatorState:
+    """One sample of the plant (ground truth plus the measured strain).
+
+    t [s], T1, T2 [degC] (T2 = T_inf for the naked wire), xi_s, xi_t, xi [fraction],
+    strain, strain_measured [fraction], r_el [ohm], power [W] (mean Joule power over the
+    last step), zone (plant zone code), sigma [MPa], h [W/(m^2 K)], voltage [V] (applied
+    over the last step), tick (number of steps taken).
+    """
+
+    t: float
+    T1: float
+    T2: float
+    xi_s: float
+    xi_t: float
+    xi: float
+    strain: float
+    strain_measured: float
+    r_el: float
+    power: float
+    zone: int
+    sigma: float
+    h: float
+    voltage: float
+    tick: int
+
+
+@dataclass
+class EnergyLedger:
+    """Energies accumulated since the start [J] (for balances and the P2 protocol)."""
+
+    electrical: float = 0.0  # Joule heat delivered, integral of V^2/R_el
+    to_ambient: float = 0.0  # heat lost to the environment
+    latent: float = 0.0  # latent heat released by forming martensite, m1 L_h int dxi
+
+
+@dataclass
+class _Noise:
+    """White Gaussian noise through a first-order low-pass (MODEL.md section 7)."""
+
+    variance: float
+    cutoff_hz: float
+    seed: int | None
+    rng: random.Random = field(init=False)
+    value: float = 0.0
+
+    def __post_init__(self) -> None:
+        self.rng = random.Random(self.seed)
+
+    def sample(self, dt: float) -> float:
+        """Advance by dt [s]: y += alpha (w - y), alpha = 1 - exp(-2 pi f_c dt) (the exact
+        discretisation of tau dy/dt = w - y with tau = 1/(2 pi f_c), input held over dt)."""
+        if self.variance <= 0.0:
+            return 0.0
+        alpha = 1.0 - math.exp(-2.0 * _PI * self.cutoff_hz * dt)
+        w = self.rng.gauss(0.0, math.sqrt(self.variance))
+        self.value += alpha * (w - self.value)
+        return self.value
+
+
+class Actuator:
+    """The simulated SMA actuator: wire + coating, dead load, voltage input (MODEL.md 3-7).
+
+    ``step(voltage, dt)`` holds the voltage over ``dt`` and integrates with Heun's method
+    (second order) on internal steps of at most ``internal_dt``. Within a step the load
+    ramps linearly from its previous to its new value (``sigma`` and ``h`` may be changed
+    between steps). The zone is decided at the start of each internal step from the sign
+    of the thermal numerator (MODEL.md section 3) and held during it; on a zone change the
+    memory takes the state at the end of the previous step (MODEL.md section 6).
+    Voltages outside [0, V_SAT] or non-finite are refused with ValueError: clamping is
+    the caller's (node's) job, so that it can report it.
+    """
+
+    def __init__(self, params: Parameters | None = None, sigma: float = 200.0,
+                 h: float = 15.0, coated: bool = True, t_inf: float = 25.0,
+                 noise: bool = True, noise_seed: int | None = None,
+                 noise_variance: float = 5e-8, noise_cutoff_hz: float = 10.0,
+                 internal_dt: float = 0.005) -> None:
+        self.params = params or Parameters.thesis()
+        p = self.params
+        _check_finite("sigma", sigma)
+        _check_positive("h", h)
+        _check_finite("t_inf", t_inf)
+        _check_positive("internal_dt", internal_dt)
+        if noise_variance < 0.0 or not math.isfinite(noise_variance):
+            raise ValueError(f"noise_variance: must be finite and >= 0, got {noise_variance}")
+        _check_positive("noise_cutoff_hz", noise_cutoff_hz)
+        self.coated = bool(coated) and p.t_coat > 0.0
+        self.t_inf = float(t_inf)
+        self.internal_dt = float(internal_dt)
+        self._sigma = float(sigma)
+        self._h = float(h)
+        self._noise = _Noise(noise_variance if noise else 0.0, noise_cutoff_hz, noise_seed)
+        self.energy = EnergyLedger()
+        # consistent rest state (MODEL.md section 6)
+        self.t = 0.0
+        self.tick = 0
+        self.T1 = self.t_inf
+        self.T2 = self.t_inf
+        self.xi_s, self.xi_t = rest_fractions(p, self._sigma)
+        eps = rest_strain(p, self._sigma, self.xi_s, self.xi_t)
+        self.memory = Memory.at(p, self.T1, self._sigma, self.xi_s, self.xi_t, eps)
+        self.zone = ZONE_NONE
+        self._sigma_prev = self._sigma
+        self._state = self._make_state(0.0, 0.0, eps)
+
+    # ---- inputs that may change between steps -------------------------------------
+    @property
+    def sigma(self) -> float:
+        """Load [MPa]; a new value is reached by a linear ramp over the next step."""
+        return self._sigma
+
+    @sigma.setter
+    def sigma(self, value: float) -> None:
+        _check_finite("sigma", value)
+        self._sigma = float(value)
+
+    @property
+    def h(self) -> float:
+        """Convection coefficient [W/(m^2 K)]."""
+        return self._h
+
+    @h.setter
+    def h(self, value: float) -> None:
+        _check_positive("h", value)
+        self._h = float(value)
+
+    @property
+    def state(self) -> ActuatorState:
+        """The latest sample."""
+        return self._state
+
+    # ---- integration -------------------------------------------------------------
+    def step(self, voltage: float, dt: float = 0.005) -> ActuatorState:
+        """Hold ``voltage`` [V] for ``dt`` [s] and return the new state."""
+        p = self.params
+        if not math.isfinite(voltage) or voltage < 0.0 or voltage > p.V_SAT:
+            raise ValueError(f"voltage: must be finite and in [0, {p.V_SAT}] V, got {voltage}")
+        if not (dt > 0.0 and math.isfinite(dt)):
+            raise ValueError(f"dt: must be > 0, got {dt}")
+        n = max(1, math.ceil(dt / self.internal_dt - 1e-9))
+        hs = dt / n
+        s0 = self._sigma_prev
+        ds = self._sigma - s0
+        dsdt = ds / dt
+        e_el0 = self.energy.electrical
+        for j in range(n):
+            sig_a = s0 + ds * j / n
+            sig_b = s0 + ds * (j + 1) / n
+            self._substep(voltage, sig_a, sig_b, dsdt, hs)
+        self._sigma_prev = self._sigma
+        self.t += dt
+        self.tick += 1
+        power = (self.energy.electrical - e_el0) / dt
+        eps = strain(p, self._sigma, self.T1, self.xi_s, self.xi_t, self.memory)
+        self._state = self._make_state(voltage, power, eps, dt)
+        return self._state
+
+    def _substep(self, V: float, sig_a: float, sig_b: float, dsdt: float, hs: float) -> None:
+        p = self.params
+        T1, T2, xs, xt = self.T1, self.T2, self.xi_s, self.xi_t
+        mem = self.memory
+        eps = strain(p, sig_a, T1, xs, xt, mem)
+        r_el = resistance(p, eps, xs + xt)
+        p_in, q12, q_amb = heat_flows(p, V, T1, T2, r_el, self._h, self.t_inf, self.coated)
+        num = p_in - q12
+        # 1. zone from the sign of the thermal numerator (exact latent form, MODEL.md 3)
+        zone = plant_zone(p, T1, sig_a, num / p.m1c1, dsdt, xs, xt)
+        if zone != ZONE_NONE and dsdt != 0.0:
+            # with a moving load the magnitude of dT1 matters: refine once with the latent term
+            cand = mem if zone == self.zone else Memory.at(p, T1, sig_a, xs, xt, eps)
+            _, _, a, b, c, d = fractions(p, zone, T1, sig_a, cand)
+            dT1 = (num + p.m1Lh * (c + d) * dsdt) / (p.m1c1 - p.m1Lh * (a + b))
+            zone = plant_zone(p, T1, sig_a, dT1, dsdt, xs, xt)
+        if zone != self.zone:
+            # 2. zone change: memory from the last state before the change (MODEL.md 6)
+            mem = self.memory = Memory.at(p, T1, sig_a, xs, xt, eps)
+            self.zone = zone
+        # 3. Heun: predictor with the derivative at the start ...
+        m1lh = p.m1Lh
+        if zone == ZONE_NONE:
+            k1 = num / p.m1c1
+        else:
+            _, _, a, b, c, d = fractions(p, zone, T1, sig_a, mem)
+            k1 = (num + m1lh * (c + d) * dsdt) / (p.m1c1 - m1lh * (a + b))
+        l1 = (q12 - q_amb) / p.m2c2 if self.coated else 0.0
+        T1p = T1 + hs * k1
+        T2p = T2 + hs * l1
+        # ... corrector with the derivative at the predicted state (same zone and memory)
+        xs_p, xt_p, a, b, c, d = fractions(p, zone, T1p, sig_b, mem)
+        eps_p = strain(p, sig_b, T1p, xs_p, xt_p, mem)
+        r_p = resistance(p, eps_p, xs_p + xt_p)
+        p_in2, q12b, q_amb2 = heat_flows(p, V, T1p, T2p, r_p, self._h, self.t_inf, self.coated)
+        k2 = (p_in2 - q12b + m1lh * (c + d) * dsdt) / (p.m1c1 - m1lh * (a + b))
+        l2 = (q12b - q_amb2) / p.m2c2 if self.coated else 0.0
+        T1n = T1 + 0.5 * hs * (k1 + k2)
+        self.T1 = T1n
+        self.T2 = T2 + 0.5 * hs * (l1 + l2)
+        # 4. algebraic fractions at the new state
+        xs_n, xt_n = fractions(p, zone, T1n, sig_b, mem)[:2]
+        self.xi_s, self.xi_t = xs_n, xt_n
+        led = self.energy
+        led.electrical += 0.5 * hs * (p_in + p_in2)
+        led.to_ambient += 0.5 * hs * (q_amb + q_amb2)
+        led.latent += m1lh * ((xs_n + xt_n) - (xs + xt))
+
+    def _make_state(self, voltage: float, power: float, eps: float,
+                    dt: float = 0.0) -> ActuatorState:
+        p = self.params
+        xi = self.xi_s + self.xi_t
+        noise = self._noise.sample(dt) if dt > 0.0 else 0.0
+        return ActuatorState(
+            t=self.t, T1=self.T1, T2=self.T2 if self.coated else self.t_inf,
+            xi_s=self.xi_s, xi_t=self.xi_t, xi=xi, strain=eps, strain_measured=eps + noise,
+            r_el=resistance(p, eps, xi), power=power, zone=self.zone, sigma=self._sigma,
+            h=self._h, voltage=voltage, tick=self.tick,
+        )
+
+    def stored_heat(self) -> float:
+        """Sensible heat above the ambient [J]: m1 c1 (T1 - T_inf) + m2 c2 (T2 - T_inf)."""
+        p = self.params
+        q = p.m1c1 * (self.T1 - self.t_inf)
+        if self.coated:
+            q += p.m2c2 * (self.T2 - self.t_inf)
+        return q
+
+
+def _check_finite(name: str, value: float) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+
+
+def _check_positive(name: str, value: float) -> None:
+    _check_finite(name, value)
+    if value <= 0.0:
+        raise ValueError(f"{name}: must be > 0, got {value}")

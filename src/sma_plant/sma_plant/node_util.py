@@ -1,0 +1,546 @@
+"""Shared ROS 2 plumbing of the SMA nodes (the only sma_plant module besides nodes that
+imports rclpy; the science modules never do).
+
+* :class:`ParamSpec` / :class:`ParameterSet`: parameters declared with descriptors, units and
+  ranges, loaded from YAML by the usual ``--ros-args --params-file``, validated at start and
+  at run time; an invalid value is refused with a reason and the old value kept.
+* :func:`control_qos`: the QoS of the 200 Hz loop (reliable, keep-last, volatile), overridable
+  per topic through the standard ``qos_overrides.<topic>.<publisher|subscription>.*``
+  parameters.
+* :class:`Diagnostics`: a /diagnostics publisher with counters.
+* :class:`TickSync`: collects the messages of one tick from several topics.
+* :class:`DeadlineTicker`: a real-time 200 Hz loop on absolute deadlines, with statistics.
+* :func:`spin`: runs a node with the EventsExecutor (or the single-threaded one) and shuts
+  down cleanly on SIGINT / SIGTERM.
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    SetParametersResult,
+)
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
+
+# -------------------------------------------------------------------------------------
+# QoS
+
+
+def control_qos(depth: int = 10) -> QoSProfile:
+    """QoS of the control loop topics: RELIABLE (lockstep must not lose a sample),
+    KEEP_LAST(depth) (a late reader gets the freshest samples, bounded memory), VOLATILE
+    (old ticks are useless to a late joiner). Users override it per topic with
+    ``qos_overrides./sma/strain.publisher.reliability: best_effort`` and so on."""
+    return QoSProfile(
+        reliability=ReliabilityPolicy.RELIABLE,
+        history=HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        durability=DurabilityPolicy.VOLATILE,
+    )
+
+
+def qos_overrides() -> QoSOverridingOptions:
+    """Allow the reliability, history, depth and durability of a topic to be overridden by
+    parameters (read once at start, as in rclcpp)."""
+    return QoSOverridingOptions(
+        policy_kinds=(QoSPolicyKind.RELIABILITY, QoSPolicyKind.HISTORY, QoSPolicyKind.DEPTH,
+                      QoSPolicyKind.DURABILITY))
+
+
+def clock_qos() -> QoSProfile:
+    """QoS of /clock as rosgraph expects it (best effort is the ROS default for /clock, but a
+    lost clock sample in lockstep would stall nobody: clocks are monotone)."""
+    return QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT,
+                      history=HistoryPolicy.KEEP_LAST, depth=1)
+
+
+# -------------------------------------------------------------------------------------
+# Parameters
+
+_TYPES = {
+    float: Parameter.Type.DOUBLE,
+    int: Parameter.Type.INTEGER,
+    bool: Parameter.Type.BOOL,
+    str: Parameter.Type.STRING,
+}
+
+
+@dataclass(frozen=True)
+class ParamSpec:
+    """One parameter: name, default, description and unit, optional range or choices.
+
+    ``default`` fixes the type (float, int, bool, str, or a list of float/str). Ranges are
+    declared in the descriptor (so tools show them) and also enforced by this module.
+    A ``validator`` returns ``None`` or the reason a value is refused.
+    """
+
+    name: str
+    default: Any
+    description: str
+    unit: str = ""
+    low: float | None = None
+    high: float | None = None
+    choices: tuple[str, ...] | None = None
+    read_only: bool = False
+    validator: Callable[[Any], str | None] | None = None
+
+    def descriptor(self) -> ParameterDescriptor:
+        text = self.description + (f" [{self.unit}]" if self.unit else "")
+        if self.choices:
+            text += " (one of: " + ", ".join(self.choices) + ")"
+        d = ParameterDescriptor(name=self.name, description=text, read_only=self.read_only)
+        if isinstance(self.default, bool):
+            return d
+        if isinstance(self.default, float) and (self.low is not None or self.high is not None):
+            d.floating_point_range = [FloatingPointRange(
+                from_value=float(self.low if self.low is not None else -math.inf),
+                to_value=float(self.high if self.high is not None else math.inf), step=0.0)]
+        elif isinstance(self.default, int) and (self.low is not None or self.high is not None):
+            d.integer_range = [IntegerRange(
+                from_value=int(self.low if self.low is not None else -(2 ** 62)),
+                to_value=int(self.high if self.high is not None else 2 ** 62), step=1)]
+        return d
+
+    def check(self, value: Any) -> str | None:
+        """The reason ``value`` is refused, or None."""
+        want = type(self.default)
+        if want is float and isinstance(value, int) and not isinstance(value, bool):
+            value = float(value)
+        if isinstance(self.default, list):
+            if not isinstance(value, (list, tuple)):
+                return f"{self.name}: expected a list, got {value!r}"
+            values = list(value)
+            if not self.default or isinstance(self.default[0], float):
+                if any(not isinstance(v, (int, float)) or not math.isfinite(v) for v in values):
+                    return f"{self.name}: every element must be a finite number"
+        elif not isinstance(value, want) or (want is int and isinstance(value, bool)):
+            return f"{self.name}: expected {want.__name__}, got {value!r}"
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{self.name}: must be finite, got {value}"
+        if self.low is not None and isinstance(value, (int, float)) and value < self.low:
+            return f"{self.name}: {value} is below the minimum {self.low} {self.unit}".rstrip()
+        if self.high is not None and isinstance(value, (int, float)) and value > self.high:
+            return f"{self.name}: {value} is above the maximum {self.high} {self.unit}".rstrip()
+        if self.choices is not None and value not in self.choices:
+            return f"{self.name}: {value!r} is not one of {', '.join(self.choices)}"
+        if self.validator is not None:
+            return self.validator(value)
+        return None
+
+
+class ParameterError(ValueError):
+    """A parameter given at start is invalid (the node refuses to start)."""
+
+
+class ParameterSet:
+    """Declares ``specs`` on ``node`` and keeps a validated dict of their values.
+
+    At start, values given by a params file or ``-p`` are checked: an invalid one raises
+    :class:`ParameterError` with the reason (the node does not start with it). At run time
+    ``ros2 param set`` goes through :meth:`_on_set`: each value is checked, then
+    ``on_change(new_values) -> reason | None`` may refuse the whole change (e.g. a model
+    parameter set that fails cross-field validation); a refused change keeps the old
+    values. ``values`` is replaced atomically after a successful change.
+    """
+
+    def __init__(self, node: Node, specs: Sequence[ParamSpec],
+                 on_change: Callable[[dict[str, Any]], str | None] | None = None,
+                 validate_all: Callable[[dict[str, Any]], str | None] | None = None) -> None:
+        self._node = node
+        self._specs = {s.name: s for s in specs}
+        self._on_change = on_change
+        self._validate_all = validate_all
+        values: dict[str, Any] = {}
+        for s in specs:
+            try:
+                initial = Parameter.Type.DOUBLE_ARRAY if s.default == [] else s.default
+                param = node.declare_parameter(s.name, initial, s.descriptor())
+            except Exception as exc:  # rclpy refuses out-of-range / wrong-type overrides
+                raise ParameterError(f"{s.name}: {exc}") from exc
+            value = _plain(param.value)
+            if value is None and s.default == []:
+                value = []
+            reason = s.check(value)
+            if reason:
+                raise ParameterError(reason)
+            values[s.name] = _coerce(s, value)
+        if validate_all is not None:
+            reason = validate_all(values)
+            if reason:
+                raise ParameterError(reason)
+        self.values = values
+        node.add_on_set_parameters_callback(self._on_set)
+
+    def __getitem__(self, name: str) -> Any:
+        return self.values[name]
+
+    def _on_set(self, params: list[Parameter]) -> SetParametersResult:
+        new = dict(self.values)
+        changed: dict[str, Any] = {}
+        for prm in params:
+            spec = self._specs.get(prm.name)
+            if spec is None:
+                continue  # not ours (qos_overrides, use_sim_time, ...)
+            if spec.read_only:
+                return SetParametersResult(successful=False, reason=f"{prm.name} is read-only")
+            value = _plain(prm.value)
+            if value is None and spec.default == []:
+                value = []
+            reason = spec.check(value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            new[prm.name] = changed[prm.name] = _coerce(spec, value)
+        if not changed:
+            return SetParametersResult(successful=True)
+        if self._validate_all is not None:
+            reason = self._validate_all(new)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        if self._on_change is not None:
+            reason = self._on_change(changed | {"__all__": new})
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        self.values = new
+        return SetParametersResult(successful=True)
+
+
+def _plain(value: Any) -> Any:
+    if hasattr(value, "tolist"):
+        return value.tolist()
+    if isinstance(value, (tuple, list)):
+        return list(value)
+    return value
+
+
+def _coerce(spec: ParamSpec, value: Any) -> Any:
+    if isinstance(spec.default, float) and isinstance(value, int):
+        return float(value)
+    if isinstance(spec.default, list) and (not spec.default or isinstance(spec.default[0], float)):
+        return [float(v) for v in value]
+    return value
+
+
+def model_param_specs(prefix: str = "model.") -> list[ParamSpec]:
+    """One ROS parameter per field of :class:`sma_plant.model.Parameters`
+    (``model.A_S`` ...), defaults from thesis Table 4, plus ``model.parameter_set``."""
+    from sma_plant.model import Parameters
+
+    units = {
+        "M_F": "degC", "M_S": "degC", "A_S": "degC", "A_F": "degC", "eps_L": "fraction",
+        "D_A": "MPa", "D_M": "MPa", "sigma_S_cr": "MPa", "sigma_F_cr": "MPa",
+        "C_A": "MPa/degC", "C_M": "MPa/degC", "Theta": "MPa/degC", "chi": "fraction",
+        "density_niti": "kg/m^3", "rho_A": "ohm m", "rho_M": "ohm m", "c1": "J/(kg K)",
+        "L_h": "J/kg", "nu": "-", "density_si": "kg/m^3", "c2": "J/(kg K)",
+        "k_si": "W/(m K)", "L0": "m", "d_wire": "m", "t_coat": "m", "T_inf": "degC",
+        "V_SAT": "V", "t_s": "s", "sigma_nominal": "MPa", "h_nominal": "W/(m^2 K)",
+        "h_min": "W/(m^2 K)", "h_max": "W/(m^2 K)",
+    }
+    base = Parameters.thesis().to_dict()
+    specs = [ParamSpec(f"{prefix}parameter_set", "thesis",
+                       "named base set the model.* values override", choices=("thesis", "dsc"))]
+    for name, default in base.items():
+        specs.append(ParamSpec(f"{prefix}{name}", float(default),
+                               f"model parameter {name} (MODEL.md section 2)", units.get(name, "")))
+    return specs
+
+
+def model_from_values(values: dict[str, Any], prefix: str = "model.",
+                      defaults_of_set: bool = True):
+    """Build :class:`Parameters` from a ParameterSet's values (raises ParameterError of the
+    model, a ValueError, naming the bad field).
+
+    A ``model.<field>`` equal to the thesis default is taken from the named
+    ``parameter_set`` (so ``model.parameter_set: dsc`` alone selects Table 1)."""
+    from sma_plant.model import Parameters
+
+    base = Parameters.named(values.get(f"{prefix}parameter_set", "thesis"))
+    thesis = Parameters.thesis().to_dict()
+    given = {}
+    for name in Parameters.field_names():
+        key = f"{prefix}{name}"
+        if key in values and (not defaults_of_set or values[key] != thesis[name]):
+            given[name] = values[key]
+    return Parameters.from_dict(given, base)
+
+
+# -------------------------------------------------------------------------------------
+# Diagnostics
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus on /diagnostics every ``period_s`` (wall clock).
+
+    ``count(key)`` increments a counter shown as a key/value; ``warn``/``error`` raise the
+    level until ``clear``; ``values`` is a callable returning extra key/values.
+    """
+
+    def __init__(self, node: Node, name: str, hardware_id: str = "",
+                 period_s: float = 1.0,
+                 values: Callable[[], dict[str, Any]] | None = None) -> None:
+        self._node = node
+        self.name = f"{node.get_name()}: {name}"
+        self.hardware_id = hardware_id
+        self.counters: dict[str, int] = {}
+        self._level = DiagnosticStatus.OK
+        self._message = "ok"
+        self._values = values
+        self._lock = threading.Lock()
+        self._pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        from rclpy.clock import Clock, ClockType
+
+        # wall-clock timer: diagnostics must flow even when sim time is paused
+        self._timer = node.create_timer(period_s, self.publish,
+                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+    def count(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self.counters[key] = self.counters.get(key, 0) + n
+
+    def set(self, level: int, message: str) -> None:
+        with self._lock:
+            self._level = level
+            self._message = message
+
+    def ok(self, message: str = "ok") -> None:
+        self.set(DiagnosticStatus.OK, message)
+
+    def warn(self, message: str) -> None:
+        self.set(DiagnosticStatus.WARN, message)
+
+    def error(self, message: str) -> None:
+        self.set(DiagnosticStatus.ERROR, message)
+
+    @property
+    def level(self) -> int:
+        return int.from_bytes(self._level, "little") if isinstance(self._level, bytes) \
+            else int(self._level)
+
+    def status(self) -> DiagnosticStatus:
+        with self._lock:
+            kv = [KeyValue(key=k, value=str(v)) for k, v in sorted(self.counters.items())]
+            level, message = self._level, self._message
+        if self._values is not None:
+            kv += [KeyValue(key=k, value=_fmt(v)) for k, v in self._values().items()]
+        return DiagnosticStatus(level=level, name=self.name, message=message,
+                                hardware_id=self.hardware_id, values=kv)
+
+    def publish(self) -> None:
+        msg = DiagnosticArray()
+        msg.header.stamp = self._node.get_clock().now().to_msg()
+        msg.status = [self.status()]
+        self._pub.publish(msg)
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, float):
+        return f"{v:.6g}"
+    return str(v)
+
+
+# -------------------------------------------------------------------------------------
+# Tick synchronisation
+
+
+class TickSync:
+    """Collects, per tick, one message from each of ``keys`` and calls
+    ``callback(tick, {key: msg})`` once all have arrived, in tick order.
+
+    Older incomplete ticks are dropped when a newer one completes (counted in
+    ``dropped``); at most ``max_pending`` ticks are buffered. Used in lockstep, where
+    the order of arrival across topics is not guaranteed by DDS but the result must be.
+    """
+
+    def __init__(self, keys: Iterable[str], callback: Callable[[int, dict[str, Any]], None],
+                 max_pending: int = 64) -> None:
+        self.keys = frozenset(keys)
+        self._callback = callback
+        self._pending: dict[int, dict[str, Any]] = {}
+        self._max = max_pending
+        self.last_fired = -1
+        self.dropped = 0
+
+    def put(self, key: str, tick: int, msg: Any) -> bool:
+        """Add a message; returns True when it completed (and fired) its tick."""
+        if tick <= self.last_fired:
+            return False
+        slot = self._pending.setdefault(tick, {})
+        slot[key] = msg
+        if len(slot) < len(self.keys):
+            if len(self._pending) > self._max:
+                oldest = min(self._pending)
+                del self._pending[oldest]
+                self.dropped += 1
+            return False
+        for t in [t for t in self._pending if t < tick]:
+            del self._pending[t]
+            self.dropped += 1
+        del self._pending[tick]
+        self.last_fired = tick
+        self._callback(tick, slot)
+        return True
+
+    def reset(self) -> None:
+        self._pending.clear()
+        self.last_fired = -1
+
+
+# -------------------------------------------------------------------------------------
+# Real-time loop
+
+
+class DeadlineTicker:
+    """Calls ``callback(k)`` at t0 + k * period on the monotonic clock, in its own thread.
+
+    Deadlines are absolute, so the mean rate is exact whatever the jitter; a tick that
+    starts more than ``late_tolerance_s`` after its deadline counts as late, and if the
+    loop falls a whole period behind, the ticks are run back to back (none skipped, so the
+    simulated time never drifts from the wall clock). The thread sleeps until
+    ``spin_s`` before the deadline, then spins for accuracy.
+    """
+
+    def __init__(self, period_s: float, callback: Callable[[int], None],
+                 late_tolerance_s: float | None = None, spin_s: float = 0.0003,
+                 name: str = "tick") -> None:
+        if not period_s > 0.0:
+            raise ValueError("period_s must be > 0")
+        self.period_ns = int(round(period_s * 1e9))
+        self._callback = callback
+        self.late_tolerance_ns = int((late_tolerance_s if late_tolerance_s is not None
+                                      else 0.5 * period_s) * 1e9)
+        self.spin_ns = int(spin_s * 1e9)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.ticks = 0
+        self.late = 0
+        self.max_lateness_s = 0.0
+        self.start_ns = 0
+        self._lateness: list[float] = []
+        self.error: BaseException | None = None
+
+    def start(self) -> None:
+        self.start_ns = time.monotonic_ns() + self.period_ns
+        self._thread.start()
+
+    def stop(self, timeout: float = 1.0) -> None:
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout)
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def _run(self) -> None:
+        k = 0
+        try:
+            while not self._stop.is_set():
+                deadline = self.start_ns + k * self.period_ns
+                now = time.monotonic_ns()
+                wait = deadline - now - self.spin_ns
+                if wait > 0:
+                    if self._stop.wait(wait * 1e-9):
+                        break
+                while time.monotonic_ns() < deadline:
+                    pass
+                lateness = time.monotonic_ns() - deadline
+                if lateness > self.late_tolerance_ns:
+                    self.late += 1
+                if len(self._lateness) < 2_000_000:
+                    self._lateness.append(lateness * 1e-9)
+                self.max_lateness_s = max(self.max_lateness_s, lateness * 1e-9)
+                self._callback(k)
+                self.ticks = k + 1
+                k += 1
+        except BaseException as exc:  # reported by the owner (diagnostics, exit code)
+            self.error = exc
+
+    def rate_hz(self) -> float:
+        """Mean tick rate since the first tick [Hz]."""
+        if self.ticks < 2:
+            return 0.0
+        elapsed = (time.monotonic_ns() - self.start_ns) * 1e-9
+        return (self.ticks - 1) / elapsed if elapsed > 0 else 0.0
+
+    def lateness_percentiles(self, qs: Sequence[float] = (50, 99)) -> list[float]:
+        """Start-time lateness [s] at the given percentiles."""
+        if not self._lateness:
+            return [0.0 for _ in qs]
+        data = sorted(self._lateness)
+        return [data[min(len(data) - 1, int(q / 100.0 * len(data)))] for q in qs]
+
+
+# -------------------------------------------------------------------------------------
+# Running a node
+
+
+def make_executor(kind: str = "events"):
+    """``events`` (rclpy.experimental.EventsExecutor: about half the CPU) or ``single``."""
+    if kind == "events":
+        try:
+            from rclpy.experimental import EventsExecutor
+
+            return EventsExecutor()
+        except ImportError:  # older rclpy
+            pass
+    return SingleThreadedExecutor()
+
+
+def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
+         executor: str | None = None) -> int:
+    """Standard main(): init, build the node (a ParameterError ends it with exit code 2 and
+    the reason), spin until SIGINT/SIGTERM or until the node calls ``request_shutdown``,
+    then destroy and shut down. Returns the process exit code."""
+    rclpy.init(args=args)
+    node = None
+    code = 0
+    try:
+        try:
+            node = node_factory()
+        except (ParameterError, ValueError) as exc:
+            print(f"[FATAL] invalid parameters: {exc}", flush=True)
+            return 2
+        ex = make_executor(executor or _executor_from(node))
+        ex.add_node(node)
+        signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+        try:
+            while rclpy.ok() and not getattr(node, "shutdown_requested", False):
+                ex.spin_once(timeout_sec=0.1)
+        except (KeyboardInterrupt, ExternalShutdownException):
+            pass
+        code = int(getattr(node, "exit_code", 0))
+    finally:
+        if node is not None:
+            closer = getattr(node, "close", None)
+            if closer is not None:
+                closer()
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return code
+
+
+def _executor_from(node: Node) -> str:
+    try:
+        return str(node.get_parameter("executor").value)
+    except Exception:
+        return "events"
+
+
+EXECUTOR_SPEC = ParamSpec("executor", "events",
+                          "rclpy executor: events (EventsExecutor, less CPU) or single",
+                          choices=("events", "single"), read_only=True)

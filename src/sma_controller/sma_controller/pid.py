@@ -1,0 +1,822 @@
+"""Fixed and variable (zone-scheduled) PID controllers of the wire voltage (no rclpy).
+
+MODEL.md section 9, thesis 6.2 (reference PID) and 9.1 (variable PID).
+
+**Sign convention** (MODEL.md 9). The error is e = eps_ref - eps [strain fraction]; e < 0
+means the wire is too long and must be heated (contracted). All PID gains are therefore
+<= 0 and the voltage is clamp(Kp e + I + Kd de/dt, 0, V_SAT): the wire is heated by the
+Joule effect, a negative voltage would heat it as well, so the output is never negative.
+
+**Integrator.** Both controllers share one integrator, :class:`ClampedIntegrator`, that
+accumulates the integral *term* I = sum(Ki e dt) in volts. With constant gains this is
+exactly the textbook form Ki * integral(e dt), but a change of Ki (a run-time gain change,
+or the zone scheduling and T2/h modulation of the variable PID) never makes the output
+jump: only the increments use the new gain. The integrator clamp blocks growth beyond its
+bounds but never snaps a value that a bound change left outside them (it can only move
+back), so changing a clamp is bumpless too.
+
+* Fixed PID: the thesis clamp is on the integral of e, [-0.08, 0] strain s. Since
+  Ki * clamp(x, lo, hi) = clamp(Ki x, Ki hi, Ki lo) for Ki < 0, it is applied as the
+  volt bounds [Ki * 0, Ki * (-0.08)] = [0, 1.6] V; with fixed gains both forms give the
+  same sequence (tested). ``integral`` reports the equivalent integral of e (I / Ki).
+* Variable PID: thesis 9.1 writes "the integral action is saturated between 0 and -10",
+  "to avoid overshoots due to the integration of a positive error since our controller
+  can only work by shortening the wire". A bound of -10 on the integral *term* [V] would
+  make it never positive, i.e. no heating at all, so the thesis bound is on the integral
+  of e (strain s), like the reference PID's [-0.08, 0]. In volts its upper end 0 maps to
+  a floor of 0 V (kept: positive errors drain the integral term to 0 V, never below) and
+  its lower end -10 strain s maps to Ki * -10 = 2000 V at Ki = -200, a bound that never
+  acts. We keep the floor and replace the inactive bound by the actuator's range: the
+  integral term is clamped to [0, V_SAT] V (``integral_min``, ``integral_max`` of
+  :class:`VariablePidGains`), which removes windup beyond what the supply can deliver.
+
+**Anti-windup.** Besides the clamp, the variable PID uses conditional integration on the
+upper limit only: an increment that would raise the integral term while the output is
+at its ceiling (V_SAT, or the T_MAX derating) is cut to what just reaches the ceiling.
+At the 0 V limit the increments of a positive error are kept on purpose: they drain the
+integral term to its 0 V floor (the thesis's intent above). The fixed PID is the
+thesis's reference exactly: clamp only.
+
+**Faults.** A non-finite error, estimate field or dt gives 0 V and sets ``fault``; the
+controller state is not touched, so the next good sample continues from where it was.
+
+Integration is backward rectangular (the current error is included in the output of the
+same tick); the derivative is the backward difference of e (0 on the first tick).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any, Protocol
+
+from sma_plant.model import resistance
+
+from sma_controller.zones import ControlZone, strain_error
+
+_ZONES = frozenset(int(z) for z in ControlZone)
+
+
+class Estimate(Protocol):
+    """What the variable PID reads from the estimator (duck typed).
+
+    T1, T2 [degC], sigma [MPa], h [W/(m^2 K)], xi [fraction], strain [fraction]; an
+    optional ``R_el`` or ``r_el`` [ohm] (else computed from strain and xi, thesis eq. 5.31).
+    """
+
+    T1: float
+    T2: float
+    sigma: float
+    h: float
+    xi: float
+    strain: float
+
+
+def _finite(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _gain(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v > 0.0:
+        raise ValueError(f"{name}: PID gains are <= 0 (e < 0 asks for heating), got {v}")
+    return v
+
+
+def _positive(name: str, value: Any) -> float:
+    v = _finite(name, value)
+    if v <= 0.0:
+        raise ValueError(f"{name}: must be > 0, got {v}")
+    return v
+
+
+def _clamp(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+class ClampedIntegrator:
+    """Accumulator of increments with a bumpless clamp [lo, hi].
+
+    ``add(inc)``: value + inc, clamped to [lo, hi] when the value was inside; a value
+    left outside the bounds by :meth:`set_bounds` is not snapped: it can move towards the
+    bounds but not further away.
+    """
+
+    __slots__ = ("lo", "hi", "value")
+
+    def __init__(self, lo: float, hi: float, value: float = 0.0) -> None:
+        self.lo = lo
+        self.hi = hi
+        self.value = value
+        self.set_bounds(lo, hi)
+
+    def set_bounds(self, lo: float, hi: float) -> None:
+        if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+            raise ValueError(f"integrator bounds: need finite lo <= hi, got [{lo}, {hi}]")
+        self.lo = lo
+        self.hi = hi
+
+    def candidate(self, inc: float) -> float:
+        """The value that :meth:`add` would store, without storing it."""
+        v = self.value
+        new = v + inc
+        if new > self.hi:
+            new = max(self.hi, min(new, v))
+        elif new < self.lo:
+            new = min(self.lo, max(new, v))
+        return new
+
+    def add(self, inc: float) -> float:
+        self.value = self.candidate(inc)
+        return self.value
+
+    def reset(self, value: float = 0.0) -> None:
+        self.value = value
+
+
+@dataclass(frozen=True)
+class PidStatus:
+    """Controller state for ``sma_msgs/ControllerStatus`` and logs.
+
+    zone (ControlZone code, 0 for the fixed PID), kp [V], ki [V/s], kd [V s] the gains used
+    on the last tick; integral [strain s] the equivalent integral of e (integral_term / ki,
+    0 when ki = 0); integral_term [V] the integrator state sum(Ki e dt); p_term, d_term [V];
+    unclamped [V] the sum before clamping; voltage [V] in [0, V_SAT]; saturated: the
+    output was clamped (to 0, V_SAT or the T_MAX derating); fault: non-finite input,
+    0 V given; t_max_limited: the T_MAX derating lowered the ceiling; mode: the control
+    law used ("pid", "idle", "full", "off", "hold", "limit", "fault").
+    """
+
+    zone: int
+    kp: float
+    ki: float
+    kd: float
+    integral: float
+    integral_term: float
+    p_term: float
+    d_term: float
+    unclamped: float
+    voltage: float
+    saturated: bool
+    fault: bool
+    t_max_limited: bool
+    mode: str
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class _PidCore:
+    """One PID step with the shared integrator (volts), see the module docstring."""
+
+    def __init__(self, i_lo: float, i_hi: float, conditional_integration: bool) -> None:
+        self.integrator = ClampedIntegrator(i_lo, i_hi)
+        self.conditional_integration = conditional_integration
+        self.prev_error: float | None = None
+        self.p_term = 0.0
+        self.d_term = 0.0
+        self.unclamped = 0.0
+
+    def reset(self) -> None:
+        self.integrator.reset()
+        self.prev_error = None
+        self.p_term = self.d_term = self.unclamped = 0.0
+
+    def step(self, kp: float, ki: float, kd: float, e: float, dt: float, v_max: float,
+             integrate: bool = True) -> float | None:
+        """Return the clamped output in [0, v_max], or None if anything is non-finite
+        (then nothing is stored)."""
+        p = kp * e
+        d = kd * (e - self.prev_error) / dt if self.prev_error is not None else 0.0
+        inc = ki * e * dt if integrate else 0.0
+        integ = self.integrator
+        i_new = integ.candidate(inc)
+        u = p + i_new + d
+        if not (math.isfinite(p) and math.isfinite(d) and math.isfinite(inc)
+                and math.isfinite(u)):
+            return None
+        if self.conditional_integration and inc > 0.0 and u > v_max:
+            # integrate only up to the ceiling, never beyond (and never backwards)
+            i_new = max(integ.value, min(i_new, v_max - p - d))
+            u = p + i_new + d
+        integ.value = i_new
+        self.prev_error = e
+        self.p_term, self.d_term, self.unclamped = p, d, u
+        return _clamp(u, 0.0, v_max)
+
+
+# --------------------------------------------------------------------------------------
+# Fixed PID (thesis 6.2)
+
+
+class FixedPid:
+    """The thesis's reference PID (6.2, MODEL.md 9): Kp = -200, Ki = -20, Kd = 0 on the
+    strain error, integral of e clamped to [-0.08, 0] strain s, output clamped to
+    [0, V_SAT]. No conditional integration (the thesis's controller exactly).
+
+    The integral is held as the term Ki * integral(e) [V] with the clamp mapped to volts
+    (module docstring), so :meth:`set_gains` is bumpless. ``dt`` [s] is the default step.
+    """
+
+    def __init__(self, kp: float = -200.0, ki: float = -20.0, kd: float = 0.0,
+                 integral_min: float = -0.08, integral_max: float = 0.0,
+                 v_sat: float = 1.0, dt: float = 0.005) -> None:
+        self.v_sat = _positive("v_sat", v_sat)
+        self.dt = _positive("dt", dt)
+        self._core = _PidCore(0.0, 0.0, conditional_integration=False)
+        self.kp = self.ki = self.kd = 0.0
+        self.integral_min, self.integral_max = -0.08, 0.0
+        self.set_gains(kp=kp, ki=ki, kd=kd, integral_min=integral_min,
+                       integral_max=integral_max)
+        self.voltage = 0.0
+        self.saturated = False
+        self.fault = False
+
+    @classmethod
+    def from_params(cls, params: Any, **kw: Any) -> FixedPid:
+        """The reference PID with V_SAT and dt = t_s from the model parameters."""
+        return cls(v_sat=params.V_SAT, dt=params.t_s, **kw)
+
+    def set_gains(self, kp: float | None = None, ki: float | None = None,
+                  kd: float | None = None, integral_min: float | None = None,
+                  integral_max: float | None = None) -> None:
+        """Change gains / clamps (validated, all or nothing; bumpless)."""
+        new_kp = self.kp if kp is None else _gain("kp", kp)
+        new_ki = self.ki if ki is None else _gain("ki", ki)
+        new_kd = self.kd if kd is None else _gain("kd", kd)
+        lo = self.integral_min if integral_min is None else _finite("integral_min", integral_min)
+        hi = self.integral_max if integral_max is None else _finite("integral_max", integral_max)
+        if lo > hi:
+            raise ValueError(f"integral_min: must be <= integral_max, got {lo} > {hi}")
+        self.kp, self.ki, self.kd = new_kp, new_ki, new_kd
+        self.integral_min, self.integral_max = lo, hi
+        a, b = new_ki * lo, new_ki * hi
+        self._core.integrator.set_bounds(min(a, b), max(a, b))
+
+    def reset(self) -> None:
+        self._core.reset()
+        self.voltage = 0.0
+        self.saturated = False
+        self.fault = False
+
+    def handover(self, integral_term: float) -> None:
+        """Take over from another controller (a run-time switch, see
+        :class:`SwitchedController`): the integral term [V] becomes ``integral_term``
+        clamped to this controller's integrator bounds (0 if not finite) and the derivative
+        memory is cleared (the first derivative after the switch is 0). Gains, clamps and
+        everything else are unchanged."""
+        _handover(self._core, integral_term)
+        self.fault = False
+
+    @property
+    def integral_term(self) -> float:
+        """Integral term Ki * integral(e) [V]."""
+        return self._core.integrator.value
+
+    @property
+    def integral(self) -> float:
+        """Equivalent integral of e [strain s] (thesis form; 0 when ki = 0)."""
+        return self.integral_term / self.ki if self.ki != 0.0 else 0.0
+
+    @property
+    def p_term(self) -> float:
+        return self._core.p_term
+
+    @property
+    def d_term(self) -> float:
+        return self._core.d_term
+
+    def update(self, error: float, dt: float | None = None) -> float:
+        """One tick: the voltage [V] in [0, V_SAT] for the strain error ``error``."""
+        if dt is None:
+            dt = self.dt
+        v = None
+        if _is_number(error) and _is_number(dt) and dt > 0.0:
+            v = self._core.step(self.kp, self.ki, self.kd, float(error), float(dt), self.v_sat)
+        if v is None:
+            self.fault = True
+            self.saturated = False
+            self.voltage = 0.0
+            return 0.0
+        self.fault = False
+        self.saturated = v != self._core.unclamped
+        self.voltage = v
+        return v
+
+    def status(self) -> PidStatus:
+        c = self._core
+        return PidStatus(0, self.kp, self.ki, self.kd, self.integral, self.integral_term,
+                         c.p_term, c.d_term, c.unclamped, self.voltage, self.saturated,
+                         self.fault, False, "fault" if self.fault else "pid")
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x)
+
+
+# --------------------------------------------------------------------------------------
+# Variable PID (thesis 9.1)
+
+
+@dataclass(frozen=True)
+class VariablePidGains:
+    """Gains and limits of the variable PID (thesis 9.1, MODEL.md 9); all validated.
+
+    PID gains are on the strain error [V per unit strain, V/s, V s] and <= 0.
+
+    Zone a (austenite heating): Kp ``a_kp``; Ki from ``a_ki_low_h`` at h <= ``h_low`` to
+    ``a_ki_high_h`` at h >= ``h_high``, linear in between (thesis: -190 at low, -200 at
+    high convection); both multiplied by a T2 factor going linearly from
+    ``t2_factor_cold`` at T2 <= ``t2_cold`` to ``t2_factor_hot`` at T2 >= ``t2_hot``
+    (thesis: 3 at 20 degC, 1 at 90 degC).
+    Zones b, c: ``bc_*``; 0 V until e < 0 during the stay in b/c, then the PID.
+    Zone d: P only, ``d_kp`` = -10000 (full voltage for any error beyond 1e-4).
+    Zone e: ``e_*`` (thesis: as the reference PID).
+    Zone f: small gains ``f_kp``, ``f_ki`` (thesis: "smaller PID gains"); 0 V at T1 >= T_MAX.
+    Zone g: 0 V until the strain exceeds ``eps_max``, then P on the excess,
+    V = clamp(``g_kp`` (eps_max - eps)), to stop the elongation.
+    Zone h: temperature hold (see :class:`VariablePid`): ``hold_kt`` [W/K] proportional
+    gain on T1 (the thesis's K_T = 0.5 reused), ``hold_margin`` [degC] above the
+    temperature where cooling would start a martensite transformation,
+    ``hold_cooling_margin`` [degC] above the entry temperature when H is entered inside
+    the b band (after cooling), ``hold_ke`` [degC per unit strain] shift of the target
+    per unit of strain error beyond ``hold_deadband`` [fraction] (default 3e-4: 3.4 times
+    the 8.8e-5 standard deviation of the measurement noise of MODEL.md 7, a third of the
+    0.1 % settling band).
+    Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
+    ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
+    ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
+    Default 110 degC: above the end of the austenite transformation at the top of the
+    nominal 200-300 MPa range (A_F + sigma/C_A = 83.6 degC at 200 MPa, 97.1 at 300 MPa,
+    with the 5 degC band starting at 105 degC), so full contraction stays reachable, and
+    well below the temperatures that age NiTi (shape setting at 400-500 degC, thesis 4.1)
+    or degrade silicone rubber (~200 degC continuous).
+    ``eps_max`` [fraction] default 0.06: above the fully martensitic strain at the nominal
+    200 MPa (5.55 %, MODEL.md 6), so it never acts in the nominal 1-3 % range, and at
+    about the 6 % strain where NiTi wires start to accumulate plastic strain.
+    """
+
+    a_kp: float = -1000.0
+    a_ki_high_h: float = -200.0
+    a_ki_low_h: float = -190.0
+    a_kd: float = 0.0
+    h_low: float = 5.0
+    h_high: float = 35.0
+    t2_cold: float = 20.0
+    t2_hot: float = 90.0
+    t2_factor_cold: float = 3.0
+    t2_factor_hot: float = 1.0
+    bc_kp: float = -300.0
+    bc_ki: float = -20.0
+    bc_kd: float = 0.0
+    d_kp: float = -10000.0
+    e_kp: float = -200.0
+    e_ki: float = -20.0
+    e_kd: float = 0.0
+    f_kp: float = -100.0
+    f_ki: float = -10.0
+    g_kp: float = -1000.0
+    eps_max: float = 0.06
+    hold_kt: float = 0.5
+    hold_margin: float = 2.0
+    hold_cooling_margin: float = 0.5
+    hold_ke: float = 2000.0
+    hold_deadband: float = 3e-4
+    integral_min: float = 0.0
+    integral_max: float = 1.0
+    t_max: float = 110.0
+    t_max_band: float = 5.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    _GAINS = ("a_kp", "a_ki_high_h", "a_ki_low_h", "a_kd", "bc_kp", "bc_ki", "bc_kd",
+              "d_kp", "e_kp", "e_ki", "e_kd", "f_kp", "f_ki", "g_kp")
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        for f in fields(self):
+            _finite(f.name, getattr(self, f.name))
+        for name in self._GAINS:
+            _gain(name, getattr(self, name))
+        if not self.h_low < self.h_high:
+            raise ValueError(f"h_low: must be < h_high, got {self.h_low} >= {self.h_high}")
+        if not self.t2_cold < self.t2_hot:
+            raise ValueError(f"t2_cold: must be < t2_hot, got {self.t2_cold} >= {self.t2_hot}")
+        for name in ("t2_factor_cold", "t2_factor_hot"):
+            _positive(name, getattr(self, name))
+        for name in ("hold_kt", "hold_margin", "hold_cooling_margin", "hold_ke",
+                     "hold_deadband", "t_max_band"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not 0.0 < self.eps_max < 0.2:
+            raise ValueError(f"eps_max: a strain fraction in (0, 0.2) (0.06 = 6 %), "
+                             f"got {self.eps_max}")
+        if self.integral_min > self.integral_max:
+            raise ValueError(f"integral_min: must be <= integral_max, got "
+                             f"{self.integral_min} > {self.integral_max}")
+        if not self.t_max > self.t_max_band:
+            raise ValueError(f"t_max: must be > t_max_band, got {self.t_max}")
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    def replace(self, **changes: float) -> VariablePidGains:
+        """A validated copy with ``changes``; unknown names raise ValueError."""
+        unknown = sorted(set(changes) - set(self.field_names()))
+        if unknown:
+            raise ValueError(f"unknown gain(s): {', '.join(unknown)}")
+        return replace(self, **changes)
+
+
+class VariablePid:
+    """Zone-scheduled PID of thesis 9.1 (MODEL.md 9); output always in [0, V_SAT].
+
+    ``update(zone, error, estimate)`` applies the law of the control zone (a ControlZone
+    code, from :class:`sma_controller.zones.ZoneSelector`):
+
+    * A: PID with Kp, Ki modulated by h and T2 (:meth:`zone_gains`);
+    * B, C: 0 V until the error is < 0 for the first time since entering b/c, then the
+      PID (a latch, so that the voltage rises gradually from 0 and does not drop back to
+      0 when e crosses 0 again). While idle the PID integrates the positive error, which
+      drains the integral term to its 0 V floor: the PID starts from a clean state;
+    * D: P only with Kp = -10000 (full voltage), integrator held;
+    * E: PID (as the reference PID);
+    * F: PID with small gains; 0 V when the estimated T1 >= T_MAX;
+    * G: 0 V while the strain is <= eps_MAX, then P on the excess strain;
+    * H: temperature hold. The wire is partly austenitic and must stay so at the least
+      power. Cooling starts martensite at T_cool(sigma) = max(M_S, M_S + (sigma -
+      sigma_S_cr)/C_M) (zone b start, 71.4 degC at 200 MPa; ``Parameters.
+      martensite_window``) and heating contracts the wire only above the austenite start
+      A_S + sigma/C_A (76.4 degC): in between the position holds by itself (hysteresis).
+      The lowest safe temperature is T_cool + ``hold_margin`` when H is entered from a
+      (the wire is above T_cool), or, when H is entered inside the b band after a cooling
+      (ZoneSelector ``hold_after_cooling``), the entry temperature T1_in +
+      ``hold_cooling_margin``: there any further cooling restarts b. So the target is
+      T* = min(T1_in + hold_cooling_margin, T_cool(sigma) + hold_margin)
+      - ``hold_ke`` dz(e), at most T_MAX - band, with dz the dead zone of half-width
+      ``hold_deadband`` (dz(e) = e - d above d, e + d below -d, else 0). When the wire is
+      too long (e < -d) the target rises and, past the austenite start, contracts it
+      again; when it is too short (e > d, an overshoot of zone a) the target falls below
+      T_cool, b starts, the ZoneSelector leaves H and the wire elongates back (with
+      ``hold_after_cooling`` it is then held inside the b band, colder). The power is
+      the feedforward that keeps dT1/dt = 0 at T* plus a proportional term,
+      P = (T* - T2)/R_t1 + K_T (T* - T1) with K_T = ``hold_kt`` [W/K], and
+      V = sqrt(P R_el): the T1 loop is first order with time constant
+      m1 c1 / (K_T + 1/R_t1) = 0.31 s and has no steady-state offset (up to the estimate's
+      errors). No integral or derivative action (thesis 9.1). The thesis's own law (zone
+      a's Kp times a factor inversely proportional to T_aust - (M_S - 2), K_T = 0.5) is a
+      P law on the strain error with that intent (M_S - 2 = 45 degC is near the T_aust of
+      the b start at 200 MPa, 44.3 degC) but gives no voltage while e >= 0, so it cannot
+      keep T1 above the b start by itself; the temperature loop states the intent
+      directly and is valid at any stress;
+    * UNKNOWN: 0 V.
+
+    The integrator is shared by all zones (bumpless across gain changes, module
+    docstring) and only moves in the PID zones. In every zone the ceiling is V_SAT
+    derated linearly to 0 between T_MAX - band and T_MAX (estimated T1), so the estimated
+    T1 approaches T_MAX smoothly from below.
+
+    ``params``: :class:`sma_plant.model.Parameters` (V_SAT, t_s, R_t1, the transformation
+    temperatures and slopes). ``conditional_integration``: see the module docstring.
+    """
+
+    def __init__(self, params: Any, gains: VariablePidGains | None = None,
+                 dt: float | None = None, conditional_integration: bool = True) -> None:
+        self.params = params
+        self.v_sat = _positive("V_SAT", params.V_SAT)
+        self.dt = _positive("dt", params.t_s if dt is None else dt)
+        self._gains = gains if gains is not None else VariablePidGains()
+        if not isinstance(self._gains, VariablePidGains):
+            raise ValueError("gains: must be a VariablePidGains")
+        g = self._gains
+        self._core = _PidCore(g.integral_min, g.integral_max, bool(conditional_integration))
+        self.reset()
+
+    # ---- gains -----------------------------------------------------------------------
+    @property
+    def gains(self) -> VariablePidGains:
+        return self._gains
+
+    def set_gains(self, gains: VariablePidGains | None = None,
+                  **changes: float) -> VariablePidGains:
+        """Replace the gains (a whole VariablePidGains, or named fields), validated and
+        applied all at once; the integrator state is kept (bumpless)."""
+        new = gains if gains is not None else self._gains
+        if not isinstance(new, VariablePidGains):
+            raise ValueError("gains: must be a VariablePidGains")
+        if changes:
+            new = new.replace(**changes)
+        self._core.integrator.set_bounds(new.integral_min, new.integral_max)
+        self._gains = new
+        return new
+
+    def reset(self) -> None:
+        self._core.reset()
+        self._status = PidStatus(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False,
+                                 False, False, "off")
+        self._last_zone = ControlZone.UNKNOWN
+        self._bc_armed = False
+        self._h_entry_T1 = math.inf
+
+    def handover(self, integral_term: float) -> None:
+        """Take over from another controller (a run-time switch, see
+        :class:`SwitchedController`): the integral term [V] becomes ``integral_term``
+        clamped to [integral_min, integral_max] (0 if not finite); the derivative memory
+        and the zone memories (the b/c latch, the H entry temperature) are cleared, as on
+        entering a zone. Gains are unchanged."""
+        _handover(self._core, integral_term)
+        self._last_zone = ControlZone.UNKNOWN
+        self._bc_armed = False
+        self._h_entry_T1 = math.inf
+
+    @property
+    def voltage(self) -> float:
+        return self._status.voltage
+
+    @property
+    def integral_term(self) -> float:
+        return self._core.integrator.value
+
+    @property
+    def fault(self) -> bool:
+        return self._status.fault
+
+    @property
+    def saturated(self) -> bool:
+        return self._status.saturated
+
+    def status(self) -> PidStatus:
+        return self._status
+
+    # ---- scheduling ------------------------------------------------------------------
+    def t2_factor(self, T2: float) -> float:
+        """Zone a gain factor: t2_factor_cold at T2 <= t2_cold .. t2_factor_hot at T2 >=
+        t2_hot, linear in between (thesis 9.1: 3 at 20 degC, 1 at 90 degC)."""
+        g = self._gains
+        r = _clamp((T2 - g.t2_cold) / (g.t2_hot - g.t2_cold), 0.0, 1.0)
+        return g.t2_factor_cold + r * (g.t2_factor_hot - g.t2_factor_cold)
+
+    def a_ki(self, h: float) -> float:
+        """Zone a Ki before the T2 factor: a_ki_low_h at h <= h_low .. a_ki_high_h at
+        h >= h_high, linear in h (thesis 9.1: -190 .. -200)."""
+        g = self._gains
+        r = _clamp((h - g.h_low) / (g.h_high - g.h_low), 0.0, 1.0)
+        return g.a_ki_low_h + r * (g.a_ki_high_h - g.a_ki_low_h)
+
+    def zone_gains(self, zone: int, estimate: Estimate) -> tuple[float, float, float]:
+        """(kp, ki, kd) that the PID part of ``zone`` uses for ``estimate`` (0 for the
+        parts that are not a PID)."""
+        g = self._gains
+        z = int(zone)
+        if z == ControlZone.A:
+            m = self.t2_factor(estimate.T2)
+            return g.a_kp * m, self.a_ki(estimate.h) * m, g.a_kd * m
+        if z in (ControlZone.B, ControlZone.C):
+            return g.bc_kp, g.bc_ki, g.bc_kd
+        if z == ControlZone.D:
+            return g.d_kp, 0.0, 0.0
+        if z == ControlZone.E:
+            return g.e_kp, g.e_ki, g.e_kd
+        if z == ControlZone.F:
+            return g.f_kp, g.f_ki, 0.0
+        if z == ControlZone.G:
+            return g.g_kp, 0.0, 0.0
+        return 0.0, 0.0, 0.0
+
+    def ceiling(self, T1: float) -> float:
+        """Voltage ceiling [V] at the estimated T1: V_SAT derated to 0 at T_MAX."""
+        g = self._gains
+        if g.t_max_band > 0.0:
+            return self.v_sat * _clamp((g.t_max - T1) / g.t_max_band, 0.0, 1.0)
+        return 0.0 if T1 >= g.t_max else self.v_sat
+
+    def hold_target(self, sigma: float, error: float, t1_entry: float = math.inf) -> float:
+        """Zone h target temperature T* [degC] for the load ``sigma`` [MPa], the error and
+        the T1 at the entry into H (class docstring)."""
+        p = self.params
+        g = self._gains
+        t_cool = max(p.M_S, p.martensite_window(sigma)[0])
+        base = min(t1_entry + g.hold_cooling_margin, t_cool + g.hold_margin)
+        d = g.hold_deadband
+        dz = error - d if error > d else error + d if error < -d else 0.0
+        return min(base - g.hold_ke * dz, g.t_max - g.t_max_band)
+
+    def _r_el(self, estimate: Estimate) -> float:
+        for name in ("R_el", "r_el"):
+            r = getattr(estimate, name, None)
+            if _is_number(r) and r > 0.0:
+                return float(r)
+        return resistance(self.params, estimate.strain, estimate.xi)
+
+    # ---- one tick --------------------------------------------------------------------
+    def update(self, zone: int, error: float, estimate: Estimate, dt: float | None = None,
+               strain: float | None = None) -> float:
+        """One tick: the voltage [V] in [0, V_SAT].
+
+        ``zone``: ControlZone code; ``error`` = eps_ref - eps [fraction]; ``estimate``:
+        see :class:`Estimate`; ``dt`` [s]; ``strain`` [fraction]: the strain compared with
+        eps_MAX in zone g (default: ``estimate.strain``).
+        """
+        if dt is None:
+            dt = self.dt
+        try:
+            T1, T2 = estimate.T1, estimate.T2
+            vals = (error, dt, T1, T2, estimate.sigma, estimate.h, estimate.xi,
+                    estimate.strain, estimate.strain if strain is None else strain)
+        except AttributeError:
+            vals = (math.nan,)
+        try:
+            z = int(zone)
+        except (TypeError, ValueError):
+            z = -1
+        if z not in _ZONES or not all(_is_number(v) for v in vals) or not dt > 0.0:
+            return self._fail(z)
+        eps = float(estimate.strain if strain is None else strain)
+        e = float(error)
+        g = self._gains
+        zone_e = ControlZone(z)
+        v_max = self.ceiling(T1)
+        limited = v_max < self.v_sat
+        kp, ki, kd = self.zone_gains(zone_e, estimate)
+        core = self._core
+        mode = "pid"
+        v: float | None
+        entering_bc = zone_e in (ControlZone.B, ControlZone.C) and self._last_zone not in (
+            ControlZone.B, ControlZone.C)
+        if entering_bc:
+            self._bc_armed = False
+
+        if zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
+            # zone f's "0 V above T_MAX" is the global ceiling, 0 at T1 >= T_MAX
+            v = core.step(kp, ki, kd, e, dt, v_max)
+        elif zone_e in (ControlZone.B, ControlZone.C):
+            if e < 0.0:
+                self._bc_armed = True
+            v = core.step(kp, ki, kd, e, dt, v_max)
+            if not self._bc_armed and v is not None:
+                v, mode = 0.0, "idle"
+        elif zone_e == ControlZone.D:
+            v = self._p_only(kp, e, v_max)
+            mode = "full"
+        elif zone_e == ControlZone.G:
+            if eps > g.eps_max:
+                v = self._p_only(kp, g.eps_max - eps, v_max)
+                mode = "limit"
+            else:
+                v = self._p_only(0.0, 0.0, v_max)
+                mode = "off"
+        elif zone_e == ControlZone.H:
+            v = self._hold(e, estimate, v_max)
+            mode = "hold"
+            kp, ki, kd = 0.0, 0.0, 0.0
+        else:  # UNKNOWN
+            v = self._p_only(0.0, 0.0, v_max)
+            mode = "off"
+
+        if v is None or not math.isfinite(v):
+            return self._fail(z)
+        v = _clamp(v, 0.0, v_max)
+        self._last_zone = zone_e
+        i_term = core.integrator.value
+        self._status = PidStatus(
+            z, kp, ki, kd, i_term / ki if ki != 0.0 else 0.0, i_term, core.p_term,
+            core.d_term, core.unclamped, v, v != core.unclamped or mode == "idle", False,
+            limited, mode)
+        return v
+
+    def _p_only(self, kp: float, e: float, v_max: float) -> float | None:
+        """P law without touching the integrator; the status terms show it."""
+        c = self._core
+        p = kp * e
+        if not math.isfinite(p):
+            return None
+        c.p_term, c.d_term, c.unclamped = p, 0.0, p
+        c.prev_error = None
+        return _clamp(p, 0.0, v_max)
+
+    def _hold(self, e: float, est: Estimate, v_max: float) -> float | None:
+        p = self.params
+        g = self._gains
+        if self._last_zone != ControlZone.H:
+            self._h_entry_T1 = float(est.T1)
+        target = self.hold_target(est.sigma, e, self._h_entry_T1)
+        r_t1 = p.R_t1
+        feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0
+        power = max(0.0, feed + g.hold_kt * (target - est.T1))
+        r_el = self._r_el(est)
+        if not (math.isfinite(power) and math.isfinite(r_el)) or r_el <= 0.0:
+            return None
+        v = math.sqrt(power * r_el)
+        c = self._core
+        c.p_term, c.d_term, c.unclamped = v, 0.0, v
+        c.prev_error = None
+        return _clamp(v, 0.0, v_max)
+
+    def _fail(self, z: int) -> float:
+        i_term = self._core.integrator.value
+        self._status = PidStatus(z if z in _ZONES else 0, 0.0, 0.0, 0.0, 0.0, i_term, 0.0,
+                                 0.0, 0.0, 0.0, False, True, False, "fault")
+        return 0.0
+
+
+def _handover(core: _PidCore, integral_term: float) -> None:
+    integ = core.integrator
+    value = float(integral_term) if _is_number(integral_term) else 0.0
+    integ.value = _clamp(value, integ.lo, integ.hi)
+    core.prev_error = None
+
+
+# --------------------------------------------------------------------------------------
+# The controller of the loop and of controller_node
+
+CONTROLLER_KINDS = ("variable", "fixed")
+
+
+class SwitchedController:
+    """The fixed and the variable PID behind one :meth:`command`, the ``Controller``
+    interface of :mod:`sma_controller.loop`; ``kind`` ("variable" or "fixed") says which
+    one acts. The offline runner and ``controller_node`` both call :meth:`command`, so a
+    lockstep graph run gives bitwise the offline numbers.
+
+    One tick, ``command(t, reference, strain, zone, estimate)``: the error is
+    e = :func:`~sma_controller.zones.strain_error` (reference, strain) with the measured
+    strain (thesis 6.2); fixed: ``fixed.update(e)`` (exactly
+    ``loop.ErrorController(fixed)``); variable: ``variable.update(zone, e, estimate)``
+    (zone g compares ``estimate.strain`` with eps_MAX, the VariablePid default). ``dt``
+    [s] None is the controllers' own step (t_s). ``t`` is not used.
+
+    **Switching** (:meth:`select`, e.g. at run time): nothing is reset abruptly. The
+    controller taking over gets the integral term [V] of the one that acted until now
+    (clamped into its own integrator bounds: [0, 1.6] V for the thesis fixed PID, [0, 1] V
+    for the variable one), its derivative memory and zone memories are cleared (as on
+    entering a zone), and its gains are its own: the proportional part changes with the
+    gain, the integral part carries on. The controller left keeps its state, frozen, until
+    it takes over again (then it gets the integral term once more).
+    """
+
+    def __init__(self, params: Any, kind: str = "variable", fixed: FixedPid | None = None,
+                 variable: VariablePid | None = None) -> None:
+        self.params = params
+        self.fixed = fixed if fixed is not None else FixedPid.from_params(params)
+        self.variable = variable if variable is not None else VariablePid(params)
+        self._kind = _check_kind(kind)
+
+    @property
+    def kind(self) -> str:
+        return self._kind
+
+    @property
+    def active(self) -> FixedPid | VariablePid:
+        """The controller that acts now."""
+        return self.fixed if self._kind == "fixed" else self.variable
+
+    def select(self, kind: str) -> bool:
+        """Make ``kind`` the acting controller (class docstring); returns True if it
+        changed. An unknown kind raises ValueError and changes nothing."""
+        kind = _check_kind(kind)
+        if kind == self._kind:
+            return False
+        integral_term = self.active.integral_term
+        self._kind = kind
+        self.active.handover(integral_term)
+        return True
+
+    def set_model(self, params: Any) -> None:
+        """New model parameters (V_SAT, and for the variable PID the transformation
+        temperatures, R_t1, ...); controller states and dt are kept."""
+        v_sat = _positive("V_SAT", params.V_SAT)
+        self.params = params
+        self.fixed.v_sat = v_sat
+        self.variable.params = params
+        self.variable.v_sat = v_sat
+
+    def command(self, t: float, reference: float, strain: float, zone: int, estimate: Any,
+                dt: float | None = None) -> float:
+        """Voltage [V] in [0, V_SAT] of one tick (class docstring)."""
+        e = strain_error(reference, strain)
+        if self._kind == "fixed":
+            return self.fixed.update(e, dt)
+        return self.variable.update(zone, e, estimate, dt)
+
+    def status(self) -> PidStatus:
+        """Status of the acting controller (the fixed PID reports zone 0)."""
+        return self.active.status()
+
+    def reset(self) -> None:
+        """Both controllers back to their initial state."""
+        self.fixed.reset()
+        self.variable.reset()
+
+
+def _check_kind(kind: Any) -> str:
+    if kind not in CONTROLLER_KINDS:
+        raise ValueError(f"controller: must be one of {', '.join(CONTROLLER_KINDS)}, "
+                         f"got {kind!r}")
+    return str(kind)

@@ -1,0 +1,440 @@
+"""Tests of sma_controller.pid: the fixed (thesis) PID and the variable PID."""
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from sma_controller.pid import ClampedIntegrator, FixedPid, VariablePid, VariablePidGains
+from sma_controller.reference import Square
+from sma_controller.zones import ControlZone, ZoneSelector
+from sma_plant.model import Actuator, Parameters, resistance, thermal_rates
+
+P = Parameters.thesis()
+DT = 0.005
+Z = ControlZone
+
+
+def est(T1=70.0, T2=50.0, sigma=200.0, h=15.0, xi=0.5, strain=0.03, **extra):
+    return SimpleNamespace(T1=T1, T2=T2, sigma=sigma, h=h, xi=xi, strain=strain, **extra)
+
+
+# ---- integrator ---------------------------------------------------------------------------
+def test_clamped_integrator_clamps_and_never_snaps():
+    i = ClampedIntegrator(0.0, 1.0)
+    assert i.add(0.6) == 0.6
+    assert i.add(0.6) == 1.0
+    assert i.add(-1.5) == 0.0
+    i.add(0.9)
+    i.set_bounds(0.0, 0.5)  # a narrower clamp leaves the value where it is ...
+    assert i.value == 0.9
+    assert i.add(0.1) == 0.9  # ... it cannot grow ...
+    assert i.add(-0.1) == pytest.approx(0.8)  # ... but it can move back
+    assert i.add(-0.1) == pytest.approx(0.7)
+    with pytest.raises(ValueError):
+        i.set_bounds(1.0, 0.0)
+
+
+# ---- fixed PID ----------------------------------------------------------------------------
+def test_fixed_pid_matches_hand_computed_sequence():
+    pid = FixedPid()  # Kp -200, Ki -20, Kd 0, dt 5 ms, V_SAT 1
+    # e:          -0.002            -0.002            -0.001            +0.001
+    # int e:      -1e-5             -2e-5             -2.5e-5           -2e-5
+    # P + Ki int: 0.4 + 2e-4        0.4 + 4e-4        0.2 + 5e-4        -0.2 + 4e-4 -> 0
+    expected = [0.4002, 0.4004, 0.2005, 0.0]
+    for e, v in zip([-0.002, -0.002, -0.001, 0.001], expected, strict=True):
+        assert pid.update(e) == pytest.approx(v, abs=1e-12)
+    assert pid.integral == pytest.approx(-2e-5)
+    assert pid.integral_term == pytest.approx(4e-4)
+    assert pid.saturated  # the last output was clamped to 0
+
+
+def test_fixed_pid_integral_clamp_is_on_the_integral_of_e():
+    pid = FixedPid(kp=0.0, ki=-20.0, v_sat=5.0, dt=1.0)
+    outs = [pid.update(-0.03) for _ in range(4)]
+    # integral of e: -0.03, -0.06, -0.08 (clamped), -0.08
+    assert outs == pytest.approx([0.6, 1.2, 1.6, 1.6])
+    assert pid.integral == pytest.approx(-0.08)
+    assert pid.update(0.05) == pytest.approx(0.6)  # -0.08 + 0.05 = -0.03
+    assert pid.update(0.05) == pytest.approx(0.0)  # +0.02 clamped to 0
+    assert pid.integral == pytest.approx(0.0)
+    assert pid.update(0.05) == 0.0
+
+
+def test_fixed_pid_output_clamp_and_derivative():
+    pid = FixedPid()
+    assert pid.update(-0.01) == 1.0  # P alone is 2 V
+    assert pid.saturated
+    d = FixedPid(kp=0.0, ki=0.0, kd=-1.0)
+    assert d.update(-0.001) == 0.0  # no derivative on the first tick
+    assert d.update(-0.002) == pytest.approx(0.2)  # -1 * (-0.001 / 0.005)
+    assert d.d_term == pytest.approx(0.2)
+
+
+def thesis_form_pid(errors, kp=-200.0, ki=-20.0, lo=-0.08, hi=0.0, v_sat=1.0, dt=DT):
+    """The thesis's formulation, written independently: integral of e clamped."""
+    out, integ = [], 0.0
+    for e in errors:
+        integ = min(hi, max(lo, integ + e * dt))
+        out.append(min(v_sat, max(0.0, kp * e + ki * integ)))
+    return out
+
+
+def test_fixed_pid_equals_the_thesis_formulation():
+    rng = np.random.default_rng(11)
+    # slow random walk of the error plus steps, so that both clamps are visited
+    errors = np.cumsum(rng.normal(0.0, 2e-4, 6000)) + 0.004 * np.sign(
+        np.sin(np.arange(6000) / 300.0))
+    pid = FixedPid(kp=-200.0, ki=-20.0, dt=DT)
+    ours = [pid.update(float(e)) for e in errors]
+    theirs = thesis_form_pid(errors)
+    assert np.max(np.abs(np.array(ours) - np.array(theirs))) < 1e-9
+    assert min(ours) == 0.0 and max(ours) == 1.0  # both output clamps were exercised
+
+
+def test_fixed_pid_gain_change_is_bumpless():
+    pid = FixedPid()
+    for _ in range(100):
+        v_before = pid.update(-0.002)
+    # thesis form would jump by (ki_new - ki) * integral = -20 * -1e-3 = 0.02 V
+    assert pid.integral == pytest.approx(-0.001)
+    pid.set_gains(ki=-40.0)
+    v_after = pid.update(-0.002)
+    assert abs(v_after - v_before) <= abs(-40.0 * -0.002 * DT) + 1e-12
+    assert abs(v_after - v_before) < 0.01
+
+
+def test_fixed_pid_non_finite_gives_zero_and_keeps_state():
+    pid = FixedPid()
+    pid.update(-0.002)
+    i0 = pid.integral_term
+    for bad in (math.nan, math.inf, -math.inf, None, "x"):
+        assert pid.update(bad) == 0.0
+        assert pid.fault
+        assert pid.integral_term == i0
+    assert pid.update(-0.002, dt=math.nan) == 0.0
+    assert pid.update(-0.002, dt=0.0) == 0.0
+    assert pid.update(-0.002) == pytest.approx(0.4004)  # continues as if nothing happened
+    assert not pid.fault
+    assert pid.update(1e307) == 0.0  # overflow of Kp e to -inf: 0 V, no NaN
+
+
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        (dict(kp=200.0), "kp"),
+        (dict(ki=1.0), "ki"),
+        (dict(kd=math.nan), "kd"),
+        (dict(integral_min=0.1, integral_max=0.0), "integral_min"),
+        (dict(v_sat=0.0), "v_sat"),
+        (dict(dt=-0.005), "dt"),
+    ],
+)
+def test_fixed_pid_validation(kw, name):
+    with pytest.raises(ValueError, match=name):
+        FixedPid(**kw)
+
+
+def test_fixed_pid_set_gains_is_all_or_nothing():
+    pid = FixedPid()
+    with pytest.raises(ValueError, match="ki"):
+        pid.set_gains(kp=-100.0, ki=5.0)
+    assert (pid.kp, pid.ki) == (-200.0, -20.0)
+
+
+# ---- variable PID: scheduling -------------------------------------------------------------
+@pytest.mark.parametrize(
+    "T2, h, kp, ki",
+    [
+        (20.0, 35.0, -3000.0, -600.0),  # cold silicone: factor 3, high convection
+        (90.0, 5.0, -1000.0, -190.0),  # hot silicone: factor 1, low convection
+        (55.0, 20.0, -2000.0, -390.0),  # halfway: factor 2, Ki -195
+        (10.0, 50.0, -3000.0, -600.0),  # clamped outside the ranges
+        (100.0, 1.0, -1000.0, -190.0),
+    ],
+)
+def test_zone_a_gain_modulation(T2, h, kp, ki):
+    pid = VariablePid(P)
+    got_kp, got_ki, got_kd = pid.zone_gains(Z.A, est(T2=T2, h=h))
+    assert (got_kp, got_ki, got_kd) == pytest.approx((kp, ki, 0.0))
+
+
+def test_zone_gains_table():
+    pid = VariablePid(P)
+    e = est()
+    assert pid.zone_gains(Z.B, e) == (-300.0, -20.0, 0.0)
+    assert pid.zone_gains(Z.C, e) == (-300.0, -20.0, 0.0)
+    assert pid.zone_gains(Z.D, e) == (-10000.0, 0.0, 0.0)
+    assert pid.zone_gains(Z.E, e) == (-200.0, -20.0, 0.0)
+    kp_f, ki_f, _ = pid.zone_gains(Z.F, e)
+    kp_a, ki_a, _ = pid.zone_gains(Z.A, e)
+    assert abs(kp_f) < abs(kp_a) and abs(ki_f) < abs(ki_a)  # "small gains"
+
+
+def test_zone_d_gives_full_voltage_and_unknown_zero():
+    pid = VariablePid(P)
+    assert pid.update(Z.D, -0.001, est()) == 1.0
+    assert pid.integral_term == 0.0  # P only
+    assert pid.update(Z.UNKNOWN, -0.01, est()) == 0.0
+
+
+def test_zone_b_idle_until_e_negative_then_gradual():
+    pid = VariablePid(P)
+    errors = np.linspace(0.002, -0.002, 401)
+    out = [pid.update(Z.B, float(e), est(T1=65.0)) for e in errors]
+    i0 = int(np.argmax(errors < 0))
+    assert all(v == 0.0 for v in out[:i0])
+    assert out[-1] > 0.5
+    assert max(np.diff(out)) < 0.01  # raised gradually, no step
+    # latched: once armed, a small positive error does not drop it to 0 V at once
+    i_term = pid.integral_term
+    assert i_term > 0.01
+    v = pid.update(Z.B, 1e-5, est(T1=65.0))
+    assert v == pytest.approx(-300.0 * 1e-5 + i_term + (-20.0) * 1e-5 * DT)
+    assert v > 0.0
+    # a new stay in b starts idle again
+    pid.update(Z.E, 0.001, est())
+    assert pid.update(Z.B, 1e-4, est(T1=65.0)) == 0.0
+    assert pid.status().mode == "idle"
+
+
+def test_zone_b_idle_drains_the_integral():
+    pid = VariablePid(P)
+    for _ in range(200):
+        pid.update(Z.E, -0.002, est())
+    assert pid.integral_term > 0.0
+    for _ in range(2000):
+        assert pid.update(Z.B, 0.005, est(T1=65.0)) == 0.0
+    assert pid.integral_term == 0.0  # drained to the 0 V floor, not below
+
+
+def test_zone_g_eps_max():
+    pid = VariablePid(P)
+    assert pid.update(Z.G, 0.01, est(xi=1.0, strain=0.055)) == 0.0
+    v = pid.update(Z.G, 0.01, est(xi=1.0, strain=0.0605))
+    assert v == pytest.approx(1000.0 * 0.0005)
+    # the measured strain can be given instead of the estimate's
+    assert pid.update(Z.G, 0.01, est(xi=1.0, strain=0.055), strain=0.0601) == pytest.approx(0.1)
+
+
+def test_t_max_derating_in_every_zone():
+    g = VariablePidGains(t_max=110.0, t_max_band=5.0)
+    pid = VariablePid(P, g)
+    for zone in (Z.A, Z.B, Z.D, Z.E, Z.F, Z.H):
+        pid.reset()
+        assert pid.update(zone, -0.05, est(T1=110.0, T2=60.0)) == 0.0
+        pid.reset()
+        assert pid.update(zone, -0.05, est(T1=115.0, T2=60.0)) == 0.0
+        pid.reset()
+        v = pid.update(zone, -0.05, est(T1=107.5, T2=60.0))
+        assert v <= 0.5 + 1e-12
+    pid.reset()
+    assert pid.update(Z.D, -0.05, est(T1=107.5)) == pytest.approx(0.5)
+    assert pid.status().t_max_limited
+
+
+# ---- variable PID: holding zone h ----------------------------------------------------------
+def test_hold_feedforward_keeps_t1_still_at_the_target():
+    pid = VariablePid(P)
+    target = pid.hold_target(200.0, 0.0)
+    assert target == pytest.approx(P.martensite_window(200.0)[0] + 2.0)  # 73.37 degC
+    T2, h, xi, strain = 60.0, 35.0, 0.3, 0.015
+    v = pid.update(Z.H, 0.0, est(T1=target, T2=T2, h=h, xi=xi, strain=strain))
+    r_el = resistance(P, strain, xi)
+    assert v == pytest.approx(math.sqrt((target - T2) / P.R_t1 * r_el))
+    dT1, _ = thermal_rates(P, v, target, T2, r_el, h, P.T_inf, True)
+    assert abs(dT1) < 1e-9
+    # warmer than the target: less power (cooling towards it); much warmer: 0 V
+    assert pid.update(Z.H, 0.0, est(T1=target + 1.0, T2=T2, h=h, xi=xi, strain=strain)) < v
+    assert pid.update(Z.H, 0.0, est(T1=target + 10.0, T2=T2, h=h, xi=xi,
+                                    strain=strain)) == 0.0
+    # colder: more power
+    assert pid.update(Z.H, 0.0, est(T1=target - 1.0, T2=T2, h=h, xi=xi, strain=strain)) > v
+
+
+def test_hold_uses_the_estimated_resistance_when_given():
+    pid = VariablePid(P)
+    target = pid.hold_target(200.0, 0.0)
+    v = pid.update(Z.H, 0.0, est(T1=target, T2=60.0, r_el=0.25))
+    assert v == pytest.approx(math.sqrt((target - 60.0) / P.R_t1 * 0.25))
+
+
+def test_hold_target_moves_with_the_error_beyond_the_deadband():
+    pid = VariablePid(P)
+    base = pid.hold_target(200.0, 0.0)
+    assert pid.hold_target(200.0, -2e-4) == base  # inside the 3e-4 deadband
+    assert pid.hold_target(200.0, 2e-4) == base
+    assert pid.hold_target(200.0, -1.3e-3) == pytest.approx(base + 2000.0 * 1e-3)
+    assert pid.hold_target(200.0, 1.3e-3) == pytest.approx(base - 2000.0 * 1e-3)
+    assert pid.hold_target(200.0, -1.0) == pytest.approx(110.0 - 5.0)  # capped
+    # at a higher load the martensite start, hence the target, is higher
+    assert pid.hold_target(250.0, 0.0) == pytest.approx(base + 50.0 / P.C_M)
+    # entered inside the b band after a cooling: just above the entry temperature
+    assert pid.hold_target(200.0, 0.0, t1_entry=64.0) == pytest.approx(64.5)
+
+
+def test_hold_records_the_entry_temperature():
+    pid = VariablePid(P)
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    v1 = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
+    # target 64.5: P = (64.5 - 55)/R_t1 + 0.5 * 0.5
+    r_el = resistance(P, 0.03, 0.5)
+    assert v1 == pytest.approx(math.sqrt(((64.5 - 55.0) / P.R_t1 + 0.25) * r_el))
+    pid.update(Z.H, 0.0, est(T1=66.0, T2=55.0))  # the entry temperature is kept
+    v3 = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
+    assert v3 == pytest.approx(v1)
+
+
+# ---- variable PID: integrator, bumpless, faults -----------------------------------------------
+def test_variable_gain_change_and_zone_change_are_bumpless():
+    pid = VariablePid(P)
+    e = est(T2=40.0, h=20.0)
+    for _ in range(300):
+        v0 = pid.update(Z.A, -2e-4, e)
+    i0 = pid.integral_term
+    assert i0 > 0.1
+    pid.set_gains(a_ki_high_h=-400.0, a_ki_low_h=-380.0)
+    v1 = pid.update(Z.A, -2e-4, e)
+    _, ki_new, _ = pid.zone_gains(Z.A, e)
+    assert abs(v1 - v0) <= abs(ki_new * 2e-4 * DT) + 1e-12
+    # zone a -> e with the same error: the integral term carries over
+    i1 = pid.integral_term
+    v2 = pid.update(Z.E, -2e-4, e)
+    assert pid.integral_term == pytest.approx(i1 + (-20.0) * (-2e-4) * DT)
+    assert v2 == pytest.approx(-200.0 * -2e-4 + pid.integral_term)
+
+
+def test_variable_integral_clamp_and_conditional_integration():
+    pid = VariablePid(P)
+    for _ in range(4000):
+        pid.update(Z.E, -0.002, est())  # 0.4 V of P, the integral grows to fill 1 V
+    assert pid.voltage == 1.0
+    assert 0.0 < pid.integral_term <= 0.6 + 2e-4  # stops where the output saturates
+    plain = VariablePid(P, conditional_integration=False)
+    for _ in range(6000):
+        plain.update(Z.E, -0.002, est())
+    assert plain.integral_term == pytest.approx(1.0)  # only the clamp (V_SAT) stops it
+    for _ in range(10000):
+        plain.update(Z.E, 0.01, est())
+    assert plain.integral_term == 0.0  # the 0 V floor
+
+
+def test_variable_non_finite_gives_zero_and_a_flag():
+    pid = VariablePid(P)
+    pid.update(Z.E, -0.002, est())
+    i0 = pid.integral_term
+    for field in ("T1", "T2", "sigma", "h", "xi", "strain"):
+        for bad in (math.nan, math.inf):
+            assert pid.update(Z.A, -0.002, est(**{field: bad})) == 0.0
+            assert pid.fault and pid.status().fault
+    assert pid.update(Z.A, math.nan, est()) == 0.0
+    assert pid.update(Z.A, -0.002, est(), dt=math.inf) == 0.0
+    assert pid.update(99, -0.002, est()) == 0.0
+    assert pid.update(Z.A, -0.002, SimpleNamespace(T1=1.0)) == 0.0
+    assert pid.integral_term == i0
+    assert pid.update(Z.E, -0.002, est()) > 0.0
+    assert not pid.fault
+
+
+def test_status_fields():
+    pid = VariablePid(P)
+    pid.update(Z.E, -0.002, est())
+    s = pid.status()
+    assert (s.zone, s.kp, s.ki, s.kd) == (int(Z.E), -200.0, -20.0, 0.0)
+    assert s.integral_term == pytest.approx(-20.0 * -0.002 * DT)
+    assert s.integral == pytest.approx(-0.002 * DT)  # equivalent integral of e
+    assert s.voltage == pytest.approx(0.4 + s.integral_term)
+    assert not s.saturated and s.mode == "pid"
+    assert set(s.as_dict()) >= {"zone", "kp", "ki", "kd", "integral", "voltage", "saturated"}
+
+
+@pytest.mark.parametrize(
+    "kw, name",
+    [
+        (dict(a_kp=1000.0), "a_kp"),
+        (dict(bc_ki=0.5), "bc_ki"),
+        (dict(d_kp=math.nan), "d_kp"),
+        (dict(h_low=35.0, h_high=5.0), "h_low"),
+        (dict(t2_cold=90.0, t2_hot=20.0), "t2_cold"),
+        (dict(t2_factor_cold=0.0), "t2_factor_cold"),
+        (dict(eps_max=6.0), "eps_max"),
+        (dict(integral_min=1.0, integral_max=0.0), "integral_min"),
+        (dict(hold_kt=-0.5), "hold_kt"),
+        (dict(t_max=3.0, t_max_band=5.0), "t_max"),
+    ],
+)
+def test_variable_gains_validation(kw, name):
+    with pytest.raises(ValueError, match=name):
+        VariablePidGains(**kw)
+
+
+def test_variable_set_gains_validated_and_atomic():
+    pid = VariablePid(P)
+    with pytest.raises(ValueError, match="unknown"):
+        pid.set_gains(a_kpp=-1.0)
+    with pytest.raises(ValueError, match="e_ki"):
+        pid.set_gains(e_kp=-100.0, e_ki=3.0)
+    assert pid.gains == VariablePidGains()
+    new = pid.set_gains(e_kp=-100.0)
+    assert pid.gains.e_kp == -100.0 and new is pid.gains
+
+
+# ---- invariants (hypothesis) ------------------------------------------------------------------
+anyfloat = st.floats(allow_nan=True, allow_infinity=True, width=64)
+physical = st.one_of(st.floats(-200.0, 400.0), anyfloat)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.integers(-1, 9), physical, physical, physical, physical,
+                          physical, physical, physical, st.booleans()),
+                min_size=1, max_size=40))
+def test_variable_output_always_in_range(steps):
+    pid = VariablePid(P)
+    for zone, e, T1, T2, sigma, h, xi, strain, change in steps:
+        if change:
+            pid.set_gains(a_kp=-500.0 if pid.gains.a_kp == -1000.0 else -1000.0)
+        v = pid.update(zone, e, est(T1=T1, T2=T2, sigma=sigma, h=h, xi=xi, strain=strain))
+        assert isinstance(v, float) and 0.0 <= v <= P.V_SAT
+        assert pid.status().voltage == v
+        assert 0.0 <= pid.integral_term <= 1.0
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(anyfloat, st.one_of(st.none(), st.floats(1e-4, 1.0), anyfloat)),
+                min_size=1, max_size=40))
+def test_fixed_output_always_in_range(steps):
+    pid = FixedPid()
+    for e, dt in steps:
+        v = pid.update(e, dt)
+        assert isinstance(v, float) and 0.0 <= v <= 1.0
+        assert math.isfinite(pid.integral)
+        assert -0.08 - 1e-12 <= pid.integral <= 0.0
+
+
+# ---- closed loop on the plant (ground truth as the estimate) --------------------------------
+def test_variable_pid_tracks_a_square_on_the_plant():
+    act = Actuator(P, sigma=200.0, h=35.0, noise=True, noise_seed=2)
+    ref = Square(period=60.0, time_high=20.0, low=0.01, high=0.03, delay=0.0)
+    sel = ZoneSelector(P)
+    pid = VariablePid(P)
+    s = act.state
+    last = 0
+    seen, errors = set(), {}
+    for k in range(int(80.0 / DT)):
+        t = k * DT
+        r, idx = ref.value(t), ref.step_index(t)
+        e = r - s.strain_measured
+        z = sel.update(s.T1, s.sigma, s.xi, s.xi_s, e, s.strain_measured,
+                       reference_changed=idx != last)
+        last = idx
+        v = pid.update(z, e, s)
+        assert 0.0 <= v <= 1.0
+        s = act.step(v, DT)
+        assert s.T1 < pid.gains.t_max
+        seen.add(z)
+        if k in (int(19.0 / DT), int(59.0 / DT), int(79.0 / DT)):
+            errors[k] = r - s.strain
+    assert {Z.D, Z.A, Z.H, Z.B} <= seen
+    assert all(abs(e) < 1e-3 for e in errors.values())  # within 0.1 % strain

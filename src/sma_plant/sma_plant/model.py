@@ -174,8 +174,9 @@ class Parameters:
     def from_yaml(cls, path: str | Path) -> Parameters:
         """Load a YAML file.
 
-        Accepted layouts: a flat mapping of fields; ``{model: {...}}``, optionally with
-        ``parameter_set: dsc`` beside it as the base; or a ROS 2 parameter file
+        Accepted layouts: a flat mapping of fields; ``{model: {...}}``, with an optional
+        ``parameter_set: dsc`` (inside ``model`` or beside it) as the base; the flattened
+        form ``model.A_S: ...``; or a ROS 2 parameter file
         ``{<node or /**>: {ros__parameters: {model: {...}}}}`` as written by
         ``sma_plant.identify`` and loaded by ``plant_node``.
         """
@@ -194,6 +195,17 @@ class Parameters:
         for value in doc.values():
             if isinstance(value, dict) and "ros__parameters" in value:
                 return cls.from_mapping(value["ros__parameters"])
+        dotted = {k[len("model."):]: v for k, v in doc.items() if k.startswith("model.")}
+        if dotted:  # flattened ROS form: model.A_S: 49.4, model.parameter_set: dsc
+            rest = {k: v for k, v in doc.items() if not k.startswith("model.")}
+            nested = dict(rest.get("model") or {})
+            nested.update(dotted)
+            return cls.from_mapping({"model": nested})
+        model_doc = doc.get("model")
+        if isinstance(model_doc, dict) and "parameter_set" in model_doc:
+            model_doc = dict(model_doc)
+            base = cls.named(model_doc.pop("parameter_set"))
+            return cls.from_dict(model_doc, base)
         base = cls.named(doc["parameter_set"]) if "parameter_set" in doc else None
         if "model" in doc:
             model = doc["model"]
@@ -478,7 +490,7 @@ def plant_zone(p: Parameters, T1: float, sigma: float, dT1: float, dsigma: float
     if p.M_F < T1 < p.M_S:
         if sigma < p.sigma_S_cr:
             return ZONE_THERMAL_MARTENSITE if dT1 < 0.0 else ZONE_NONE
-        if sigma < p.sigma_F_cr:
+        if p.sigma_S_cr < sigma < p.sigma_F_cr:
             if dsigma > 0.0:
                 return ZONE_OVERLAP_COOLING_LOADING if dT1 < 0.0 else ZONE_OVERLAP_HEATING_LOADING
             if dT1 < 0.0:
@@ -489,18 +501,21 @@ def plant_zone(p: Parameters, T1: float, sigma: float, dT1: float, dsigma: float
     return ZONE_NONE
 
 
-def _cos_progress(x: float, x_entry: float, x_finish: float) -> tuple[float, float, float]:
+def _cos_progress(x: float, x_entry: float, x_finish: float,
+                  increasing: bool) -> tuple[float, float, float]:
     """Progress of a cosine law from the entry point to the finish line.
 
     Returns (c, s, dr_dx): c = cos(pi r), s = d(cos(pi r))/dr = -pi sin(pi r), and
     dr/dx, where r = (x - x_finish) / (x_entry - x_finish) runs from 1 at entry to 0 at
-    the finish. r is clamped to [0, 1]; outside that range (and when entry lies on or past
-    the finish line: nothing to transform) the derivatives are zero. The cosine laws of
-    MODEL.md section 5 are all ``mid + half * cos(pi r)`` in this variable; for zone 1 the
-    thesis argument a_A (T_aust - T_aust_i) = pi (1 - r) gives the same law.
+    the finish. ``increasing`` says in which direction x moves towards the finish line.
+    r is clamped to [0, 1]; outside that range the derivatives are zero, and when the
+    entry lies on or past the finish line there is nothing to transform (c = -1: the
+    law stays at its entry value). The cosine laws of MODEL.md section 5 are all
+    ``mid + half * cos(pi r)`` in this variable; for zone 1 the thesis argument
+    a_A (T_aust - T_aust_i) = pi (1 - r) gives the same law.
     """
     span = x_entry - x_finish
-    if span == 0.0:
+    if (span >= 0.0) if increasing else (span <= 0.0):
         return -1.0, 0.0, 0.0
     r = (x - x_finish) / span
     if r >= 1.0:
@@ -538,7 +553,7 @@ def fractions(p: Parameters, zone: int, T1: float, sigma: float,
         if xi_i <= 0.0:
             return xs_i, xt_i, 0.0, 0.0, 0.0, 0.0
         # r = 1 at entry (T_aust_i), 0 at A_F
-        c, s, drdx = _cos_progress(T1 - sigma / p.C_A, mem.T_aust, p.A_F)
+        c, s, drdx = _cos_progress(T1 - sigma / p.C_A, mem.T_aust, p.A_F, True)
         # xi = xi_i/2 (1 - cos(pi r))  [= xi_i/2 (cos(pi (1 - r)) + 1)]
         g = 0.5 * (1.0 - c)
         dg = -0.5 * s * drdx  # d g / d T_aust
@@ -548,7 +563,7 @@ def fractions(p: Parameters, zone: int, T1: float, sigma: float,
 
     if zone == ZONE_STRESS_MARTENSITE:
         s_mart = sigma - p.C_M * (T1 - p.M_S)
-        c, s, drdx = _cos_progress(s_mart, mem.sigma_mart, p.sigma_F_cr)
+        c, s, drdx = _cos_progress(s_mart, mem.sigma_mart, p.sigma_F_cr, True)
         rem = 1.0 - xs_i
         xs = 0.5 * (1.0 + xs_i) + 0.5 * rem * c
         dxs = 0.5 * rem * s * drdx  # d xi_s / d sigma_mart
@@ -562,7 +577,7 @@ def fractions(p: Parameters, zone: int, T1: float, sigma: float,
         return _project(xs, xt, dxs_dT, -k * dxs_dT, dxs, -k * dxs)
 
     if zone == ZONE_THERMAL_MARTENSITE or zone == ZONE_OVERLAP_COOLING_UNLOADING:
-        c, s, drdx = _cos_progress(T1, mem.T1, p.M_F)
+        c, s, drdx = _cos_progress(T1, mem.T1, p.M_F, False)
         rem = 1.0 - xs_i
         xtp = 0.5 * (rem + xt_i) + 0.5 * (rem - xt_i) * c
         dd = 0.5 * (rem - xt_i) * s * drdx  # d xi_T' / d T1
@@ -572,18 +587,25 @@ def fractions(p: Parameters, zone: int, T1: float, sigma: float,
                         chi * dd, (1.0 - chi) * dd, 0.0, 0.0)
 
     # Zones 4, 5', 5'': detwinning with the stress towards sigma_F_cr (eqs. 5.11, 5.13, 5.17)
-    c, s, drdx = _cos_progress(sigma, mem.sigma, p.sigma_F_cr)
+    c, s, drdx = _cos_progress(sigma, mem.sigma, p.sigma_F_cr, True)
     rem = 1.0 - xs_i
     xsp = 0.5 * (1.0 + xs_i) + 0.5 * rem * c
     dxsp = 0.5 * rem * s * drdx  # d xi_s' / d sigma
     if zone == ZONE_OVERLAP_COOLING_LOADING:
         # 5': thermal martensite forms in what the detwinning leaves (eq. 5.14 with xi_s')
-        cT, sT, drdT = _cos_progress(T1, mem.T1, p.M_F)
+        cT, sT, drdT = _cos_progress(T1, mem.T1, p.M_F, False)
         free = 1.0 - xsp
         xtp = 0.5 * (free + xt_i) + 0.5 * (free - xt_i) * cT
         dxtp_dT = 0.5 * (free - xt_i) * sT * drdT
         dxtp_dxsp = -0.5 - 0.5 * cT
         d = xtp - xt_i
+        if d < 0.0:
+            # Implementer's choice (MODEL.md is silent): when detwinning has left less
+            # room than the twinned martensite at entry, xi_T' falls below xi_Ti. That
+            # fall is twinned martensite converted by the stress, not new martensite, so
+            # the two-way split (which applies to martensite formed since entry) does not
+            # apply to it: xi_s = xi_s', xi_t = xi_T' (continuous with d = 0).
+            return _project(xsp, xtp, 0.0, dxtp_dT, dxsp, dxtp_dxsp * dxsp)
         chi = p.chi
         dd_ds = dxtp_dxsp * dxsp
         return _project(xsp + chi * d, xt_i + (1.0 - chi) * d,
@@ -723,26 +745,31 @@ class Actuator:
     """The simulated SMA actuator: wire + coating, dead load, voltage input (MODEL.md 3-7).
 
     ``step(voltage, dt)`` holds the voltage over ``dt`` and integrates with Heun's method
-    (second order) on internal steps of at most ``internal_dt``. Within a step the load
+    (second order) on internal steps of at most ``internal_dt`` [s]. Within a step the load
     ramps linearly from its previous to its new value (``sigma`` and ``h`` may be changed
-    between steps). The zone is decided at the start of each internal step from the sign
-    of the thermal numerator (MODEL.md section 3) and held during it; on a zone change the
+    between steps), on internal steps of at most ``load_substep`` [MPa] each. The zone is
+    decided at the start of each internal step from the sign of the thermal numerator
+    (MODEL.md section 3) and held during it; on a zone change the
     memory takes the state at the end of the previous step (MODEL.md section 6).
     Voltages outside [0, V_SAT] or non-finite are refused with ValueError: clamping is
     the caller's (node's) job, so that it can report it.
     """
 
     def __init__(self, params: Parameters | None = None, sigma: float = 200.0,
-                 h: float = 15.0, coated: bool = True, t_inf: float = 25.0,
+                 h: float = 15.0, coated: bool = True, t_inf: float | None = 25.0,
                  noise: bool = True, noise_seed: int | None = None,
                  noise_variance: float = 5e-8, noise_cutoff_hz: float = 10.0,
-                 internal_dt: float = 0.005) -> None:
+                 internal_dt: float = 0.005, load_substep: float = 0.5) -> None:
         self.params = params or Parameters.thesis()
         p = self.params
         _check_finite("sigma", sigma)
         _check_positive("h", h)
+        if t_inf is None:
+            t_inf = p.T_inf
         _check_finite("t_inf", t_inf)
         _check_positive("internal_dt", internal_dt)
+        _check_positive("load_substep", load_substep)
+        self.load_substep = float(load_substep)
         if noise_variance < 0.0 or not math.isfinite(noise_variance):
             raise ValueError(f"noise_variance: must be finite and >= 0, got {noise_variance}")
         _check_positive("noise_cutoff_hz", noise_cutoff_hz)
@@ -799,10 +826,13 @@ class Actuator:
             raise ValueError(f"voltage: must be finite and in [0, {p.V_SAT}] V, got {voltage}")
         if not (dt > 0.0 and math.isfinite(dt)):
             raise ValueError(f"dt: must be > 0, got {dt}")
-        n = max(1, math.ceil(dt / self.internal_dt - 1e-9))
-        hs = dt / n
         s0 = self._sigma_prev
         ds = self._sigma - s0
+        # internal steps: at most internal_dt long and at most load_substep [MPa] of load
+        # change each, so that a load step entering a zone is resolved (MODEL.md 5)
+        n = max(1, math.ceil(dt / self.internal_dt - 1e-9),
+                math.ceil(abs(ds) / self.load_substep - 1e-9))
+        hs = dt / n
         dsdt = ds / dt
         e_el0 = self.energy.electrical
         for j in range(n):

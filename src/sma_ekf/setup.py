@@ -37,6 +37,7 @@ setup(
     entry_points={
         # One line per executable, e.g. "ekf_node = sma_ekf.ekf_node:main".
         "console_scripts": [
+            "ekf_node = sma_ekf.ekf_node:main",
         ],
     },
 )

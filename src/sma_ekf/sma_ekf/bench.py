@@ -1,0 +1,75 @@
+"""Benchmark of one estimator step: ``python -m sma_ekf.bench [--seconds S] [--repeat N]``.
+
+Prints the median (and mean, 90th percentile, per-zone medians) of the wall time of
+:meth:`sma_ekf.filter.StateEstimator.step`, measured call by call on a recorded open-loop
+cycle (rest, 1 V heating through zone a, cooling through zone b) of the plant at 200 MPa,
+h = 15. The measurements are recorded first, so only the estimator is timed. Target
+(issue 4): median < 100 us. Prints figures, asserts nothing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+from sma_plant.model import Actuator, Parameters
+
+from sma_ekf.filter import EST_ZONE_NONE, StateEstimator
+
+
+def record(seconds: float, params: Parameters) -> list[tuple[float, float]]:
+    """(voltage(k-1), strain(k)) pairs of an open-loop cycle: 5 s rest, 13 s at 1 V, cool."""
+    plant = Actuator(params, sigma=200.0, h=15.0, noise=True, noise_seed=1)
+    out = []
+    v_prev = 0.0
+    for k in range(int(round(seconds / params.t_s))):
+        out.append((v_prev, plant.state.strain_measured))
+        t = k * params.t_s
+        v_prev = 1.0 if 5.0 <= t < 18.0 else 0.0
+        plant.step(v_prev)
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sma_ekf.bench", description=__doc__)
+    ap.add_argument("--seconds", type=float, default=60.0, help="simulated time [s]")
+    ap.add_argument("--repeat", type=int, default=3, help="runs (the best median counts)")
+    ap.add_argument("--filterpy-update", action="store_true",
+                    help="time filterpy's general update instead of the scalar one")
+    ns = ap.parse_args(argv)
+    p = Parameters.thesis()
+    data = record(ns.seconds, p)
+    best = None
+    for _ in range(max(1, ns.repeat)):
+        est = StateEstimator(p, use_filterpy_update=ns.filterpy_update)
+        times = []
+        zones = []
+        clock = time.perf_counter
+        for v, y in data:
+            t0 = clock()
+            e = est.step(v, y)
+            times.append(clock() - t0)
+            zones.append(e.prediction_zone)
+        med = statistics.median(times)
+        if best is None or med < best[0]:
+            best = (med, times, zones)
+    med, times, zones = best
+    us = [t * 1e6 for t in times]
+    q = statistics.quantiles(us, n=10)
+    print(f"sma_ekf.bench: {len(us)} steps ({ns.seconds:g} s at 200 Hz), best of "
+          f"{ns.repeat} runs, update: {'filterpy' if ns.filterpy_update else 'scalar'}")
+    print(f"median step: {med * 1e6:.1f} us (target < 100 us)")
+    print(f"mean {statistics.mean(us):.1f} us, p90 {q[-1]:.1f} us, max {max(us):.1f} us")
+    by_zone: dict[int, list[float]] = {}
+    for z, t in zip(zones, us):
+        by_zone.setdefault(z, []).append(t)
+    names = {EST_ZONE_NONE: "none", 1: "a", 2: "b", 3: "c"}
+    for z in sorted(by_zone):
+        print(f"  zone {names[z]:>4}: median {statistics.median(by_zone[z]):.1f} us "
+              f"over {len(by_zone[z])} steps")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,306 @@
+"""ekf_node: the state and parameter estimator as a ROS 2 node (thin wrapper of
+sma_ekf.filter.StateEstimator).
+
+Subscribes ``strain`` (sma_msgs/StrainMeasurement), ``zone`` (sma_msgs/ControlZone) and,
+with ``voltage_source: command``, ``voltage_cmd``; publishes ``estimate``
+(sma_msgs/EstimatedState: the nine quantities and their 9x9 covariance) at the strain rate
+and /diagnostics (NIS consistency, stale input, rejected samples, divergence).
+
+Tick k (GRAPH.md): ``estimate(k) = estimator.step(voltage(k-1), strain(k), zone(k-1))``
+exactly as the offline runner (sma_controller.loop.ClosedLoop): voltage(k-1) is the voltage
+the plant held over [k-1, k) (``StrainMeasurement.voltage_applied``) or, with
+``voltage_source: command``, the latest ``voltage_cmd``; zone(k-1) is the zone selector's
+transformation zone of tick k-1 (0 at k = 0) with ``use_zone: true``; by default
+(``use_zone: false``, as the offline runner) the estimator picks its own zone. With
+``use_zone: true`` in lockstep, strain(k) waits for zone(k-1) (DDS does not order topics);
+in real time the latest zone is used. When strain stops for longer than ``strain_timeout`` the
+filter coasts (prediction only, ``stale`` estimates, one per missed tick); when samples
+return, the missed ticks are predicted first, so the filter's time stays the plant's.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from typing import Any
+
+from rclpy.clock import Clock, ClockType
+from rclpy.node import Node
+from sma_msgs.msg import ControlZone, EstimatedState, StrainMeasurement, VoltageCommand
+from sma_plant.node_util import (
+    EXECUTOR_SPEC,
+    Diagnostics,
+    ParamSpec,
+    ParameterSet,
+    TickSync,
+    control_qos,
+    model_from_values,
+    model_param_specs,
+    qos_overrides,
+    spin,
+)
+
+from sma_ekf.filter import INTERNAL_STATE, EstimatorDivergence, StateEstimator
+
+# chi-square(1) quantiles: a scalar NIS lies in [0.000982, 5.024] with probability 95 %
+NIS_LOW = 0.000982
+NIS_HIGH = 5.024
+
+
+def _cov_check(name: str):
+    n_full = len(INTERNAL_STATE)
+
+    def check(values: list[float]) -> str | None:
+        ok = {0, n_full - 1, n_full, (n_full - 1) ** 2, n_full ** 2}
+        if len(values) not in ok:
+            return (f"{name}: give {n_full} (diagonal) or {n_full ** 2} (full) values in the "
+                    f"order {', '.join(INTERNAL_STATE)} (without the noise state: "
+                    f"{n_full - 1} or {(n_full - 1) ** 2}); got {len(values)}")
+        if len(values) in (n_full - 1, n_full) and any(v < 0 for v in values):
+            return f"{name}: variances must be >= 0"
+        return None
+    return check
+
+
+EKF_SPECS = [
+    ParamSpec("clock", "realtime", "realtime: latest zone; lockstep: wait for zone(k-1)",
+              choices=("realtime", "lockstep"), read_only=True),
+    ParamSpec("sample_time", 0.005, "tick period t_s", "s", 1e-4, 0.1, read_only=True),
+    ParamSpec("sigma0", 200.0, "initial estimate of the load", "MPa", 0.0, 1000.0,
+              read_only=True),
+    ParamSpec("h0", 15.0, "initial estimate of the convection coefficient", "W/(m^2 K)",
+              0.5, 1000.0, read_only=True),
+    ParamSpec("t_inf", 25.0, "ambient temperature (initial T1, T2)", "degC", -50.0, 100.0,
+              read_only=True),
+    ParamSpec("conditioning_delay", 120.0, "time at 0 V before actuation so that sigma "
+              "converges (thesis 8.3.5); reported on /diagnostics, the reference generator "
+              "enforces it", "s", 0.0, 1e5),
+    ParamSpec("q", [], "process noise per step, order T1, T2, xi_s, xi_t, sigma, h, noise "
+              "(diagonal or full); empty = tuned defaults", "MODEL.md 1 units squared",
+              read_only=True, validator=_cov_check("q")),
+    ParamSpec("p0", [], "initial covariance, same order and forms as q; empty = defaults",
+              "MODEL.md 1 units squared", read_only=True, validator=_cov_check("p0")),
+    ParamSpec("r", 0.0, "white measurement noise variance (0 = default)", "strain^2",
+              0.0, 1.0, read_only=True),
+    ParamSpec("noise_variance", 5e-8, "variance of the white strain noise before the "
+              "low-pass (MODEL.md 7)", "strain^2", 0.0, 1e-4, read_only=True),
+    ParamSpec("noise_cutoff_hz", 10.0, "cut-off of the noise low-pass (0: treat the noise "
+              "as white)", "Hz", 0.0, 1000.0, read_only=True),
+    ParamSpec("discretisation", "heun", "prediction scheme", choices=("heun", "euler"),
+              read_only=True),
+    ParamSpec("use_zone", False, "predict with the zone selector's transformation zone of "
+              "tick k-1 (thesis 7.1); false: the estimator decides the zone of [k-1, k) "
+              "itself with voltage(k-1), the default of sma_controller.loop (see "
+              "ESTIMATOR_ZONE_FROM_SELECTOR there for why)", read_only=True),
+    ParamSpec("voltage_source", "applied", "voltage(k-1): applied (from the strain sample) "
+              "or command (latest voltage_cmd)", choices=("applied", "command"),
+              read_only=True),
+    ParamSpec("strain_timeout", 0.05, "realtime: coast (predict only) when no strain "
+              "arrived for this long", "s", 0.006, 60.0),
+    ParamSpec("strain_max_abs", 0.2, "strain samples beyond this magnitude are rejected",
+              "strain", 0.001, 1.0),
+    ParamSpec("nis_window", 2000, "window of the NIS consistency figure", "ticks", 10,
+              1_000_000),
+    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
+              read_only=True),
+    EXECUTOR_SPEC,
+] + model_param_specs()
+
+
+class EkfNode(Node):
+    """See the module docstring."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("ekf", namespace="/sma", **kwargs)
+        self.params = ParameterSet(self, EKF_SPECS, validate_all=self._validate_all)
+        v = self.params.values
+        self.dt = float(v["sample_time"])
+        self.estimator = self._make_estimator(v)
+        self.lockstep = v["clock"] == "lockstep"
+        self.use_zone = bool(v["use_zone"])
+        self.shutdown_requested = False
+        self.exit_code = 0
+        qos = control_qos(int(v["qos_depth"]))
+        self.pub = self.create_publisher(EstimatedState, "estimate", qos,
+                                         qos_overriding_options=qos_overrides())
+        self.create_subscription(StrainMeasurement, "strain", self._on_strain, qos,
+                                 qos_overriding_options=qos_overrides())
+        self.create_subscription(ControlZone, "zone", self._on_zone, qos,
+                                 qos_overriding_options=qos_overrides())
+        self._cmd_voltage = 0.0
+        if v["voltage_source"] == "command":
+            self.create_subscription(VoltageCommand, "voltage_cmd", self._on_command, qos,
+                                     qos_overriding_options=qos_overrides())
+        self._zone_latest = 0  # realtime: the latest transformation zone
+        self._zones: dict[int, int] = {}  # lockstep: transformation zone per tick
+        self._sync = TickSync(("strain", "zone"), self._on_tick)
+        self.last_tick = -1  # tick of the last processed strain sample
+        self.filter_tick = -1  # tick the filter state belongs to (coasting advances it)
+        self._last_msg: EstimatedState | None = None
+        self._last_wall = None
+        self._nis: deque[bool] = deque(maxlen=int(v["nis_window"]))
+        self.divergences = 0
+        self.stale = False
+        self._t0_stamp: float | None = None
+        self.diag = Diagnostics(self, "state estimator", "sma_ekf", values=self._diag_values)
+        if not self.lockstep:
+            self._watch = self.create_timer(self.dt, self._check_timeout,
+                                            clock=Clock(clock_type=ClockType.STEADY_TIME))
+        self.get_logger().info(
+            f"ekf: clock={v['clock']} sigma0={v['sigma0']} MPa h0={v['h0']} W/(m^2 K) "
+            f"discretisation={v['discretisation']}")
+
+    # ---- set-up --------------------------------------------------------------------
+    @staticmethod
+    def _make_estimator(v: dict[str, Any]) -> StateEstimator:
+        cutoff = float(v["noise_cutoff_hz"])
+        return StateEstimator(
+            model_from_values(v), sigma0=float(v["sigma0"]), h0=float(v["h0"]),
+            t_inf=float(v["t_inf"]), dt=float(v["sample_time"]),
+            q=list(v["q"]) or None, r=float(v["r"]) or None, p0=list(v["p0"]) or None,
+            noise_variance=float(v["noise_variance"]),
+            noise_cutoff_hz=cutoff if cutoff > 0.0 else None,
+            discretisation=str(v["discretisation"]))
+
+    def _validate_all(self, values: dict[str, Any]) -> str | None:
+        try:
+            self._make_estimator(values)
+        except ValueError as exc:
+            return str(exc)
+        return None
+
+    # ---- inputs -----------------------------------------------------------------------
+    def _on_command(self, msg: VoltageCommand) -> None:
+        v = float(msg.voltage)
+        if not math.isfinite(v):
+            self.diag.count("rejected_nonfinite_commands")
+            return
+        self._cmd_voltage = v
+
+    def _on_zone(self, msg: ControlZone) -> None:
+        z = int(msg.transformation_zone)
+        if z not in (0, 1, 2, 3):
+            self.diag.count("rejected_zones")
+            return
+        if not self.lockstep:
+            self._zone_latest = z
+            return
+        # zone(k-1) completes strain(k)
+        self._sync.put("zone", int(msg.tick) + 1, z)
+
+    def _on_strain(self, msg: StrainMeasurement) -> None:
+        tick = int(msg.tick)
+        y = float(msg.strain)
+        if not math.isfinite(y) or abs(y) > self.params["strain_max_abs"]:
+            self.diag.count("rejected_strain")
+            self.diag.warn(f"strain sample {y!r} at tick {tick} rejected")
+            return
+        if tick <= self.last_tick:
+            if tick == self.last_tick and self._last_msg is not None:
+                self.pub.publish(self._last_msg)  # lockstep re-send: answer again
+            else:
+                self.diag.count("old_strain_samples")
+            return
+        if self.lockstep:
+            if tick == 0 or not self.use_zone:
+                self._sync.put("zone", tick, 0)
+            self._sync.put("strain", tick, msg)
+        else:
+            self._process(msg, self._zone_latest)
+
+    def _on_tick(self, tick: int, msgs: dict[str, Any]) -> None:
+        self._process(msgs["strain"], msgs["zone"])
+
+    # ---- the filter -------------------------------------------------------------------
+    def _voltage(self, msg: StrainMeasurement) -> float:
+        if self.params["voltage_source"] == "command":
+            return self._cmd_voltage
+        v = float(msg.voltage_applied)
+        return v if math.isfinite(v) else 0.0
+
+    def _process(self, msg: StrainMeasurement, zone: int) -> None:
+        tick = int(msg.tick)
+        z = zone if self.use_zone else None
+        V = self._voltage(msg)
+        try:
+            # ticks missed without coasting (dropped samples): predict them first
+            if self.filter_tick >= 0:
+                for _ in range(tick - self.filter_tick - 1):
+                    self.estimator.predict_only(V, z)
+            est = self.estimator.step(V, float(msg.strain), z)
+        except EstimatorDivergence as exc:
+            self.divergences += 1
+            self.diag.count("divergences")
+            self.diag.error(f"estimator diverged at tick {tick}: {exc}; estimate kept")
+            self.last_tick = self.filter_tick = tick
+            return
+        if self.stale:
+            self.stale = False
+            self.diag.ok("strain samples resumed")
+        self.last_tick = self.filter_tick = tick
+        self._last_wall = time.monotonic()
+        self._nis.append(NIS_LOW <= est.nis <= NIS_HIGH)
+        self._publish(est, tick, msg.header.stamp)
+
+    def _check_timeout(self) -> None:
+        """Real time: coast while strain is missing (one prediction per missed tick)."""
+        if self._last_wall is None or self.filter_tick < 0:
+            return
+        gap = time.monotonic() - self._last_wall
+        if gap < self.params["strain_timeout"]:
+            return
+        due = self.last_tick + int(gap / self.dt)
+        if not self.stale:
+            self.stale = True
+            self.diag.count("strain_timeouts")
+            self.diag.warn(f"no strain for {gap * 1e3:.0f} ms: coasting (prediction only)")
+        while self.filter_tick < due:
+            try:
+                est = self.estimator.predict_only(self._cmd_voltage if
+                                                  self.params["voltage_source"] == "command"
+                                                  else 0.0,
+                                                  self._zone_latest if self.use_zone else None)
+            except EstimatorDivergence:
+                self.diag.count("divergences")
+                return
+            self.filter_tick += 1
+            self._publish(est, self.filter_tick, self.get_clock().now().to_msg())
+
+    # ---- output -------------------------------------------------------------------
+    def _publish(self, est, tick: int, stamp) -> None:
+        m = EstimatedState()
+        m.header.stamp = stamp
+        m.header.frame_id = "sma_wire"
+        m.tick = tick
+        m.t1, m.t2 = est.T1, est.T2
+        m.xi_s, m.xi_t, m.xi = est.xi_s, est.xi_t, est.xi
+        m.strain, m.r_el, m.sigma, m.h = est.strain, est.r_el, est.sigma, est.h
+        m.covariance = [float(c) for c in est.covariance.ravel()]
+        m.estimator_zone = int(est.zone)
+        m.innovation = float(est.innovation)
+        m.nis = float(est.nis)
+        m.stale = bool(est.stale)
+        self._last_msg = m
+        self.pub.publish(m)
+
+    def nis_inside_95(self) -> float:
+        """Share of the NIS window inside the 95 % chi-square(1) bounds."""
+        return sum(self._nis) / len(self._nis) if self._nis else math.nan
+
+    def _diag_values(self) -> dict[str, Any]:
+        e = self.estimator.estimate
+        t = max(self.last_tick, 0) * self.dt
+        delay = self.params["conditioning_delay"]
+        return {"tick": self.last_tick, "sigma [MPa]": e.sigma, "h [W/(m^2 K)]": e.h,
+                "T1 [degC]": e.T1, "nis_inside_95": self.nis_inside_95(),
+                "stale": self.stale, "divergences": self.divergences,
+                "conditioning": t < delay, "sync_dropped": self._sync.dropped}
+
+
+def main(args: list[str] | None = None) -> int:
+    return spin(EkfNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,923 @@
+"""State and parameter estimator of the SMA actuator: an extended Kalman filter (no rclpy).
+
+MODEL.md section 8, thesis chapter 7 and appendix A. The estimator's model is the plant
+model: every equation is a call to :mod:`sma_plant.model` (``strain_partials``,
+``resistance_partials``, ``heat_flows``, ``fractions``, ``plant_zone``, ``Memory``); none
+is copied here. Units everywhere: MODEL.md section 1 (degC, MPa, strain as a fraction,
+W/(m^2 K), V, ohm).
+
+Design (the choices MODEL.md 8 leaves open, with their reasons):
+
+**State.** Internally the filter carries the *reduced* state
+
+    x = [T1, T2, xi_s, xi_t, sigma, h, n]
+
+(``INTERNAL_STATE``). xi = xi_s + xi_t, the strain eps and R_el are outputs: eps is the
+constitutive law (thesis 2.9) of the state with the zone-entry memory, R_el eq. 5.31. The
+reported quantities are the nine of MODEL.md 8, in the order
+``[T1, T2, xi_s, xi_t, xi, strain, r_el, sigma, h]``, and their 9x9 covariance is
+G P G^T with G the exact Jacobian of that output map. Why not integrate eps and R_el as
+states (appendix A.13-A.14)? With sigma a random walk (dsigma/dt = 0) the integrated
+strain has no dependence on sigma at rest, so sigma would be unobservable during the very
+conditioning phase that exists to estimate it (thesis 8.3.5); with the algebraic law the
+strain sees sigma/D(xi) directly. The law keeps the invariant
+sigma - D eps - Omega xi_S - Theta T1 across every zone change (the memory is taken from
+the state and the strain it implies), the same invariant the plant keeps.
+
+``n`` is the coloured measurement noise (MODEL.md 7: white N(0, 5e-8) through a 10 Hz
+first-order low-pass). It is modelled exactly as the plant generates it,
+n(k+1) = (1 - alpha) n(k) + alpha w(k), alpha = 1 - exp(-2 pi f_c t_s), so the
+measurement is y = eps(x) + n + v with a small white v (``r``). Without the augmentation
+(``noise_cutoff_hz=None``) the noise is treated as white with R = its variance.
+
+**Discretisation.** ``'heun'`` (default): the plant's own scheme (Heun, one step of
+t_s, zone and memory held over the step, exact latent heat of MODEL.md 3), so that from the
+true state the prediction equals the plant's step. The fractions are states advanced by
+the exact increment of the kinetic law, xi_s(k+1) = xi_s(k) + [f_s(T1(k+1), sigma) -
+f_s(T1(k), sigma)], which equals the plant's algebraic fractions when the state lies on
+the law and keeps a Kalman correction when it does not. ``'euler'``: forward Euler for
+T1 and T2 at t_s (thesis A.9-A.10), same fraction increments.
+
+**Random walks.** sigma and h are random walks (thesis A.15-A.16 with process noise).
+
+**Jacobian.** Analytic (chain rule through ``strain_partials``, ``resistance_partials``,
+the fractions' exact first derivatives, d(1/R_t2)/dh = 1/(h R_t2(h)), and the Heun
+composition). The effective heat capacity m1 c1 - m1 L_h dxi/dT1 of the exact latent heat
+needs the *second* derivatives of the kinetic laws, which ``sma_plant.model`` does not
+expose: they are central differences of its exact first derivatives (step
+``_D2_STEP_T`` / ``_D2_STEP_S``). A test checks the whole Jacobian against central finite
+differences of the discrete map in every zone.
+
+**Zones.** Estimator zones (MODEL.md 8): 0 none, 1 a (plant zone 1), 2 b (plant zone 2),
+3 c (plant zones 3 and 5''' merged, whose kinetics are the same equations). The zone used
+to predict from tick k-1 to k is the one given to :meth:`StateEstimator.step` (the zone
+selector's zone of tick k-1, GRAPH.md), or, when ``zone`` is None, the estimator's own
+choice by :func:`estimator_zone` on the posterior of tick k-1 with the voltage held over
+the step: the plant's rule (``plant_zone`` with dT1 of the sign of the thermal numerator
+P_in - Q_12, dsigma = 0) mapped to estimator zones. On a change of that zone the memory
+is taken from the posterior before the change (MODEL.md 6). ``Estimate.zone`` is the
+estimator's own zone of the new posterior with the last voltage: what the zone selector
+reads (``ZoneSelector.update(..., estimator_zone=...)``).
+
+**Tuning (units of MODEL.md 1; Q per step of t_s).** The printed Q and R of thesis A.44-A.46
+are in unstated units (and 8x8 for 9 states); these are re-derived. Two process noises:
+``q`` inside the transformation zones and for ``zone_noise_hold`` = 1 s after the last one
+(chattering at a zone edge), ``q_none`` elsewhere.
+
+* Q_T1 = 3e-6 degC^2, Q_T2 = 1e-5 degC^2 (``q``). The plant and this model are the same
+  equations, so the process noise stands for what the estimator cannot reproduce: in
+  closed loop the heat balance of a holding wire changes sign with the controller's noise
+  almost every tick, and every sign change leaves or re-enters a zone and re-anchors the
+  kinetic law (whose slope is zero at entry), so the latent heat taken up depends on the
+  exact sequence of zone flips, which an estimated state cannot replay. Values from 1e-7
+  to 1e-4 were tried on P5 with a 30 s conditioning: below 1e-6 the filter is
+  overconfident in T1/T2 during the first actuation and corrects the strain with h and
+  sigma instead (h error std 0.4-0.5, sigma bias -0.18 MPa); above 3e-5 h gets noisy.
+  Away from the zones (``q_none``) the model is exact: Q_T1 = Q_T2 = 1e-8.
+* Q_xi_s = Q_xi_t = 1e-9 in ``q``, 0 in ``q_none``: away from the zones the model says
+  the fractions do not move, and a fraction random walk there would make sigma
+  unobservable (the strain sees sigma/D + eps_L xi_s only as a sum), which is what the
+  parameter conditioning relies on.
+* Q_sigma = 1e-8 MPa^2 (0.1 MPa of random walk in 100 s), Q_h = 1e-6 (W/(m^2 K))^2
+  (0.14 in 100 s), both zones: the load and h are constant in the protocols; the walks
+  let the filter forget a wrong start and follow slow drifts. Q_sigma 1e-9..1e-7 gives the
+  same P5 figures.
+* Noise state: Q_n = alpha^2 * 5e-8, its P0 the stationary variance alpha/(2-alpha) 5e-8
+  = 7.8e-9 (std 8.8e-5): the exact model of MODEL.md 7. The white R = 1e-12 strain^2
+  (std 1e-6) only keeps S away from 0.
+* P0: T1, T2 (0.01 degC)^2: the wire starts at rest at the ambient T_inf, which the model
+  takes as known. This matters: at rest the strain sees only sigma - Theta T1 (thesis
+  2.9), so the conditioning can determine sigma no better than Theta std(T1); a
+  (0.1 degC)^2 prior let T1 and sigma drift together by 0.4 degC / 0.25 MPa at low h (a
+  real wire's sigma at rest is as uncertain as its ambient: 0.55 MPa per degC).
+  xi_s, xi_t 1e-10 (the rest state, see below); sigma (20 MPa)^2 and h
+  (15 W/(m^2 K))^2, the range of the wrong initial values of P5 as one standard
+  deviation. A user who knows the initial values passes smaller ones (the P3/P4
+  protocols with correct initial values use the thesis's 1e-2 of A.45).
+* Initial rest phase: until the first transformation zone the fractions are projected on
+  the rest fractions of the estimated load (:meth:`StateEstimator._project_rest`), so
+  that a wrong sigma0 below sigma_F_cr (partly twinned rest state: 130 MPa for a 150 MPa
+  wire) does not leave a fraction error that the strain would pin on sigma (5.5 MPa bias
+  without it).
+
+Consistency is measured, not assumed: on P3-P5 the NIS lies inside the single-sample
+95 % chi^2(1) bounds on 94.8-95.0 % of the ticks and its 1 s means inside the chi^2(200)/200
+bounds on 93-96 % of the windows (``sma_controller.protocols_ekf.nis_statistics``).
+
+**Update.** Joseph form P = (I - K H) P (I - K H)^T + K R K^T, the form filterpy's
+``ExtendedKalmanFilter.update`` uses; the filterpy object holds x, P, F, Q, R, K, S, y.
+For speed the scalar-measurement case is computed directly (no matrix inverse); with
+``use_filterpy_update=True`` filterpy's own update runs instead (same numbers, tested).
+
+**Consistency and guards.** NIS = innovation^2 / S with S = H P^- H^T + R.
+P symmetrised and repaired if it ever loses positive definiteness;
+fractions clamped to 0 <= xi_s, xi_t, xi_s + xi_t <= 1; h >= ``h_floor``; non-finite
+inputs refused with ValueError before anything is changed; a non-finite result restores
+the previous estimate and raises :class:`EstimatorDivergence`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from sma_plant.model import (
+    ZONE_AUSTENITE,
+    ZONE_NONE,
+    ZONE_OVERLAP_COOLING_UNLOADING,
+    ZONE_STRESS_MARTENSITE,
+    ZONE_THERMAL_MARTENSITE,
+    Memory,
+    Parameters,
+    fractions,
+    heat_flows,
+    plant_zone,
+    resistance_partials,
+    rest_fractions,
+    rest_strain,
+    strain_partials,
+)
+
+# --------------------------------------------------------------------------------------
+# Zones (MODEL.md section 8); codes = sma_msgs/EstimatedState.EST_ZONE_*
+
+EST_ZONE_NONE = 0
+EST_ZONE_A = 1
+EST_ZONE_B = 2
+EST_ZONE_C = 3
+EST_ZONES = (EST_ZONE_NONE, EST_ZONE_A, EST_ZONE_B, EST_ZONE_C)
+
+#: kinetic law (plant zone code of :func:`sma_plant.model.fractions`) of each estimator zone
+KINETICS = {
+    EST_ZONE_NONE: ZONE_NONE,
+    EST_ZONE_A: ZONE_AUSTENITE,
+    EST_ZONE_B: ZONE_STRESS_MARTENSITE,
+    EST_ZONE_C: ZONE_THERMAL_MARTENSITE,  # zone 5''' has the same equations (MODEL.md 5)
+}
+
+_PLANT_TO_ESTIMATOR = {
+    ZONE_AUSTENITE: EST_ZONE_A,
+    ZONE_STRESS_MARTENSITE: EST_ZONE_B,
+    ZONE_THERMAL_MARTENSITE: EST_ZONE_C,
+    ZONE_OVERLAP_COOLING_UNLOADING: EST_ZONE_C,
+}
+
+
+def estimator_zone_of_plant_zone(zone: int) -> int:
+    """Estimator zone of a plant zone (MODEL.md 8): 1 -> a, 2 -> b, 3 and 5''' -> c,
+    every other zone -> none."""
+    return _PLANT_TO_ESTIMATOR.get(zone, EST_ZONE_NONE)
+
+
+def estimator_zone(p: Parameters, T1: float, sigma: float, dT1: float, dsigma: float,
+                   xi_s: float, xi_t: float) -> int:
+    """Estimator zone of a state and its rates: :func:`sma_plant.model.plant_zone` mapped
+    by :func:`estimator_zone_of_plant_zone` (MODEL.md 8: a = 1, b = 2, c = 3 merged with
+    5'''). ``dT1`` [degC/s], ``dsigma`` [MPa/s]; only their signs matter."""
+    return _PLANT_TO_ESTIMATOR.get(plant_zone(p, T1, sigma, dT1, dsigma, xi_s, xi_t),
+                                   EST_ZONE_NONE)
+
+
+# --------------------------------------------------------------------------------------
+# State layout
+
+#: the filter's own state, in this order (Q and P0 are given in it)
+INTERNAL_STATE = ("T1", "T2", "xi_s", "xi_t", "sigma", "h", "noise")
+#: the nine reported quantities (MODEL.md 8), order of Estimate.covariance
+REPORTED_STATE = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
+#: units of INTERNAL_STATE (MODEL.md section 1)
+INTERNAL_UNITS = ("degC", "degC", "1", "1", "MPa", "W/(m^2 K)", "1")
+
+I_T1, I_T2, I_XS, I_XT, I_S, I_H, I_N = range(7)
+
+#: default process noise per step of t_s (variances, units of INTERNAL_UNITS squared);
+#: the noise entry is replaced by the noise model's alpha^2 var(w). See ``tuning`` notes.
+DEFAULT_Q = {
+    "T1": 3e-6,  # (1.7e-3 degC)^2 per step: zone-timing and latent-heat mismatch
+    "T2": 1e-5,  # (3.2e-3 degC)^2 per step
+    "xi_s": 1e-9,  # (3e-5)^2 per step in a transformation zone only
+    "xi_t": 1e-9,
+    "sigma": 1e-8,  # MPa^2 per step: 0.1 MPa over 100 s as a random walk
+    "h": 1e-6,  # (W/(m^2 K))^2 per step
+    "noise": 0.0,
+}
+#: default process noise per step in zone none, away from the transformation zones
+#: (``StateEstimator(q_none=...)``): there the model is exact and the fractions do not move
+DEFAULT_Q_NONE = {
+    "T1": 1e-8,
+    "T2": 1e-8,
+    "xi_s": 0.0,
+    "xi_t": 0.0,
+    "sigma": 1e-8,
+    "h": 1e-6,
+    "noise": 0.0,
+}
+#: default initial covariance (units of INTERNAL_UNITS squared)
+DEFAULT_P0 = {
+    "T1": 1e-4,  # (0.01 degC)^2 around T_inf: the wire starts at the (known) ambient
+    "T2": 1e-4,
+    "xi_s": 1e-10,  # rest state known (fully detwinned above sigma_F_cr)
+    "xi_t": 1e-10,
+    "sigma": 400.0,  # (20 MPa)^2: the wrong initial loads of P5
+    "h": 225.0,  # (15 W/(m^2 K))^2: the wrong initial h of P5
+    "noise": 0.0,  # replaced by the stationary noise variance
+}
+#: white part of the measurement noise [strain^2] when the coloured noise is a state
+DEFAULT_R_WHITE = 1e-12
+
+# Steps of the central differences of the fractions' first derivatives (second
+# derivatives of the kinetic laws, see the module docstring).
+_D2_STEP_T = 1e-4  # [degC]
+_D2_STEP_S = 1e-3  # [MPa]
+
+
+# Initial rest phase (StateEstimator._project_rest): difference step of rest_fractions
+# [MPa] and the variance floor kept on the fractions there (positive definiteness).
+_REST_FD_STEP = 1e-3
+_REST_FRACTION_FLOOR = 1e-14
+
+# Variance of the pseudo-measurement that puts the fractions on an active bound
+# (StateEstimator._constrain) [1].
+_BOUND_R = 1e-14
+_PROJECT_LOWER_BOUNDS = True
+
+# The covariance is symmetrised on every step and its diagonal checked; a full Cholesky
+# test (and eigenvalue repair if it fails) runs every this many steps.
+_PD_CHECK_EVERY = 50
+
+
+class EstimatorDivergence(RuntimeError):
+    """A step produced a non-finite state or covariance; the previous estimate was kept."""
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """One estimate (MODEL.md 8). T1, T2 [degC]; xi_s, xi_t, xi [fraction]; strain
+    [fraction] (the estimated true strain, without the measurement noise); r_el [ohm];
+    sigma [MPa]; h [W/(m^2 K)]; zone: the estimator zone of this posterior (0..3);
+    prediction_zone: the zone used to predict to this tick; covariance: 9x9 in the order
+    ``REPORTED_STATE``; innovation [strain] = measured - predicted (noise state
+    included); innovation_variance S [strain^2]; nis = innovation^2 / S (NaN, with the
+    innovation, when ``stale``: a predict-only step); tick: number of steps taken.
+    """
+
+    T1: float
+    T2: float
+    xi_s: float
+    xi_t: float
+    xi: float
+    strain: float
+    r_el: float
+    sigma: float
+    h: float
+    zone: int
+    prediction_zone: int
+    covariance: np.ndarray
+    innovation: float
+    innovation_variance: float
+    nis: float
+    stale: bool
+    tick: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain dict (covariance as a nested list)."""
+        d = {k: getattr(self, k) for k in self.__slots__}
+        d["covariance"] = self.covariance.tolist()
+        return d
+
+    @property
+    def std(self) -> dict[str, float]:
+        """Standard deviations of the nine quantities (sqrt of the covariance diagonal)."""
+        return {n: math.sqrt(max(v, 0.0)) for n, v in
+                zip(REPORTED_STATE, np.diag(self.covariance))}
+
+
+def _matrix(value: Any, defaults: Mapping[str, float], n: int, name: str) -> np.ndarray:
+    """An n x n covariance from None (defaults), a mapping of state names to variances,
+    a length-n diagonal, an n x n matrix or a flat length-n^2 array."""
+    names = INTERNAL_STATE[:n]
+    if value is None:
+        return np.diag([float(defaults[k]) for k in names])
+    if isinstance(value, Mapping):
+        unknown = sorted(set(value) - set(names))
+        if unknown:
+            raise ValueError(f"{name}: unknown state name(s) {unknown}; known: {names}")
+        d = {k: float(defaults[k]) for k in names}
+        d.update({k: float(v) for k, v in value.items()})
+        m = np.diag([d[k] for k in names])
+    else:
+        a = np.asarray(value, dtype=float)
+        if a.ndim == 1 and a.size == n:
+            m = np.diag(a)
+        elif a.size == n * n and a.ndim in (1, 2):
+            m = a.reshape(n, n)
+        else:
+            raise ValueError(f"{name}: expected {n} (diagonal) or {n * n} (full) values in "
+                             f"the order {names}, got shape {a.shape}")
+    if not np.all(np.isfinite(m)):
+        raise ValueError(f"{name}: values must be finite")
+    if not np.allclose(m, m.T, rtol=1e-12, atol=0.0):
+        raise ValueError(f"{name}: must be symmetric")
+    if np.any(np.diag(m) < 0.0) or np.min(np.linalg.eigvalsh(m)) < -1e-12 * max(
+            1.0, float(np.max(np.abs(m)))):
+        raise ValueError(f"{name}: must be positive semi-definite")
+    return m
+
+
+def _check_number(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.floating)):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name}: must be a finite number, got {value!r}")
+    return v
+
+
+class StateEstimator:
+    """Extended Kalman filter of the coated SMA wire (MODEL.md 8), see the module docstring.
+
+    Arguments: ``params`` (model :class:`~sma_plant.model.Parameters`, thesis Table 4 by
+    default); ``sigma0`` [MPa], ``h0`` [W/(m^2 K)] the initial estimates of the load and
+    convection (the wire starts in the consistent rest state of MODEL.md 6 at ``t_inf``
+    [degC] with that load); ``dt`` [s] the sample time; ``q``, ``p0``: process noise per
+    step and initial covariance in the order ``INTERNAL_STATE`` (None: defaults; a
+    mapping name -> variance overrides single diagonal entries; or a length-N diagonal,
+    an N x N matrix or N^2 values, N = 7 with the noise state, 6 without); ``r`` the
+    white measurement noise variance [strain^2] (default 1e-12 with the coloured noise
+    state, else the noise variance); ``noise_variance`` [strain^2], ``noise_cutoff_hz``
+    [Hz] the measurement noise model of MODEL.md 7 (``noise_cutoff_hz=None``: white
+    noise, no noise state); ``discretisation`` ``'heun'`` or ``'euler'``;
+    ``q`` applies in the transformation zones and for ``zone_noise_hold`` [s] after the
+    last one, ``q_none`` (same forms) otherwise (see the tuning notes of the module);
+    ``h_floor`` [W/(m^2 K)] the smallest h the estimate may take;
+    ``use_filterpy_update``: run filterpy's general update instead of the scalar one.
+    """
+
+    def __init__(self, params: Parameters | None = None, sigma0: float = 200.0,
+                 h0: float = 15.0, t_inf: float = 25.0, dt: float = 0.005,
+                 q: Any = None, r: float | None = None, p0: Any = None,
+                 noise_variance: float = 5e-8, noise_cutoff_hz: float | None = 10.0,
+                 discretisation: str = "heun", q_none: Any = None,
+                 h_floor: float = 0.5, use_filterpy_update: bool = False,
+                 zone_noise_hold: float = 1.0) -> None:
+        self.params = params or Parameters.thesis()
+        p = self.params
+        if p.t_coat <= 0.0:
+            raise ValueError("StateEstimator models the coated wire (t_coat > 0)")
+        sigma0 = _check_number("sigma0", sigma0)
+        h0 = _check_number("h0", h0)
+        self.t_inf = _check_number("t_inf", t_inf)
+        self.dt = _check_number("dt", dt)
+        if self.dt <= 0.0:
+            raise ValueError(f"dt: must be > 0, got {dt}")
+        self.h_floor = _check_number("h_floor", h_floor)
+        if self.h_floor <= 0.0:
+            raise ValueError(f"h_floor: must be > 0, got {h_floor}")
+        if h0 < self.h_floor:
+            raise ValueError(f"h0: must be >= h_floor = {self.h_floor}, got {h0}")
+        if discretisation not in ("heun", "euler"):
+            raise ValueError(f"discretisation: 'heun' or 'euler', got {discretisation!r}")
+        self.discretisation = discretisation
+        self.use_filterpy_update = bool(use_filterpy_update)
+        self.zone_noise_hold = _check_number("zone_noise_hold", zone_noise_hold)
+        if self.zone_noise_hold < 0.0:
+            raise ValueError("zone_noise_hold: must be >= 0")
+        nv = _check_number("noise_variance", noise_variance)
+        if nv < 0.0:
+            raise ValueError("noise_variance: must be >= 0")
+        self.noise_variance = nv
+        self.coloured = noise_cutoff_hz is not None and nv > 0.0
+        if self.coloured:
+            fc = _check_number("noise_cutoff_hz", noise_cutoff_hz)
+            if fc <= 0.0:
+                raise ValueError("noise_cutoff_hz: must be > 0 (or None for white noise)")
+            self.noise_cutoff_hz = fc
+            alpha = 1.0 - math.exp(-2.0 * math.pi * fc * self.dt)
+            self.noise_pole = 1.0 - alpha
+            self.noise_q = alpha * alpha * nv
+            self.noise_stationary = alpha / (2.0 - alpha) * nv
+        else:
+            self.noise_cutoff_hz = None
+            self.noise_pole = 0.0
+            self.noise_q = 0.0
+            self.noise_stationary = 0.0
+        n = 7 if self.coloured else 6
+        self.n = n
+        self.Q = _matrix(q, DEFAULT_Q, n, "q")
+        self.Q_none = _matrix(q_none, DEFAULT_Q_NONE, n, "q_none")
+        P0 = _matrix(p0, DEFAULT_P0, n, "p0")
+        if self.coloured:
+            if q is None or (isinstance(q, Mapping) and "noise" not in q):
+                self.Q[I_N, I_N] = self.noise_q
+            if q_none is None or (isinstance(q_none, Mapping) and "noise" not in q_none):
+                self.Q_none[I_N, I_N] = self.noise_q
+            if p0 is None or (isinstance(p0, Mapping) and "noise" not in p0):
+                P0[I_N, I_N] = self.noise_stationary
+        if r is None:
+            r = DEFAULT_R_WHITE if self.coloured else max(nv, DEFAULT_R_WHITE)
+        self.R = _check_number("r", r)
+        if self.R <= 0.0:
+            raise ValueError("r: must be > 0")
+        # constants of the model used in the Jacobian
+        self._inv_rt1 = 1.0 / p.R_t1
+        self._sigma0 = sigma0
+        self._h0 = h0
+        self._P0 = P0
+        self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
+        self._kf.R = np.array([[self.R]])
+        self._I = np.eye(n)
+        self.reset()
+
+    # ---- set-up ------------------------------------------------------------------------
+    def reset(self, sigma0: float | None = None, h0: float | None = None) -> None:
+        """Back to the initial rest state (optionally with new sigma0 [MPa], h0)."""
+        p = self.params
+        if sigma0 is not None:
+            self._sigma0 = _check_number("sigma0", sigma0)
+        if h0 is not None:
+            h0 = _check_number("h0", h0)
+            if h0 < self.h_floor:
+                raise ValueError(f"h0: must be >= h_floor = {self.h_floor}, got {h0}")
+            self._h0 = h0
+        s0 = self._sigma0
+        xs, xt = rest_fractions(p, s0)
+        eps = rest_strain(p, s0, xs, xt)
+        x = np.zeros(self.n)
+        x[I_T1] = x[I_T2] = self.t_inf
+        x[I_XS], x[I_XT] = xs, xt
+        x[I_S] = s0
+        x[I_H] = self._h0
+        self.memory = Memory.at(p, self.t_inf, s0, xs, xt, eps)
+        self._kf.x = x
+        self._kf.P = self._P0.copy()
+        self.prediction_zone = EST_ZONE_NONE
+        self.last_voltage = 0.0
+        self.tick = 0
+        self._last_transforming_tick: int | None = None
+        self._project_rest()
+        self.estimate = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
+
+    @property
+    def x(self) -> np.ndarray:
+        """The internal state (a copy), order ``INTERNAL_STATE``."""
+        return self._kf.x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """The internal covariance (a copy)."""
+        return self._kf.P.copy()
+
+    # ---- model pieces ------------------------------------------------------------------
+    def _rates(self, V: float, T1: float, T2: float, xs: float, xt: float, s: float,
+               h: float, kz: int, mem: Memory, fr: tuple | None):
+        """Continuous rates (dT1/dt, dT2/dt) [degC/s] of MODEL.md 3 with the exact latent
+        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h).
+
+        ``fr``: the fractions tuple at (T1, sigma) if already computed (zone != none).
+        """
+        p = self.params
+        eps, de_ds, de_dT, de_dxs, de_dxt = strain_partials(p, s, T1, xs, xt, mem)
+        r, dr_de, dr_dxi = resistance_partials(p, eps, xs + xt)
+        p_in, q12, q_amb = heat_flows(p, V, T1, T2, r, h, self.t_inf, True)
+        num = p_in - q12
+        inv_rt1 = self._inv_rt1
+        dpin_dr = -V * V / (r * r)
+        dn_dT1 = dpin_dr * dr_de * de_dT - inv_rt1
+        dn_dxs = dpin_dr * (dr_de * de_dxs + dr_dxi)
+        dn_dxt = dpin_dr * (dr_de * de_dxt + dr_dxi)
+        dn_ds = dpin_dr * dr_de * de_ds
+        if kz == ZONE_NONE:
+            C = p.m1c1
+            k = num / C
+            inv = 1.0 / C
+            gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0)
+        else:
+            if fr is None:
+                fr = fractions(p, kz, T1, s, mem)
+            m1lh = p.m1Lh
+            C = p.m1c1 - m1lh * (fr[2] + fr[3])
+            k = num / C
+            # second derivatives of xi: central differences of the exact first ones
+            hT = _D2_STEP_T
+            fp = fractions(p, kz, T1 + hT, s, mem)
+            fm = fractions(p, kz, T1 - hT, s, mem)
+            da_dT = ((fp[2] + fp[3]) - (fm[2] + fm[3])) / (2.0 * hT)
+            hS = _D2_STEP_S
+            fp = fractions(p, kz, T1, s + hS, mem)
+            fm = fractions(p, kz, T1, s - hS, mem)
+            da_ds = ((fp[2] + fp[3]) - (fm[2] + fm[3])) / (2.0 * hS)
+            inv = 1.0 / C
+            # dC/dx = -m1 L_h da/dx ; dk/dx = (dnum/dx - k dC/dx) / C
+            gk = ((dn_dT1 + k * m1lh * da_dT) * inv, inv_rt1 * inv, dn_dxs * inv,
+                  dn_dxt * inv, (dn_ds + k * m1lh * da_ds) * inv, 0.0)
+        m2c2 = p.m2c2
+        rt2 = p.R_t2(h)
+        dT2 = (q12 - q_amb) / m2c2
+        # d(1/R_t2)/dh = 1/(h R_t2(h)) for R_t2 = 1/(2 pi a2 h L0) (MODEL.md 3)
+        gl = (inv_rt1 / m2c2, -(inv_rt1 + 1.0 / rt2) / m2c2, 0.0, 0.0, 0.0,
+              -(T2 - self.t_inf) / (h * rt2) / m2c2)
+        return k, dT2, gk, gl, num
+
+    def transition(self, x: Sequence[float], voltage: float, zone: int,
+                   mem: Memory) -> tuple[np.ndarray, np.ndarray]:
+        """The discrete model f: state at tick k from the state ``x`` at k-1, the voltage
+        [V] held over the step and the estimator ``zone`` (0..3) with its memory; returns
+        (x_next, F = df/dx) (analytic Jacobian). No process noise, no clamping."""
+        p = self.params
+        dt = self.dt
+        kz = KINETICS[zone]
+        xn = np.array(x, dtype=float)
+        T1, T2, xs, xt, s, h = xn[:6].tolist()
+        V = float(voltage)
+        F = self._I.copy()
+        if kz == ZONE_NONE:
+            fr0 = None
+        else:
+            fr0 = fractions(p, kz, T1, s, mem)
+        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz, mem, fr0)
+        if self.discretisation == "euler":
+            T1n = T1 + dt * k1
+            T2n = T2 + dt * l1
+            dT1n = [dt * g for g in gk1]
+            dT1n[0] += 1.0
+            dT2n = [dt * g for g in gl1]
+            dT2n[1] += 1.0
+        else:
+            T1p = T1 + dt * k1
+            T2p = T2 + dt * l1
+            # gradients of the predicted point (rows over T1, T2, xs, xt, s, h)
+            dT1p = [dt * g for g in gk1]
+            dT1p[0] += 1.0
+            dT2p = [dt * g for g in gl1]
+            dT2p[1] += 1.0
+            if kz == ZONE_NONE:
+                xs_p, xt_p = xs, xt
+                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+                frp = None
+            else:
+                frp = fractions(p, kz, T1p, s, mem)
+                xs_p = xs + (frp[0] - fr0[0])
+                xt_p = xt + (frp[1] - fr0[1])
+                dxsp = [frp[2] * g for g in dT1p]
+                dxsp[0] -= fr0[2]
+                dxsp[2] += 1.0
+                dxsp[4] += frp[4] - fr0[4]
+                dxtp = [frp[3] * g for g in dT1p]
+                dxtp[0] -= fr0[3]
+                dxtp[3] += 1.0
+                dxtp[4] += frp[5] - fr0[5]
+            k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz, mem, frp)
+            half = 0.5 * dt
+            T1n = T1 + half * (k1 + k2)
+            T2n = T2 + half * (l1 + l2)
+            # chain rule through the predicted point (its sigma and h are the state's)
+            dT1n = [0.0] * 6
+            dT2n = [0.0] * 6
+            for j in range(6):
+                dk2 = (gk2[0] * dT1p[j] + gk2[1] * dT2p[j] + gk2[2] * dxsp[j]
+                       + gk2[3] * dxtp[j])
+                dl2 = (gl2[0] * dT1p[j] + gl2[1] * dT2p[j] + gl2[2] * dxsp[j]
+                       + gl2[3] * dxtp[j])
+                if j == 4:
+                    dk2 += gk2[4]
+                    dl2 += gl2[4]
+                elif j == 5:
+                    dk2 += gk2[5]
+                    dl2 += gl2[5]
+                dT1n[j] = half * (gk1[j] + dk2)
+                dT2n[j] = half * (gl1[j] + dl2)
+            dT1n[0] += 1.0
+            dT2n[1] += 1.0
+        xn[I_T1] = T1n
+        xn[I_T2] = T2n
+        F[I_T1, :6] = dT1n
+        F[I_T2, :6] = dT2n
+        if kz != ZONE_NONE:
+            frn = fractions(p, kz, T1n, s, mem)
+            xn[I_XS] = xs + (frn[0] - fr0[0])
+            xn[I_XT] = xt + (frn[1] - fr0[1])
+            rs = [frn[2] * g for g in dT1n]
+            rs[0] -= fr0[2]
+            rs[2] += 1.0
+            rs[4] += frn[4] - fr0[4]
+            rt = [frn[3] * g for g in dT1n]
+            rt[0] -= fr0[3]
+            rt[3] += 1.0
+            rt[4] += frn[5] - fr0[5]
+            F[I_XS, :6] = rs
+            F[I_XT, :6] = rt
+        if self.coloured:
+            xn[I_N] = self.noise_pole * x[I_N]
+            F[I_N, I_N] = self.noise_pole
+        return xn, F
+
+    def measurement(self, x: Sequence[float], mem: Memory) -> tuple[float, np.ndarray]:
+        """Predicted measurement y = eps(x) (+ the noise state) and its Jacobian H (1 x N)."""
+        p = self.params
+        eps, de_ds, de_dT, de_dxs, de_dxt = strain_partials(p, float(x[I_S]), float(x[I_T1]),
+                                                            float(x[I_XS]), float(x[I_XT]), mem)
+        H = np.zeros((1, self.n))
+        H[0, I_T1] = de_dT
+        H[0, I_XS] = de_dxs
+        H[0, I_XT] = de_dxt
+        H[0, I_S] = de_ds
+        y = eps
+        if self.coloured:
+            H[0, I_N] = 1.0
+            y = eps + float(x[I_N])
+        return y, H
+
+    def outputs(self, x: Sequence[float], mem: Memory) -> tuple[list[float], np.ndarray]:
+        """The nine reported quantities of the state ``x`` and their Jacobian G (9 x N)."""
+        p = self.params
+        T1, T2, xs, xt, s, h = np.asarray(x, dtype=float)[:6].tolist()
+        eps, de_ds, de_dT, de_dxs, de_dxt = strain_partials(p, s, T1, xs, xt, mem)
+        r, dr_de, dr_dxi = resistance_partials(p, eps, xs + xt)
+        G = np.zeros((9, self.n))
+        G[0, I_T1] = 1.0
+        G[1, I_T2] = 1.0
+        G[2, I_XS] = 1.0
+        G[3, I_XT] = 1.0
+        G[4, I_XS] = G[4, I_XT] = 1.0
+        G[5, I_T1] = de_dT
+        G[5, I_XS] = de_dxs
+        G[5, I_XT] = de_dxt
+        G[5, I_S] = de_ds
+        G[6, I_T1] = dr_de * de_dT
+        G[6, I_XS] = dr_de * de_dxs + dr_dxi
+        G[6, I_XT] = dr_de * de_dxt + dr_dxi
+        G[6, I_S] = dr_de * de_ds
+        G[7, I_S] = 1.0
+        G[8, I_H] = 1.0
+        return [T1, T2, xs, xt, xs + xt, eps, r, s, h], G
+
+    def own_zone(self, x: Sequence[float] | None = None, voltage: float | None = None,
+                 mem: Memory | None = None) -> int:
+        """The estimator's own zone choice (module docstring) for the state ``x`` (default:
+        the current posterior) with ``voltage`` held (default: the last voltage)."""
+        if x is None:
+            x = self._kf.x
+        if voltage is None:
+            voltage = self.last_voltage
+        if mem is None:
+            mem = self.memory
+        return self._zone_of(self.outputs(x, mem)[0], voltage)
+
+    def _zone_of(self, vals: list[float], voltage: float) -> int:
+        """Own zone from the reported quantities ``vals`` (order REPORTED_STATE)."""
+        p = self.params
+        T1, T2, xs, xt, _, _, r, s, h = vals
+        p_in, q12, _ = heat_flows(p, voltage, T1, T2, r, h, self.t_inf, True)
+        return estimator_zone(p, T1, s, (p_in - q12) / p.m1c1, 0.0, xs, xt)
+
+    # ---- the filter --------------------------------------------------------------------
+    def _check_zone(self, zone: Any) -> int | None:
+        if zone is None:
+            return None
+        try:
+            z = int(zone)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"zone: expected an estimator zone 0..3 or None, got {zone!r}") from None
+        if z not in EST_ZONES or isinstance(zone, bool):
+            raise ValueError(f"zone: expected an estimator zone 0..3 or None, got {zone!r}")
+        return z
+
+    def _predict(self, voltage: float, zone: int | None) -> None:
+        p = self.params
+        kf = self._kf
+        V = min(max(voltage, 0.0), p.V_SAT)
+        x = kf.x
+        if zone is None:
+            # the posterior's own zone was computed with the last voltage: reuse it
+            zone = self.estimate.zone if V == self.last_voltage else self.own_zone(x, V)
+        if zone != self.prediction_zone:
+            # zone change: memory from the last state before the change (MODEL.md 6)
+            T1, xs, xt, s = float(x[I_T1]), float(x[I_XS]), float(x[I_XT]), float(x[I_S])
+            eps = strain_partials(p, s, T1, xs, xt, self.memory)[0]
+            self.memory = Memory.at(p, T1, s, xs, xt, eps)
+            self.prediction_zone = zone
+        xn, F = self.transition(x, V, zone, self.memory)
+        kf.F = F
+        kf.x = xn
+        if zone != EST_ZONE_NONE:
+            self._last_transforming_tick = self.tick
+            Q = self.Q
+        elif (self._last_transforming_tick is not None
+              and (self.tick - self._last_transforming_tick) * self.dt
+              <= self.zone_noise_hold + 1e-12):
+            Q = self.Q  # just left a zone (or chattering at its edge): fractions uncertain
+        else:
+            Q = self.Q_none
+        kf.Q = Q
+        kf.P = F @ kf.P @ F.T + Q
+        self.last_voltage = V
+
+    def _constrain(self, idx: tuple[int, ...], target: float, r: float) -> None:
+        """Project the estimate on the active bound sum(x[idx]) = target as a pseudo-
+        measurement (constrained Kalman filtering, "perfect measurement" with a tiny
+        variance ``r``): the correlated states move with it and P shrinks across the
+        bound. A plain clamp would drop that part of the update without telling P, and
+        repeated clamps bias the estimate along the bound (seen at xi = 1 after a
+        completed martensite transformation: xi_s slid into xi_t, dragging T1 and h)."""
+        kf = self._kf
+        P = kf.P
+        if len(idx) == 1:
+            i = idx[0]
+            PH = P[:, i].copy()
+            S = float(PH[i]) + r
+            d = target - float(kf.x[i])
+        else:
+            PH = P[:, idx].sum(axis=1)
+            S = float(PH[list(idx)].sum()) + r
+            d = target - float(kf.x[list(idx)].sum())
+        K = PH / S
+        kf.x = kf.x + K * d
+        H = np.zeros(self.n)
+        H[list(idx)] = 1.0
+        A = self._I - K[:, None] * H
+        kf.P = A @ P @ A.T + (K[:, None] * K) * r
+
+    def _guard(self) -> None:
+        """Keep the fractions in their domain (0 <= xi_s, xi_t, xi_s + xi_t <= 1) by
+        projection (:meth:`_constrain`: the estimate legitimately sits on these bounds,
+        fully martensitic or austenitic), then clamp what rounding leaves; clamp h to
+        h >= h_floor without touching P (a safety floor, not a state the wire sits in: a
+        projection would collapse the variance of h and pin it there); keep P symmetric
+        positive definite."""
+        kf = self._kf
+        for _ in range(3):
+            x = kf.x
+            xs, xt = float(x[I_XS]), float(x[I_XT])
+            if xs > 1.0:
+                self._constrain((I_XS,), 1.0, _BOUND_R)
+            elif xs + xt > 1.0:
+                self._constrain((I_XS, I_XT), 1.0, _BOUND_R)
+            elif _PROJECT_LOWER_BOUNDS and xs < 0.0:
+                self._constrain((I_XS,), 0.0, _BOUND_R)
+            elif _PROJECT_LOWER_BOUNDS and xt < 0.0:
+                self._constrain((I_XT,), 0.0, _BOUND_R)
+            else:
+                break
+        x = kf.x
+        xs = min(max(float(x[I_XS]), 0.0), 1.0)
+        xt = max(float(x[I_XT]), 0.0)
+        if xs + xt > 1.0:
+            xt = 1.0 - xs
+        x[I_XS] = xs
+        x[I_XT] = xt
+        if x[I_H] < self.h_floor:
+            x[I_H] = self.h_floor
+        P = kf.P
+        P = 0.5 * (P + P.T)
+        try:
+            if float(P.diagonal().min()) <= 0.0 or self.tick % _PD_CHECK_EVERY == 0:
+                np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            w, v = np.linalg.eigh(P)
+            floor = 1e-15 * max(1.0, float(np.max(np.abs(w))))
+            P = (v * np.maximum(w, floor)) @ v.T
+            P = 0.5 * (P + P.T)
+        kf.P = P
+
+    @property
+    def at_initial_rest(self) -> bool:
+        """True until the first prediction in a transformation zone: the fractions are
+        still those of the initial rest state."""
+        return self._last_transforming_tick is None
+
+    def _project_rest(self) -> None:
+        """Initial rest phase: the fractions are the rest fractions of the *estimated*
+        load, (xi_s, xi_t) = rest_fractions(sigma) (MODEL.md 6), not free states. Project
+        the state and covariance onto that relation (x_frac = g(sigma), linearised with a
+        central difference of the model's ``rest_fractions``), so that a wrong sigma0
+        near or below sigma_F_cr (partly twinned rest state) is corrected with its
+        fractions. No-op on the fractions when the rest state is fully detwinned."""
+        kf = self._kf
+        p = self.params
+        s = float(kf.x[I_S])
+        xs, xt = rest_fractions(p, s)
+        d = _REST_FD_STEP
+        a = rest_fractions(p, s + d)
+        b = rest_fractions(p, s - d)
+        js = (a[0] - b[0]) / (2.0 * d)
+        jt = (a[1] - b[1]) / (2.0 * d)
+        x = kf.x
+        x[I_XS] = xs
+        x[I_XT] = xt
+        T = self._I.copy()
+        T[I_XS, I_XS] = 0.0
+        T[I_XT, I_XT] = 0.0
+        T[I_XS, I_S] = js
+        T[I_XT, I_S] = jt
+        P = T @ kf.P @ T.T
+        P[I_XS, I_XS] += _REST_FRACTION_FLOOR
+        P[I_XT, I_XT] += _REST_FRACTION_FLOOR
+        kf.P = P
+
+    def _snapshot(self):
+        kf = self._kf
+        return (kf.x.copy(), kf.P.copy(), self.memory.copy(), self.prediction_zone,
+                self.last_voltage, self.tick, self.estimate, self._last_transforming_tick)
+
+    def _restore(self, snap) -> None:
+        kf = self._kf
+        (kf.x, kf.P, self.memory, self.prediction_zone, self.last_voltage, self.tick,
+         self.estimate, self._last_transforming_tick) = snap
+
+    def step(self, voltage: float, strain_measured: float, zone: int | None = None) -> Estimate:
+        """One tick: predict with ``voltage`` [V] (held over the last step; clamped to
+        [0, V_SAT]) in ``zone`` (estimator zone 0..3 of the previous tick, or None for
+        the estimator's own choice), then update with ``strain_measured`` [fraction].
+
+        Non-finite inputs raise ValueError and change nothing.
+        """
+        V = _check_number("voltage", voltage)
+        y = _check_number("strain_measured", strain_measured)
+        z = self._check_zone(zone)
+        snap = self._snapshot()
+        try:
+            self._predict(V, z)
+            innov, S = self._update(y)
+            if self._last_transforming_tick is None:
+                self._project_rest()
+            self._guard()
+            self.tick += 1
+            est = self._make_estimate(innov, S, innov * innov / S, stale=False)
+        except (FloatingPointError, ZeroDivisionError, ValueError, OverflowError,
+                np.linalg.LinAlgError) as exc:
+            self._restore(snap)
+            raise EstimatorDivergence(f"estimator step failed: {exc}") from exc
+        if not self._finite():
+            self._restore(snap)
+            raise EstimatorDivergence("non-finite state or covariance; estimate kept")
+        self.estimate = est
+        return est
+
+    def _update(self, y: float) -> tuple[float, float]:
+        """Measurement update with the scalar strain ``y``; returns (innovation, S).
+
+        Joseph form P = (I - K H) P (I - K H)^T + K R K^T. With ``use_filterpy_update``
+        filterpy's ``ExtendedKalmanFilter.update`` does it (same equations, general
+        matrix code); by default the scalar special case is computed here (S is 1 x 1, no
+        matrix inverse), which is 3x faster. Both leave the filterpy object's x, P, K,
+        S, y consistent.
+        """
+        kf = self._kf
+        y_pred, H = self.measurement(kf.x, self.memory)
+        innov = y - y_pred
+        if self.use_filterpy_update:
+            kf.update(np.array([y]), lambda _x: H, lambda _x: np.array([y_pred]))
+            return innov, float(kf.S[0, 0])
+        P = kf.P
+        PHt = P @ H[0]
+        S = float(H[0] @ PHt) + self.R
+        K = PHt / S
+        kf.x = kf.x + K * innov
+        A = self._I - K[:, None] * H
+        kf.P = A @ P @ A.T + (K[:, None] * K) * self.R
+        kf.K = K.reshape(-1, 1)
+        kf.S = np.array([[S]])
+        kf.y = np.array([innov])
+        return innov, S
+
+    def predict_only(self, voltage: float, zone: int | None = None) -> Estimate:
+        """Prediction without a measurement (missing strain): the estimate is ``stale``,
+        its innovation and NIS are NaN."""
+        V = _check_number("voltage", voltage)
+        z = self._check_zone(zone)
+        snap = self._snapshot()
+        try:
+            self._predict(V, z)
+            self._guard()
+            self.tick += 1
+            est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
+        except (FloatingPointError, ZeroDivisionError, ValueError, OverflowError,
+                np.linalg.LinAlgError) as exc:
+            self._restore(snap)
+            raise EstimatorDivergence(f"estimator step failed: {exc}") from exc
+        if not self._finite():
+            self._restore(snap)
+            raise EstimatorDivergence("non-finite state or covariance; estimate kept")
+        self.estimate = est
+        return est
+
+    def _finite(self) -> bool:
+        kf = self._kf
+        # a NaN or inf anywhere makes the sum non-finite
+        return math.isfinite(float(kf.x.sum()) + float(kf.P.sum()))
+
+    def _make_estimate(self, innov: float, S: float, nis: float, stale: bool) -> Estimate:
+        kf = self._kf
+        vals, G = self.outputs(kf.x, self.memory)
+        cov = G @ kf.P @ G.T
+        cov = 0.5 * (cov + cov.T)
+        zone = self._zone_of(vals, self.last_voltage)
+        return Estimate(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
+                        vals[7], vals[8], zone, self.prediction_zone, cov, innov, S, nis,
+                        stale, self.tick)

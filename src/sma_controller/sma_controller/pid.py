@@ -146,7 +146,8 @@ class PidStatus:
     unclamped [V] the sum before clamping; voltage [V] in [0, V_SAT]; saturated: the
     output was clamped (to 0, V_SAT or the T_MAX derating); fault: non-finite input,
     0 V given; t_max_limited: the T_MAX derating lowered the ceiling; mode: the control
-    law used ("pid", "idle", "full", "off", "hold", "limit", "fault").
+    law used ("pid", "idle", "full", "off", "hold", "limit", "fault"; "approach": zone h
+    finishing the move, :class:`VariablePidOptions`).
     """
 
     zone: int
@@ -356,9 +357,27 @@ class VariablePidGains:
     ``eps_max`` [fraction] default 0.06: above the fully martensitic strain at the nominal
     200 MPa (5.55 %, MODEL.md 6), so it never acts in the nominal 1-3 % range, and at
     about the 6 % strain where NiTi wires start to accumulate plastic strain.
+
+    **Defaults: the P6 tuning** (measurements in ``sma_controller.protocols_control``,
+    "Tuning"). Two defaults depart from thesis 9.1 / MODEL.md 9; :meth:`thesis` gives the
+    thesis values:
+
+    * ``a_kp`` -5000 (thesis -1000): zone a saturated until 1e-4..2e-4 from its target
+      ("arrive quickly at the reference"). With -1000 the output falls below ~0.7 V,
+      where the wire stops heating, ~4e-4 short of the target and the contraction creeps
+      in on the integral: in P6 without the contraction overshoot the slowest transition
+      takes 2.1 (square) / 2.8 (random) times the bang-bang time, against 1.00 with
+      -5000. With the default ``VariablePidOptions.contraction_overshoot`` zone a is
+      saturated up to the entry into h with either gain (P6 is then the same with both);
+    * ``hold_margin`` 0.5 degC (2 before the tuning, after the thesis's "M_S - 2"): the hold
+      entered from a sits at T_cool + hold_margin; the estimated T1 is within 0.05 degC
+      of the truth, and each degC costs ~0.03 W at h = 35: in P6 without the contraction
+      overshoot 2 degC costs 7.4 J (2.3 %) on the square and 5.9 J on the random steps.
+      With the default contraction overshoot the hold after a contraction is below
+      T_cool (on the martensite branch, ``hold_cooling_margin``), where it does not act.
     """
 
-    a_kp: float = -1000.0
+    a_kp: float = -5000.0
     a_ki_high_h: float = -200.0
     a_ki_low_h: float = -190.0
     a_kd: float = 0.0
@@ -380,7 +399,7 @@ class VariablePidGains:
     g_kp: float = -1000.0
     eps_max: float = 0.06
     hold_kt: float = 0.5
-    hold_margin: float = 2.0
+    hold_margin: float = 0.5
     hold_cooling_margin: float = 0.5
     hold_ke: float = 2000.0
     hold_deadband: float = 3e-4
@@ -420,6 +439,16 @@ class VariablePidGains:
         if not self.t_max > self.t_max_band:
             raise ValueError(f"t_max: must be > t_max_band, got {self.t_max}")
 
+    #: the fields whose defaults are the P6 tuning, at their thesis 9.1 values (class
+    #: docstring)
+    _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
+
+    @classmethod
+    def thesis(cls, **changes: float) -> VariablePidGains:
+        """The gains of thesis 9.1 as implemented here before the P6 tuning: the defaults
+        with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in :meth:`replace`."""
+        return cls().replace(**{**dict(cls._THESIS), **changes})
+
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in fields(cls))
@@ -433,6 +462,81 @@ class VariablePidGains:
         if unknown:
             raise ValueError(f"unknown gain(s): {', '.join(unknown)}")
         return replace(self, **changes)
+
+
+ERROR_SOURCES = ("measured", "estimate")
+
+
+@dataclass(frozen=True)
+class VariablePidOptions:
+    """Extensions of the variable PID beyond thesis 9.1, found while tuning protocol P6
+    (``sma_controller.protocols_control``, "Tuning", has the measurements). The defaults
+    are the P6 tuning: ``error_source`` "estimate", ``approach`` on, ``approach_tolerance``
+    2e-5, ``contraction_overshoot`` 8e-4. :meth:`thesis` switches them all off: the
+    controller is then exactly the one documented in :class:`VariablePid` (thesis 9.1).
+    One at a time, in P6 (square h = 35 / random h = 20, seed 1; defaults 324.0 / 328.1 J):
+    ``error_source`` "measured" leaves 3 of the 10 square steps short of r by more than
+    1e-4 (the stops are as noisy as the measurement); ``approach`` off costs 6.8 / 7.2 J
+    and leaves one step per case short; ``contraction_overshoot`` 0 costs 6.8 / 7.1 J
+    (2.1 %), 1e-3 saves ~1 J more but overshoots out of the 1e-3 settling band.
+
+    ``error_source``: ``"measured"`` (thesis 6.2: e = r - y, the measured strain) or
+    ``"estimate"`` (e = r - estimate.strain, the estimator's strain). In P6 the estimated
+    strain has an error std of 8e-6 against 8.8e-5 for the measurement (MODEL.md 7): the
+    high zone-a gain and the exact stops of the approach below need it. Only the variable
+    PID uses it; the zone selector keeps the measured error (``sma_controller.loop``).
+
+    ``approach``: complete in zone h the move that led there. The zone selector enters h
+    on the first sample at which the *measured* error reaches 0, which its noise makes
+    up to ~2e-4 early. With ``approach`` on, entering h from a heating zone with
+    e < ``contraction_overshoot`` - ``approach_tolerance`` keeps the ceiling voltage on
+    until e >= ``contraction_overshoot`` - ``approach_tolerance``; entering from b or c
+    (``ZoneSelector(hold_after_cooling=True)``) with e > ``approach_tolerance`` keeps 0 V
+    until e <= ``approach_tolerance``. Then the hold proper starts (class docstring).
+    ``approach_tolerance`` [strain fraction], default 2e-5 (2.5 std of the estimated
+    strain).
+
+    ``contraction_overshoot`` delta [strain fraction] (thesis 9.1, zone a: "arrive quickly
+    at the reference possibly with a little overshoot, this overshoot creates a small
+    excess of austenite ... it will be possible to reach the reference strain without
+    maintaining the wire in the transformation zone and saving up some energy"): with
+    ``approach`` on, zone a's PID acts on e - delta (it aims at r - delta) and a
+    contraction goes on to r - delta; then 0 V until the wire, cooling on the
+    stress-induced martensite branch (zone b), has elongated back to r, where it is held
+    at the temperature reached, below the martensite start. 0 disables it. Aiming zone a
+    beyond r also makes sure that the measured error crosses 0, which is what lets the
+    zone selector enter h: zone a's P action alone stalls short of its target (below
+    ~0.7 V the wire stops heating), by less than 1e-4 with ``a_kp`` = -5000, so without
+    measurement noise and with delta = 0 the wire could stay in a, held at ~81 degC.
+    With delta above the zone selector's ``error_deadband`` the selector leaves h for b
+    during the return; its ``hold_after_cooling`` then brings it back to h at r (without
+    it, zone b's PID stops the elongation late).
+    """
+
+    error_source: str = "estimate"
+    approach: bool = True
+    approach_tolerance: float = 2e-5
+    contraction_overshoot: float = 8e-4
+
+    def __post_init__(self) -> None:
+        if self.error_source not in ERROR_SOURCES:
+            raise ValueError(f"error_source: one of {', '.join(ERROR_SOURCES)}, "
+                             f"got {self.error_source!r}")
+        if not isinstance(self.approach, bool):
+            raise ValueError(f"approach: must be a bool, got {self.approach!r}")
+        for name in ("approach_tolerance", "contraction_overshoot"):
+            v = _finite(name, getattr(self, name))
+            if not 0.0 <= v < 0.01:
+                raise ValueError(f"{name}: a strain fraction in [0, 0.01), got {v}")
+
+    @classmethod
+    def thesis(cls) -> VariablePidOptions:
+        """Every extension off: the controller of thesis 9.1 (measured error, no
+        approach, no contraction overshoot)."""
+        return cls(error_source="measured", approach=False, contraction_overshoot=0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
 
 
 class VariablePid:
@@ -475,7 +579,10 @@ class VariablePid:
       P law on the strain error with that intent (M_S - 2 = 45 degC is near the T_aust of
       the b start at 200 MPa, 44.3 degC) but gives no voltage while e >= 0, so it cannot
       keep T1 above the b start by itself; the temperature loop states the intent
-      directly and is valid at any stress;
+      directly and is valid at any stress. :class:`VariablePidOptions` (on by default,
+      the P6 tuning; off with ``VariablePidOptions.thesis()``) make h first finish the
+      move that led there (``approach``) and zone a aim past the reference
+      (``contraction_overshoot``);
     * UNKNOWN: 0 V.
 
     The integrator is shared by all zones (bumpless across gain changes, module
@@ -485,10 +592,17 @@ class VariablePid:
 
     ``params``: :class:`sma_plant.model.Parameters` (V_SAT, t_s, R_t1, the transformation
     temperatures and slopes). ``conditional_integration``: see the module docstring.
+    ``options``: :class:`VariablePidOptions` (extensions; None: the defaults, the P6
+    tuning). ``VariablePid(params, VariablePidGains.thesis(),
+    options=VariablePidOptions.thesis())`` is the controller of thesis 9.1.
     """
 
     def __init__(self, params: Any, gains: VariablePidGains | None = None,
-                 dt: float | None = None, conditional_integration: bool = True) -> None:
+                 dt: float | None = None, conditional_integration: bool = True,
+                 options: VariablePidOptions | None = None) -> None:
+        self.options = options if options is not None else VariablePidOptions()
+        if not isinstance(self.options, VariablePidOptions):
+            raise ValueError("options: must be a VariablePidOptions")
         self.params = params
         self.v_sat = _positive("V_SAT", params.V_SAT)
         self.dt = _positive("dt", params.t_s if dt is None else dt)
@@ -524,6 +638,7 @@ class VariablePid:
         self._last_zone = ControlZone.UNKNOWN
         self._bc_armed = False
         self._h_entry_T1 = math.inf
+        self._h_phase = "hold"
 
     def handover(self, integral_term: float) -> None:
         """Take over from another controller (a run-time switch, see
@@ -535,6 +650,32 @@ class VariablePid:
         self._last_zone = ControlZone.UNKNOWN
         self._bc_armed = False
         self._h_entry_T1 = math.inf
+        self._h_phase = "hold"
+
+    def set_options(self, options: VariablePidOptions) -> None:
+        """Replace the options (at run time: the next tick uses them). The integrator and
+        the zone memories are kept; switching ``approach`` off ends an approach phase of
+        zone h at once (the hold proper goes on)."""
+        if not isinstance(options, VariablePidOptions):
+            raise ValueError("options: must be a VariablePidOptions")
+        self.options = options
+        if not options.approach:
+            self._h_phase = "hold"
+
+    def strain_for(self, strain: float, estimate: Any) -> float:
+        """The strain [fraction] this controller compares with the reference: the measured
+        ``strain``, or ``estimate.strain`` with ``options.error_source == "estimate"``
+        (NaN if the estimate has no finite strain: the tick then gives 0 V)."""
+        if self.options.error_source == "estimate":
+            s = getattr(estimate, "strain", math.nan)
+            return float(s) if _is_number(s) else math.nan
+        return strain
+
+    def error_for(self, reference: float, strain: float, estimate: Any) -> float:
+        """The strain error [fraction] this controller acts on:
+        r - :meth:`strain_for` (strain, estimate), i.e. r - y with the measured strain, or
+        r - estimate.strain with ``options.error_source == "estimate"``."""
+        return strain_error(reference, self.strain_for(strain, estimate))
 
     @property
     def voltage(self) -> float:
@@ -655,6 +796,9 @@ class VariablePid:
 
         if zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
             # zone f's "0 V above T_MAX" is the global ceiling, 0 at T1 >= T_MAX
+            o = self.options
+            if zone_e == ControlZone.A and o.approach:
+                e -= o.contraction_overshoot  # zone a aims at r - delta (VariablePidOptions)
             v = core.step(kp, ki, kd, e, dt, v_max)
         elif zone_e in (ControlZone.B, ControlZone.C):
             if e < 0.0:
@@ -674,7 +818,7 @@ class VariablePid:
                 mode = "off"
         elif zone_e == ControlZone.H:
             v = self._hold(e, estimate, v_max)
-            mode = "hold"
+            mode = "hold" if self._h_phase == "hold" else "approach"
             kp, ki, kd = 0.0, 0.0, 0.0
         else:  # UNKNOWN
             v = self._p_only(0.0, 0.0, v_max)
@@ -704,8 +848,32 @@ class VariablePid:
     def _hold(self, e: float, est: Estimate, v_max: float) -> float | None:
         p = self.params
         g = self._gains
+        o = self.options
+        tol = o.approach_tolerance
         if self._last_zone != ControlZone.H:
             self._h_entry_T1 = float(est.T1)
+            self._h_phase = "hold"
+            if o.approach:
+                if self._last_zone in (ControlZone.B, ControlZone.C):
+                    if e > tol:
+                        self._h_phase = "cool"
+                elif e < o.contraction_overshoot - tol:
+                    self._h_phase = "heat"
+                elif o.contraction_overshoot > 0.0:
+                    self._h_phase = "return"
+        # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
+        if self._h_phase == "heat":
+            if e < o.contraction_overshoot - tol:
+                c = self._core
+                c.p_term, c.d_term, c.unclamped = 0.0, 0.0, v_max
+                c.prev_error = None
+                return v_max
+            self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
+        if self._h_phase in ("cool", "return"):
+            if e > tol:
+                return self._p_only(0.0, 0.0, v_max)
+            self._h_phase = "hold"
+            self._h_entry_T1 = float(est.T1)  # held where the elongation reached r
         target = self.hold_target(est.sigma, e, self._h_entry_T1)
         r_t1 = p.R_t1
         feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0
@@ -745,12 +913,15 @@ class SwitchedController:
     one acts. The offline runner and ``controller_node`` both call :meth:`command`, so a
     lockstep graph run gives bitwise the offline numbers.
 
-    One tick, ``command(t, reference, strain, zone, estimate)``: the error is
-    e = :func:`~sma_controller.zones.strain_error` (reference, strain) with the measured
-    strain (thesis 6.2); fixed: ``fixed.update(e)`` (exactly
-    ``loop.ErrorController(fixed)``); variable: ``variable.update(zone, e, estimate)``
-    (zone g compares ``estimate.strain`` with eps_MAX, the VariablePid default). ``dt``
-    [s] None is the controllers' own step (t_s). ``t`` is not used.
+    One tick, ``command(t, reference, strain, zone, estimate)``: fixed:
+    ``fixed.update(e)`` with e = :func:`~sma_controller.zones.strain_error` (reference,
+    strain), the measured strain (thesis 6.2; exactly ``loop.ErrorController(fixed)``);
+    variable: ``variable.update(zone, e, estimate)`` with e = ``variable.error_for(
+    reference, strain, estimate)`` (r - estimate.strain with the default
+    ``VariablePidOptions.error_source`` "estimate", r - strain with "measured"; zone g
+    compares ``estimate.strain`` with eps_MAX, the VariablePid default).
+    :meth:`strain_used` is the strain the acting controller compared with r. ``dt`` [s]
+    None is the controllers' own step (t_s). ``t`` is not used.
 
     **Switching** (:meth:`select`, e.g. at run time): nothing is reset abruptly. The
     controller taking over gets the integral term [V] of the one that acted until now
@@ -797,13 +968,20 @@ class SwitchedController:
         self.variable.params = params
         self.variable.v_sat = v_sat
 
+    def strain_used(self, strain: float, estimate: Any) -> float:
+        """The strain [fraction] the acting controller compares with the reference: the
+        measured ``strain`` (fixed PID), or :meth:`VariablePid.strain_for`."""
+        if self._kind == "fixed":
+            return strain
+        return self.variable.strain_for(strain, estimate)
+
     def command(self, t: float, reference: float, strain: float, zone: int, estimate: Any,
                 dt: float | None = None) -> float:
         """Voltage [V] in [0, V_SAT] of one tick (class docstring)."""
-        e = strain_error(reference, strain)
         if self._kind == "fixed":
-            return self.fixed.update(e, dt)
-        return self.variable.update(zone, e, estimate, dt)
+            return self.fixed.update(strain_error(reference, strain), dt)
+        v = self.variable
+        return v.update(zone, v.error_for(reference, strain, estimate), estimate, dt)
 
     def status(self) -> PidStatus:
         """Status of the acting controller (the fixed PID reports zone 0)."""

@@ -47,6 +47,13 @@ def _strain(name: str, value: Any) -> float:
     return v
 
 
+def check_strain(name: str, value: Any) -> float:
+    """A strain set point [fraction] in [0, 0.2] as a float, else ValueError with the reason
+    (a value above 0.2 is refused as percent by mistake). The check the generators apply,
+    for callers that validate a value before building one (e.g. reference_node)."""
+    return _strain(name, value)
+
+
 def _delay(value: Any) -> float:
     v = _number("delay", value)
     if v < 0.0:

@@ -16,7 +16,9 @@ Units (MODEL.md section 1): degC, MPa, strain as a fraction, seconds.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from enum import IntEnum
+from types import MappingProxyType
 from typing import Any
 
 
@@ -131,6 +133,13 @@ def _nonneg(name: str, value: float) -> float:
 
 
 _VALID_ESTIMATOR_ZONES = frozenset(int(z) for z in EstimatorZone)
+
+#: The :class:`ZoneSelector` arguments whose defaults are the P6 tuning
+#: (``sma_controller.protocols_control``), at their MODEL.md section 9 / thesis values:
+#: ``ZoneSelector(params, **THESIS_ZONE_SELECTOR)`` (= :meth:`ZoneSelector.thesis`) is the
+#: table of MODEL.md section 9 exactly.
+THESIS_ZONE_SELECTOR: Mapping[str, Any] = MappingProxyType(
+    {"hold_after_cooling": False, "error_deadband": 0.0})
 _TIME_EPS = 1e-9  # [s] tolerance when comparing accumulated times
 
 
@@ -156,7 +165,7 @@ class ZoneSelector:
     (:attr:`transformation_zone`, :attr:`computed_transformation_zone`).
 
     **Control zone**, tested in this order (first match wins; ``b`` = ``error_deadband``,
-    0 by default, which gives exactly the MODEL.md table):
+    5e-4 by default, the P6 tuning; 0 gives exactly the MODEL.md table):
 
     1. non-finite input: the last zone is kept and :attr:`fault` is set;
     2. hold active (see below): the held zone;
@@ -169,9 +178,10 @@ class ZoneSelector:
     4. h entry, no reference change on this tick: the zone was A, e >= 0, e was < 0 at
        some tick of this stay in A (e *reached* 0 from below: a reference step that makes
        e > 0 while heating does not enter H) and the transformation zone is not b or c.
-       Extension (``hold_after_cooling``, off by default; thesis 9: "a similar zone could
-       be defined for the cooling direction"): also from B or C when e <= 0 after e was
-       > 0 during this stay (the elongation reached the reference);
+       Extension (``hold_after_cooling``, on by default, the P6 tuning; off in MODEL.md
+       and the thesis, which says in 9: "a similar zone could be defined for the cooling
+       direction"): also from B or C when e <= 0 after e was > 0 during this stay (the
+       elongation reached the reference);
     5. f: xi <= xi_tolerance and e < -b (fully austenitic, the wire cannot contract any
        more); g: xi >= 1 - xi_tolerance and e > b (fully martensitic, cannot elongate any
        more). They come before a-e because inside them the error cannot be corrected by
@@ -200,6 +210,18 @@ class ZoneSelector:
     (numbers from a 10 min simulation of that noise). The internal states of the
     selector (filters, h entry memory) keep updating during a hold.
 
+    **Defaults: the P6 tuning** (``sma_controller.protocols_control``, "Tuning", has the
+    measurements). ``hold_after_cooling`` True and ``error_deadband`` 5e-4 (5.7 standard
+    deviations of the 8.8e-5 measurement noise, half the 0.1 % settling band) depart
+    from MODEL.md section 9 (h entered from a only, b = 0); :data:`THESIS_ZONE_SELECTOR`
+    / :meth:`thesis` give the MODEL.md table exactly. In P6 (seed 1, with the default
+    variable PID) ``hold_after_cooling`` off raises the energy from 324.0 to 342.5 J and
+    the mean settling time from 4.41 to 20.4 s on the square (zone b's PID stops the
+    elongations late: overshoot 1.5e-3, 4 of 10 steps never settle), from 328.1 to
+    347.8 J and 3.98 to 8.15 s on the random steps; ``error_deadband`` 0 costs 6.5 J and
+    1.1 s of mean settling on the square, 16.9 J on the random steps (the measured
+    error's noise throws the hold out to b or d).
+
     ``params`` needs the fields of :func:`transformation_zone`; ``dt`` defaults to
     ``params.t_s``.
     """
@@ -208,7 +230,7 @@ class ZoneSelector:
                  derivative_cutoff_hz: float = 50.0, hold_s: float = 0.1,
                  xi_tolerance: float = 0.01, strain_rate_cutoff_hz: float = 1.0,
                  strain_rate_deadband: float = 2e-3, use_estimator_zone: bool = True,
-                 hold_after_cooling: bool = False, error_deadband: float = 0.0) -> None:
+                 hold_after_cooling: bool = True, error_deadband: float = 5e-4) -> None:
         self.params = params
         self.dt = _positive("dt", params.t_s if dt is None else dt)
         self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", derivative_cutoff_hz,
@@ -225,6 +247,13 @@ class ZoneSelector:
         self.hold_after_cooling = bool(hold_after_cooling)
         self.error_deadband = _nonneg("error_deadband", error_deadband)
         self.reset()
+
+    @classmethod
+    def thesis(cls, params: Any, **kwargs: Any) -> ZoneSelector:
+        """The selector of MODEL.md section 9 / thesis 7.3 exactly: the defaults with
+        :data:`THESIS_ZONE_SELECTOR` (no h after a cooling, no error deadband); other
+        keyword arguments as in the constructor."""
+        return cls(params, **{**THESIS_ZONE_SELECTOR, **kwargs})
 
     def reset(self) -> None:
         """Back to the initial state: zone UNKNOWN, rates 0, no hold."""

@@ -7,7 +7,13 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from sma_controller.pid import ClampedIntegrator, FixedPid, VariablePid, VariablePidGains
+from sma_controller.pid import (
+    ClampedIntegrator,
+    FixedPid,
+    VariablePid,
+    VariablePidGains,
+    VariablePidOptions,
+)
 from sma_controller.reference import Square
 from sma_controller.zones import ControlZone, ZoneSelector
 from sma_plant.model import Actuator, Parameters, resistance, thermal_rates
@@ -19,6 +25,11 @@ Z = ControlZone
 
 def est(T1=70.0, T2=50.0, sigma=200.0, h=15.0, xi=0.5, strain=0.03, **extra):
     return SimpleNamespace(T1=T1, T2=T2, sigma=sigma, h=h, xi=xi, strain=strain, **extra)
+
+
+def thesis_pid(**kw):
+    """The variable PID of thesis 9.1 (the presets, not the P6-tuned defaults)."""
+    return VariablePid(P, VariablePidGains.thesis(), options=VariablePidOptions.thesis(), **kw)
 
 
 # ---- integrator ---------------------------------------------------------------------------
@@ -156,9 +167,30 @@ def test_fixed_pid_set_gains_is_all_or_nothing():
     ],
 )
 def test_zone_a_gain_modulation(T2, h, kp, ki):
-    pid = VariablePid(P)
+    pid = thesis_pid()
     got_kp, got_ki, got_kd = pid.zone_gains(Z.A, est(T2=T2, h=h))
     assert (got_kp, got_ki, got_kd) == pytest.approx((kp, ki, 0.0))
+    # the default (P6) Kp is 5 times the thesis's, modulated alike; Ki is the thesis's
+    tuned_kp, tuned_ki, _ = VariablePid(P).zone_gains(Z.A, est(T2=T2, h=h))
+    assert (tuned_kp, tuned_ki) == pytest.approx((5.0 * kp, ki))
+
+
+def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
+    g, t = VariablePidGains(), VariablePidGains.thesis()
+    assert (g.a_kp, g.hold_margin) == (-5000.0, 0.5)
+    assert (t.a_kp, t.hold_margin) == (-1000.0, 2.0)
+    assert {k for k in g.field_names() if getattr(g, k) != getattr(t, k)} == {"a_kp",
+                                                                             "hold_margin"}
+    assert VariablePidGains.thesis(e_kp=-100.0) == t.replace(e_kp=-100.0)
+    assert VariablePidGains.thesis(a_kp=-2000.0).a_kp == -2000.0
+    with pytest.raises(ValueError, match="unknown"):
+        VariablePidGains.thesis(a_kpp=-1.0)
+    assert VariablePid(P).gains == g and VariablePid(P).options == VariablePidOptions()
+    # the same zone-a tick: the thesis PID acts on e, the default one on e - 8e-4 with
+    # a Kp of -5000 (saturated)
+    e = est(T2=90.0, h=35.0)
+    assert thesis_pid().update(Z.A, -1e-4, e) == pytest.approx(0.1 + 200.0 * 1e-4 * DT)
+    assert VariablePid(P).update(Z.A, -1e-4, e) == 1.0
 
 
 def test_zone_gains_table():
@@ -237,7 +269,7 @@ def test_t_max_derating_in_every_zone():
 
 # ---- variable PID: holding zone h ----------------------------------------------------------
 def test_hold_feedforward_keeps_t1_still_at_the_target():
-    pid = VariablePid(P)
+    pid = thesis_pid()
     target = pid.hold_target(200.0, 0.0)
     assert target == pytest.approx(P.martensite_window(200.0)[0] + 2.0)  # 73.37 degC
     T2, h, xi, strain = 60.0, 35.0, 0.3, 0.015
@@ -255,7 +287,7 @@ def test_hold_feedforward_keeps_t1_still_at_the_target():
 
 
 def test_hold_uses_the_estimated_resistance_when_given():
-    pid = VariablePid(P)
+    pid = thesis_pid()
     target = pid.hold_target(200.0, 0.0)
     v = pid.update(Z.H, 0.0, est(T1=target, T2=60.0, r_el=0.25))
     assert v == pytest.approx(math.sqrt((target - 60.0) / P.R_t1 * 0.25))
@@ -289,7 +321,7 @@ def test_hold_records_the_entry_temperature():
 
 # ---- variable PID: integrator, bumpless, faults -----------------------------------------------
 def test_variable_gain_change_and_zone_change_are_bumpless():
-    pid = VariablePid(P)
+    pid = thesis_pid()
     e = est(T2=40.0, h=20.0)
     for _ in range(300):
         v0 = pid.update(Z.A, -2e-4, e)
@@ -429,7 +461,7 @@ def test_variable_pid_tracks_a_square_on_the_plant():
         z = sel.update(s.T1, s.sigma, s.xi, s.xi_s, e, s.strain_measured,
                        reference_changed=idx != last)
         last = idx
-        v = pid.update(z, e, s)
+        v = pid.update(z, pid.error_for(r, s.strain_measured, s), s)  # r - true strain
         assert 0.0 <= v <= 1.0
         s = act.step(v, DT)
         assert s.T1 < pid.gains.t_max

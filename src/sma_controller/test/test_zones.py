@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 from sma_controller.zones import (
+    THESIS_ZONE_SELECTOR,
     ControlZone,
     EstimatorZone,
     ZoneSelector,
@@ -313,7 +314,7 @@ def test_measurement_noise_rarely_triggers_the_hold():
     assert starts > 100
 
 
-# ---- extensions (off by default) -----------------------------------------------------------
+# ---- extensions (on by default: the P6 tuning; off in the thesis preset) ------------------
 def cooling_run(sel, n=600, e_cross_T=65.0):
     """Cooling at 200 MPa through the martensite window; e > 0 until T1 reaches
     e_cross_T, then e < 0 (the elongation reached the reference)."""
@@ -325,10 +326,23 @@ def cooling_run(sel, n=600, e_cross_T=65.0):
     return zones
 
 
-def test_hold_after_cooling_is_off_by_default():
-    zones = cooling_run(ZoneSelector(P))
+def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
+    sel, thesis = ZoneSelector(P), ZoneSelector.thesis(P)
+    assert (sel.hold_after_cooling, sel.error_deadband) == (True, 5e-4)
+    assert (thesis.hold_after_cooling, thesis.error_deadband) == (False, 0.0)
+    assert dict(THESIS_ZONE_SELECTOR) == {"hold_after_cooling": False, "error_deadband": 0.0}
+    with pytest.raises(TypeError):
+        THESIS_ZONE_SELECTOR["error_deadband"] = 1.0  # read-only
+    # other arguments pass through; an explicit one wins over the preset
+    t2 = ZoneSelector.thesis(P, hold_s=0.2, error_deadband=1e-4)
+    assert (t2.hold_s, t2.error_deadband, t2.hold_after_cooling) == (0.2, 1e-4, False)
+
+
+def test_hold_after_cooling_is_off_in_the_thesis_preset():
+    zones = cooling_run(ZoneSelector.thesis(P))
     assert Z.H not in zones
     assert zones[-1] == Z.B
+    assert Z.H in cooling_run(ZoneSelector(P))  # on by default
 
 
 def test_hold_after_cooling_enters_h_when_the_elongation_reaches_the_reference():
@@ -355,8 +369,11 @@ def test_error_deadband_avoids_full_voltage_for_small_errors():
     assert sel.update(40.0, 200.0, 0.5, 0.5, -0.001, 0.03) == Z.D
     assert sel.update(40.0, 200.0, 0.5, 0.5, -0.0002, 0.03) == Z.E  # d becomes e
     assert sel.update(40.0, 200.0, 0.5, 0.5, 0.0002, 0.03) == Z.E
-    plain = ZoneSelector(P)
+    plain = ZoneSelector.thesis(P)  # the MODEL.md table: any e < 0 is d
     assert plain.update(40.0, 200.0, 0.5, 0.5, -0.0002, 0.03) == Z.D
+    tuned = ZoneSelector(P)  # default deadband 5e-4
+    assert tuned.update(40.0, 200.0, 0.5, 0.5, -0.0004, 0.03) == Z.E
+    assert tuned.update(40.0, 200.0, 0.5, 0.5, -0.0006, 0.03) == Z.D
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,612 @@
+"""Protocol P6 of MODEL.md section 10 (thesis 9.2-9.3, figures 94-95): the variable and the
+fixed PID on the same plant, estimator and reference (no rclpy).
+
+Run through the experiment runner::
+
+    python -m sma_controller.experiment p6 --out results/p6                 # both cases
+    python -m sma_controller.experiment p6 --reference square --h 35 --out results/p6sq
+    python -m sma_controller.experiment p6 --reference random --h 20 --seed 3 --out DIR
+    python -m sma_controller.experiment p6 --tuning thesis --out DIR   # thesis 9.1, untuned
+
+**The cases** (thesis 9.2). ``square``: 1 % .. 3 % strain, period 60 s, 20 s at 3 %
+(:class:`~sma_controller.reference.Square` starts each period at the high value),
+h = 35 W/(m^2 K). ``random``: steps uniform in 1 % .. 3 %, h = 20 W/(m^2 K); the thesis
+gives no step length, figure 95 shows steps of about a minute: 60 s
+(``--step-length``). Load 200 MPa. Initial delay (parameter conditioning at 0 V, thesis
+8.3.5: "an initial delay of 120 s, which is the one we used for all the tests presented in
+the following chapters"): 120 s (``--delay``). Durations: the delay + 5 square periods
+(420 s) and the delay + 8 random steps (600 s) (``--duration``). Without
+``--reference`` both cases run.
+
+**The loop.** For each controller a fresh plant (:class:`~sma_plant.model.Actuator`,
+measurement noise on, seeded with ``--seed``: both controllers see the same noise
+sequence), a fresh estimator (:class:`~sma_ekf.filter.StateEstimator` with the correct
+initial values sigma0 = 200 MPa, h0 = the case's h, and the initial variances
+``P0_CORRECT`` of P3/P4), the same reference and a fresh
+:class:`~sma_controller.zones.ZoneSelector`, composed by
+:class:`~sma_controller.loop.ClosedLoop` (GRAPH.md tick order) with the controller of
+``controller_node`` (:class:`~sma_controller.pid.SwitchedController`). The zone selector
+and the variable PID run their library defaults, which are the P6 tuning ("Tuning"
+below; the nodes' defaults and YAML files are the same), or with ``--tuning thesis``
+thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`); the tuning is recorded in metrics.json
+under ``tuning``. The fixed PID is the thesis's reference (6.2) exactly. The zone
+selector runs for both (its zones are recorded; the estimator picks its own zone,
+:data:`sma_controller.loop.ESTIMATOR_ZONE_FROM_SELECTOR`); only the variable PID acts on
+its zone.
+
+**Step metrics** (per reference step, on the true strain eps; a step lasts until the next
+one or the end of the run; y0 = eps at the step, r the new reference, d = sign(r - y0),
++1 elongation, -1 contraction):
+
+* ``rise_time_s``: from 10 % to 90 % of the move r - y0 (first crossings); None if 90 %
+  is never reached;
+* ``settling_time_s``: from the step to the start of the final stay within
+  ``SETTLING_BAND`` = 0.001 (0.1 % strain) of r, the stay lasting to the end of the step;
+  None (not settled) if the last sample is outside;
+* ``overshoot`` [strain]: max(0, max d (eps - r));
+* ``transition_s``: time until eps first reaches r within ``REACH_TOLERANCE`` = 1e-4
+  (d (eps - r) >= -1e-4; 1e-4 is about one standard deviation of the measurement noise,
+  below which no controller of the measured strain can place the true strain); None if
+  never during the step;
+* ``bang_bang_s``: the same time for the plant alone from the same state: the plant is
+  copied (``copy.deepcopy``) at the tick of the step, before the controller's first
+  voltage for it, and driven at V_SAT (contraction, r < y0) or 0 V (elongation) until the
+  same criterion holds (None if not within ``BANG_BANG_MAX_S``). It is the shortest
+  possible transition: the supply cannot heat faster, and 0 V is the fastest cooling;
+* ``transition_ratio`` = transition_s / bang_bang_s; ``energy_J`` during the step.
+
+**Run metrics** (after the delay; before it the voltage is 0): ``iae`` = integral of
+|r - eps| dt [strain s], ``energy_J`` (electrical, the plant's ledger), ``peak_T1``,
+``peak_T2`` [degC] (truth), ``est_T1_max`` [degC], ``voltage_min``, ``voltage_max`` [V],
+``mean_settling_s`` (an unsettled step counts with its full length, a lower bound, and is
+counted in ``unsettled_steps``), ``overshoot_max``, ``transition_ratio_mean`` / ``_max``
+(over the steps where r was reached; ``unreached_steps`` counts the others),
+``plant_zone_changes`` (how often the plant's transformation zone changed: see "The
+plant's re-entry effect" below). ``comparison``: variable / fixed ratios and the verdict on
+each target of issue 5 (``targets``).
+
+Tuning (the library defaults: the variable PID of thesis 9.1 as tuned for P6)
+-----------------------------------------------------------------------------
+Where the energy goes: at 200 MPa the austenite transformation runs over
+T1 = 76.4..83.6 degC and the stress-induced martensite one over 71.4..56.4 degC. After a
+contraction the strain holds as long as 71.4 < T1 < the temperature reached (hysteresis);
+after an elongation it holds as long as T1 does not fall below the temperature where the
+elongation was stopped. The cheapest hold is therefore the coldest safe one: just above
+71.4 degC after a contraction, just above the stop temperature after an elongation; and
+the fastest transitions are bang-bang (V_SAT to contract, 0 V to elongate), stopped
+exactly at the reference. The defaults implement that with the thesis's zones; each
+departure from thesis 9.1 / MODEL.md 9 is a parameter, and ``--tuning thesis``
+(:meth:`VariablePidGains.thesis <sma_controller.pid.VariablePidGains.thesis>`,
+:meth:`VariablePidOptions.thesis <sma_controller.pid.VariablePidOptions.thesis>`,
+:data:`~sma_controller.zones.THESIS_ZONE_SELECTOR`) undoes them all:
+
+* zone selector ``hold_after_cooling`` (the thesis's "a similar zone could be defined for
+  the cooling direction"; MODEL.md: h only from a): zone h also when an elongation
+  reaches the reference, held at ``hold_cooling_margin`` = 0.5 degC above the stop
+  temperature, instead of zone b's PID that stops the elongation slowly (overshoot) and
+  then holds on the austenite side at ~73 degC; ``error_deadband`` 5e-4 (MODEL.md: 0;
+  5.7 standard deviations of the measurement noise): the noise of the measured error
+  does not throw the hold out to zone b or d while the estimator's zone flickers at a
+  held temperature inside the martensite band;
+* zone a: ``a_kp`` -5000 (thesis -1000): saturated until 1e-4..2e-4 from its target
+  (thesis: "arrive quickly at the reference"); the thesis gain falls below ~0.7 V, where
+  the wire stops heating, ~4e-4 short and creeps in on the integral. With the default
+  ``contraction_overshoot`` zone a is saturated up to the entry into h with either gain
+  (P6 gives the same numbers with -1000), so the gain matters when the overshoot is off;
+* zone h: ``hold_margin`` 0.5 degC (2 before the tuning, after the thesis's "M_S - 2") above
+  the martensite start, for a hold entered from a (the estimated T1 is within 0.05 degC;
+  each degC costs ~0.03 W at h = 35). With the default ``contraction_overshoot`` the
+  hold after a contraction is on the martensite branch (below), where ``hold_margin``
+  does not act, so it matters when the overshoot is off;
+* :class:`~sma_controller.pid.VariablePidOptions`: ``error_source="estimate"`` (the
+  variable PID acts on r - estimated strain, std 8e-6, ten times below the measurement
+  noise); ``approach``: zone h finishes the move the zone selector's (noisy, early)
+  entry cut short, at V_SAT or 0 V, to within ``approach_tolerance`` 2e-5 of r;
+  ``contraction_overshoot`` 8e-4 (thesis 9.1, zone a: "a little overshoot ... a small
+  excess of austenite"): a contraction goes on to r - 8e-4, then the wire cools at 0 V
+  and elongates back to r on the martensite branch, where it is held ~1.5 degC colder
+  than above the martensite start; the overshoot stays inside the 1e-3 settling band.
+  Aiming zone a past r also guarantees the entry into h without relying on the
+  measurement noise (with a noise-free plant and ``contraction_overshoot`` 0 the wire
+  stayed in zone a, held at ~81 degC).
+
+Measurements (variable PID, seed 1, the default durations; one departure at a time from
+the defaults; energy [J], mean settling [s], max transition / bang-bang, steps that
+never reached r within 1e-4 out of 10 square / 8 random steps)::
+
+    variant                            square h = 35            random h = 20
+    defaults (P6 tuning)               324.0  4.41  1.00  0     328.1  3.98  1.00  0
+    a_kp -1000 or hold_margin 2        unchanged (see above)    unchanged
+    error_source measured              324.6  4.41  1.00  3     328.4  3.97  1.00  0
+    approach off                       330.8  4.48  1.00  1     335.3  4.12  1.00  1
+    contraction_overshoot 0            330.9  4.49  1.00  0     335.2  4.12  1.00  0
+      and a_kp -1000                   333.9  4.49  2.13  0     336.6  4.13  2.77  0
+      and hold_margin 2                338.3  4.77  1.00  0     341.0  4.56  1.00  0
+    contraction_overshoot 1e-3         323.1  4.48  1.00  0     326.7  4.07  1.00  0
+    hold_after_cooling off             342.5 20.37  1.00  0     347.8  8.15  1.00  0
+    error_deadband 0                   330.5  5.53  1.00  0     345.0  3.89  1.00  0
+    --tuning thesis (all of them)      349.5  4.80  1.31  -     361.6  4.52  1.38  -
+    fixed PID (thesis 6.2)             332.9 12.73  1.01  -     358.4 10.21  1.71  -
+
+``contraction_overshoot`` 1e-3 saves ~1 J more but overshoots by 1.03e-3, out of the
+settling band; with ``hold_after_cooling`` off 4 of the 10 square steps never settle
+(overshoot 1.5e-3). The energy target of issue 5 (variable / fixed <= 0.8) is not met:
+0.974 (square) and 0.915 (random) with the defaults, 1.050 and 1.009 with the thesis
+tuning; the settling target is (0.347 and 0.390).
+
+The plant's re-entry effect
+---------------------------
+Every change of plant zone stores a new entry memory (MODEL.md 6) and the cosine kinetics
+of zone 2 restart with zero slope from it. A voltage that jitters (the fixed PID's
+Kp = -200 times the measurement noise) while the wire cools slowly through 71.4..56.4 degC
+flips the sign of dT1 (zone 2 <-> zone 0) every few ticks, so little martensite forms:
+with the fixed PID the wire slides from 80 to ~62 degC at 1 % strain in the 40 s of the
+low phase (over 600 zone changes in 30 s), which a single smooth cooling would turn into
+~40 % martensite. This lowers the fixed PID's holding power; it is not physical (a real
+wire transforms with temperature, whatever the dither) and the variable PID does not use
+it. ``plant_zone_changes`` shows it. Diagnostic (``run_controller(..., noise=False)``,
+seed 1, default durations): without measurement noise the fixed PID needs 349.0 J
+instead of 332.9 J on the square and 370.0 J instead of 358.4 J on the random steps; the
+variable PID 322.9 J instead of 324.1 J and 327.7 J instead of 328.0 J (its held
+temperatures inside the martensite band also flip the plant zone, but it holds them
+constant, so the effect changes nothing for it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from sma_ekf.filter import StateEstimator
+from sma_plant.model import Actuator, Parameters
+
+from sma_controller.loop import ClosedLoop, TraceRecorder
+from sma_controller.pid import (
+    SwitchedController,
+    VariablePid,
+    VariablePidGains,
+    VariablePidOptions,
+)
+from sma_controller.protocols_ekf import P0_CORRECT
+from sma_controller.reference import RandomSteps, Reference, Square
+from sma_controller.zones import THESIS_ZONE_SELECTOR, ZoneSelector
+
+SIGMA = 200.0  # [MPa] load (thesis 9.2)
+DELAY = 120.0  # [s] parameter conditioning at 0 V (thesis 8.3.5)
+SQUARE_H = 35.0  # [W/(m^2 K)] thesis 9.2
+RANDOM_H = 20.0  # [W/(m^2 K)] thesis 9.2
+SQUARE_PERIOD = 60.0  # [s]
+SQUARE_TIME_HIGH = 20.0  # [s] at 3 %
+RANDOM_STEP = 60.0  # [s] (figure 95)
+LOW, HIGH = 0.01, 0.03  # [strain fraction]
+SQUARE_DURATION = DELAY + 5 * SQUARE_PERIOD  # [s]
+RANDOM_DURATION = DELAY + 8 * RANDOM_STEP  # [s]
+SETTLING_BAND = 1e-3  # [strain fraction] 0.1 % strain
+REACH_TOLERANCE = 1e-4  # [strain fraction]
+BANG_BANG_MAX_S = 120.0  # [s]
+CONTROLLERS = ("variable", "fixed")
+
+#: targets of issue 5
+ENERGY_RATIO_MAX = 0.8
+SETTLING_RATIO_MAX = 0.8
+TRANSITION_RATIO_MAX = 1.2
+
+#: ``--tuning``: "p6" the library defaults of the variable PID and the zone selector (the
+#: P6 tuning, module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
+TUNINGS = ("p6", "thesis")
+
+
+def tuning_kwargs(name: str = "p6") -> dict[str, Any]:
+    """``gains``, ``options`` and ``zone_selector`` (ZoneSelector keyword arguments) of
+    :func:`run_controller` for the tuning ``name`` (:data:`TUNINGS`)."""
+    if name == "p6":
+        return {"gains": VariablePidGains(), "options": VariablePidOptions(),
+                "zone_selector": {}}
+    if name == "thesis":
+        return {"gains": VariablePidGains.thesis(), "options": VariablePidOptions.thesis(),
+                "zone_selector": dict(THESIS_ZONE_SELECTOR)}
+    raise ValueError(f"tuning: one of {', '.join(TUNINGS)}, got {name!r}")
+
+
+# --------------------------------------------------------------------------------------
+# Step metrics (pure functions of traces)
+
+
+def _direction(y0: float, r: float) -> float:
+    return 1.0 if r >= y0 else -1.0
+
+
+def rise_time(t: np.ndarray, y: np.ndarray, y0: float, r: float,
+              low: float = 0.1, high: float = 0.9) -> float | None:
+    """10-90 % rise time [s] of ``y`` from ``y0`` to ``r``: time between the first samples
+    where the progress (y - y0)/(r - y0) reaches ``low`` and ``high``; None if ``high``
+    is never reached (or r == y0)."""
+    span = r - y0
+    if span == 0.0 or len(t) == 0:
+        return None
+    prog = (np.asarray(y) - y0) / span
+    i_hi = np.flatnonzero(prog >= high)
+    if i_hi.size == 0:
+        return None
+    i_lo = np.flatnonzero(prog >= low)
+    return float(t[i_hi[0]] - t[i_lo[0]])
+
+
+def settling_time(t: np.ndarray, y: np.ndarray, r: float,
+                  band: float = SETTLING_BAND) -> float | None:
+    """Time [s] from ``t[0]`` to the start of the final stay of ``y`` within ``band`` of
+    ``r`` that lasts to the last sample; 0 if always inside; None if the last sample is
+    outside (not settled)."""
+    if len(t) == 0:
+        return None
+    outside = np.abs(np.asarray(y) - r) > band
+    if outside[-1]:
+        return None
+    idx = np.flatnonzero(outside)
+    if idx.size == 0:
+        return 0.0
+    return float(t[idx[-1] + 1] - t[0])
+
+
+def overshoot(y: np.ndarray, y0: float, r: float) -> float:
+    """Largest excursion [strain] of ``y`` beyond ``r`` in the direction of the step from
+    ``y0`` (0 if none)."""
+    if len(y) == 0:
+        return 0.0
+    d = _direction(y0, r)
+    return float(max(0.0, np.max(d * (np.asarray(y) - r))))
+
+
+def reach_time(t: np.ndarray, y: np.ndarray, y0: float, r: float,
+               tolerance: float = REACH_TOLERANCE) -> float | None:
+    """Time [s] from ``t[0]`` until ``y`` first reaches ``r`` within ``tolerance``
+    (d (y - r) >= -tolerance, d the direction of the step); None if never."""
+    if len(t) == 0:
+        return None
+    d = _direction(y0, r)
+    idx = np.flatnonzero(d * (np.asarray(y) - r) >= -tolerance)
+    return float(t[idx[0]] - t[0]) if idx.size else None
+
+
+def bang_bang_time(plant: Actuator, target: float, max_time: float = BANG_BANG_MAX_S,
+                   tolerance: float = REACH_TOLERANCE, dt: float | None = None,
+                   copy_plant: bool = True) -> float | None:
+    """Time [s] the plant needs to bring its true strain to ``target`` within
+    ``tolerance`` at V_SAT (contraction: target below the present strain) or at 0 V
+    (elongation), from its present state; None if not within ``max_time``. The plant is
+    deep-copied first (unless ``copy_plant`` is false), so the caller's is untouched."""
+    p = plant.params
+    dt = p.t_s if dt is None else dt
+    sim = copy.deepcopy(plant) if copy_plant else plant
+    y0 = sim.state.strain
+    d = _direction(y0, target)
+    if d * (y0 - target) >= -tolerance:
+        return 0.0
+    v = p.V_SAT if d < 0 else 0.0
+    n = int(math.ceil(max_time / dt))
+    for k in range(1, n + 1):
+        s = sim.step(v, dt)
+        if d * (s.strain - target) >= -tolerance:
+            return k * dt
+    return None
+
+
+def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, r: float,
+                 band: float = SETTLING_BAND,
+                 tolerance: float = REACH_TOLERANCE) -> dict[str, Any]:
+    """The metrics of one step from its samples (``t[0]`` = the step instant)."""
+    return {
+        "direction": "elongation" if r >= y0 else "contraction",
+        "rise_time_s": rise_time(t, y, y0, r),
+        "settling_time_s": settling_time(t, y, r, band),
+        "overshoot": overshoot(y, y0, r),
+        "transition_s": reach_time(t, y, y0, r, tolerance),
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Running one controller
+
+
+def make_reference(kind: str, delay: float = DELAY, step_length: float = RANDOM_STEP,
+                   seed: int = 1) -> Reference:
+    """The P6 reference (module docstring)."""
+    if kind == "square":
+        return Square(period=SQUARE_PERIOD, time_high=SQUARE_TIME_HIGH, low=LOW, high=HIGH,
+                      delay=delay)
+    if kind == "random":
+        return RandomSteps(step_length=step_length, low=LOW, high=HIGH, delay=delay,
+                           seed=seed)
+    raise ValueError(f"reference: square or random, got {kind!r}")
+
+
+def make_controller(kind: str, params: Parameters,
+                    gains: VariablePidGains | None = None,
+                    options: VariablePidOptions | None = None) -> SwitchedController:
+    """The controller of ``controller_node``; the variable PID with ``gains`` and
+    ``options`` (None: the library defaults, the P6 tuning)."""
+    variable = VariablePid(params, gains, options=options)
+    return SwitchedController(params, kind, variable=variable)
+
+
+def run_controller(kind: str, reference: Reference, h: float, duration: float,
+                   params: Parameters | None = None, seed: int = 1,
+                   gains: VariablePidGains | None = None,
+                   options: VariablePidOptions | None = None,
+                   zone_selector: dict[str, Any] | None = None,
+                   bang_bang: bool = True, noise: bool = True) -> dict[str, Any]:
+    """One closed-loop run. Returns ``{"traces": TraceRecorder arrays, "steps": [...],
+    "energy_J": ..., "n": ticks}``; each step has its tick ``k``, ``t`` [s],
+    ``reference``, ``strain_start`` (true), ``energy_start_J`` and ``bang_bang_s``.
+    ``gains``, ``options`` (the variable PID) and ``zone_selector`` (ZoneSelector keyword
+    arguments): None for the library defaults, the P6 tuning (:func:`tuning_kwargs`).
+    ``noise`` False: a plant without measurement noise (diagnostics only, not P6)."""
+    p = params or Parameters.thesis()
+    plant = Actuator(p, sigma=SIGMA, h=h, noise=noise, noise_seed=seed)
+    est = StateEstimator(p, sigma0=SIGMA, h0=h, dt=p.t_s,
+                         p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]})
+    ctl = make_controller(kind, p, gains, options)
+    zs = ZoneSelector(p, **(zone_selector or {}))
+    loop = ClosedLoop(plant, est, ctl, reference, zs)
+    rec = TraceRecorder()
+    steps: list[dict[str, Any]] = []
+    n = int(round(duration / p.t_s))
+    prev = None
+    for k in range(n):
+        t = k * p.t_s
+        idx = reference.step_index(t)
+        if reference.active(t) and idx != prev:
+            r = float(reference.value(t))
+            steps.append({"k": k, "t": t, "reference": r,
+                          "strain_start": float(plant.state.strain),
+                          "energy_start_J": float(plant.energy.electrical),
+                          "bang_bang_s": bang_bang_time(plant, r) if bang_bang else None})
+        prev = idx
+        rec.add(loop.tick())
+    return {"traces": rec.arrays(), "steps": steps, "energy_J": float(plant.energy.electrical),
+            "n": n}
+
+
+def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
+                       gains: VariablePidGains | None = None) -> dict[str, Any]:
+    """The metrics of the module docstring from :func:`run_controller`'s result."""
+    a = run["traces"]
+    p = params
+    t, y, r = a["t"], a["true_strain"], a["reference"]
+    dt = p.t_s
+    steps_out = []
+    bounds = [s["k"] for s in run["steps"]] + [len(t)]
+    e_bounds = [s["energy_start_J"] for s in run["steps"]] + [run["energy_J"]]
+    for i, s in enumerate(run["steps"]):
+        k0, k1 = bounds[i], bounds[i + 1]
+        m = step_metrics(t[k0:k1], y[k0:k1], s["strain_start"], s["reference"])
+        bb = s["bang_bang_s"]
+        tr = m["transition_s"]
+        entry = {"t_start_s": s["t"], "duration_s": (k1 - k0) * dt,
+                 "reference": s["reference"], "strain_start": s["strain_start"], **m,
+                 "bang_bang_s": bb,
+                 "transition_ratio": (tr / bb if tr is not None and bb else None),
+                 "energy_J": e_bounds[i + 1] - e_bounds[i]}
+        steps_out.append(entry)
+    after = t >= delay - 1e-9
+    settle = [s["settling_time_s"] if s["settling_time_s"] is not None else s["duration_s"]
+              for s in steps_out]
+    ratios = [s["transition_ratio"] for s in steps_out if s["transition_ratio"] is not None]
+    pz = a["true_zone"][after]
+    t_max = (gains or VariablePidGains()).t_max
+    return {
+        "steps": steps_out,
+        "iae": float(np.sum(np.abs(r - y)[after]) * dt),
+        "energy_J": run["energy_J"],
+        "mean_power_W": run["energy_J"] / max(float(np.sum(after)) * dt, dt),
+        "peak_T1": float(np.max(a["true_T1"])),
+        "peak_T2": float(np.max(a["true_T2"])),
+        "est_T1_max": float(np.max(a["est_T1"])),
+        "voltage_min": float(np.min(a["voltage"])),
+        "voltage_max": float(np.max(a["voltage"])),
+        "mean_settling_s": float(np.mean(settle)) if settle else None,
+        "unsettled_steps": sum(s["settling_time_s"] is None for s in steps_out),
+        "overshoot_max": max((s["overshoot"] for s in steps_out), default=0.0),
+        "transition_ratio_mean": float(np.mean(ratios)) if ratios else None,
+        "transition_ratio_max": float(np.max(ratios)) if ratios else None,
+        "unreached_steps": sum(s["transition_s"] is None for s in steps_out),
+        "plant_zone_changes": int(np.sum(pz[1:] != pz[:-1])) if pz.size else 0,
+        "t_max": t_max,
+        "est_T1_below_t_max": bool(np.max(a["est_T1"]) <= t_max),
+        "voltage_in_range": bool(np.min(a["voltage"]) >= 0.0
+                                 and np.max(a["voltage"]) <= p.V_SAT),
+    }
+
+
+def comparison(var: dict[str, Any], fix: dict[str, Any]) -> dict[str, Any]:
+    """Variable vs fixed (issue 5 targets)."""
+    def ratio(a, b):
+        return a / b if a is not None and b else None
+
+    e_ratio = ratio(var["energy_J"], fix["energy_J"])
+    s_ratio = ratio(var["mean_settling_s"], fix["mean_settling_s"])
+    tr_max = var["transition_ratio_max"]
+    targets = {
+        "energy": e_ratio is not None and e_ratio <= ENERGY_RATIO_MAX,
+        "settling": s_ratio is not None and s_ratio <= SETTLING_RATIO_MAX,
+        "overshoot": var["overshoot_max"] <= fix["overshoot_max"],
+        "transition": (tr_max is not None and tr_max <= TRANSITION_RATIO_MAX
+                       and var["unreached_steps"] == 0),
+        "est_T1_below_t_max": var["est_T1_below_t_max"] and fix["est_T1_below_t_max"],
+        "voltage_in_range": var["voltage_in_range"] and fix["voltage_in_range"],
+    }
+    return {
+        "energy_ratio": e_ratio,
+        "energy_saving": None if e_ratio is None else 1.0 - e_ratio,
+        "mean_settling_ratio": s_ratio,
+        "settling_speedup": None if s_ratio is None else 1.0 - s_ratio,
+        "overshoot_max": {"variable": var["overshoot_max"], "fixed": fix["overshoot_max"]},
+        "transition_ratio": {
+            c: {"mean": m["transition_ratio_mean"], "max": m["transition_ratio_max"],
+                "unreached_steps": m["unreached_steps"]}
+            for c, m in (("variable", var), ("fixed", fix))},
+        "iae_ratio": ratio(var["iae"], fix["iae"]),
+        "targets": targets,
+        "thresholds": {"energy_ratio_max": ENERGY_RATIO_MAX,
+                       "settling_ratio_max": SETTLING_RATIO_MAX,
+                       "transition_ratio_max": TRANSITION_RATIO_MAX},
+        "all_targets_met": all(targets.values()),
+    }
+
+
+# --------------------------------------------------------------------------------------
+# Plots (thesis figures 94-95)
+
+
+def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
+              delay: float) -> str:
+    """Strain vs reference, voltage, T1/T2, zones and energy of both controllers."""
+    from sma_controller.experiment import pyplot
+
+    plt = pyplot()
+    colors = {"variable": "tab:red", "fixed": "tab:blue"}
+    fig, axs = plt.subplots(5, 1, figsize=(11, 13), sharex=True)
+    a0 = runs[CONTROLLERS[0]]["traces"]
+    t0 = max(0.0, delay - 10.0)
+    m0 = a0["t"] >= t0
+    axs[0].plot(a0["t"][m0], a0["reference"][m0] * 100.0, "k:", lw=1.2, label="reference")
+    for c in CONTROLLERS:
+        a = runs[c]["traces"]
+        m = a["t"] >= t0
+        t = a["t"][m]
+        axs[0].plot(t, a["true_strain"][m] * 100.0, color=colors[c], lw=1.0, label=c)
+        axs[1].plot(t, a["voltage"][m], color=colors[c], lw=0.6, label=c)
+        axs[2].plot(t, a["true_T1"][m], color=colors[c], lw=1.0, label=f"T1 {c}")
+        axs[2].plot(t, a["true_T2"][m], color=colors[c], lw=1.0, ls="--", label=f"T2 {c}")
+        axs[3].step(t, a["zone"][m] + (0.08 if c == "fixed" else 0.0), where="post",
+                    color=colors[c], lw=0.8, label=c)
+        power = a["voltage"][m] ** 2 / a["true_r_el"][m]
+        axs[4].plot(t, np.cumsum(power) * (t[1] - t[0] if len(t) > 1 else 0.0),
+                    color=colors[c], lw=1.0, label=c)
+    axs[0].set_ylabel("strain [%]")
+    axs[1].set_ylabel("voltage [V]")
+    axs[2].set_ylabel("T [degC]")
+    axs[2].axhline(71.4, color="0.5", lw=0.6, ls=":")
+    axs[2].axhline(76.4, color="0.5", lw=0.6, ls=":")
+    axs[3].set_yticks(range(9), ["?", "a", "b", "c", "d", "e", "f", "g", "h"])
+    axs[3].set_ylabel("control zone")
+    axs[4].set_ylabel("electrical energy [J]")
+    axs[4].set_xlabel("t [s]")
+    for ax in axs:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=7, ncol=2)
+    fig.suptitle(title)
+    fig.tight_layout()
+    f = out / f"p6_{name}.png"
+    fig.savefig(f, dpi=90)
+    plt.close(fig)
+    return f.name
+
+
+# --------------------------------------------------------------------------------------
+# The protocol
+
+
+def run_case(name: str, reference: str, h: float, duration: float, delay: float,
+             seed: int, params: Parameters, step_length: float = RANDOM_STEP,
+             out: Path | None = None, plots: bool = True,
+             progress: bool = True, tuning: str = "p6") -> dict[str, Any]:
+    """Both controllers on one case; returns its metrics (and writes its plot).
+    ``tuning``: the variable PID and zone selector of :func:`tuning_kwargs` ("p6", the
+    library defaults, or "thesis", for comparison)."""
+    ref = make_reference(reference, delay, step_length, seed)
+    kw = tuning_kwargs(tuning)
+    runs, metrics = {}, {}
+    for c in CONTROLLERS:
+        t0 = time.perf_counter()
+        runs[c] = run_controller(c, ref, h, duration, params, seed, **kw)
+        metrics[c] = controller_metrics(runs[c], delay, params, kw.get("gains"))
+        metrics[c]["wall_time_s"] = time.perf_counter() - t0
+        if progress:
+            m = metrics[c]
+            print(f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J, mean settling "
+                  f"{m['mean_settling_s']:.2f} s, overshoot max {m['overshoot_max']:.5f}, "
+                  f"transition/bang-bang max {m['transition_ratio_max']}, "
+                  f"IAE {m['iae']:.4f} ({m['wall_time_s']:.1f} s)", flush=True)
+    doc: dict[str, Any] = {
+        "case": name, "reference": ref.to_dict(), "h": h, "sigma": SIGMA, "delay_s": delay,
+        "duration_s": duration, "seed": seed,
+        "estimator": {"sigma0": SIGMA, "h0": h, "p0_sigma": P0_CORRECT[0],
+                      "p0_h": P0_CORRECT[1]},
+        "variable": metrics["variable"], "fixed": metrics["fixed"],
+        "comparison": comparison(metrics["variable"], metrics["fixed"]),
+    }
+    if out is not None and plots:
+        title = (f"P6 {name}: variable vs fixed PID, {SIGMA:g} MPa, h = {h:g} W/(m^2 K), "
+                 f"seed {seed}")
+        doc["figure"] = plot_case(name, runs, title, out, delay)
+    if progress:
+        cmp = doc["comparison"]
+        print(f"[p6 {name}] energy ratio {cmp['energy_ratio']:.3f}, settling ratio "
+              f"{cmp['mean_settling_ratio']:.3f}, targets {cmp['targets']}", flush=True)
+    return doc
+
+
+def tuning(name: str = "p6") -> dict[str, Any]:
+    """The tuning ``name`` as recorded in metrics.json: the zone selector's tuned
+    arguments, the variable PID gains that differ from thesis 9.1
+    (:meth:`VariablePidGains.thesis`) and the variable PID options."""
+    kw = tuning_kwargs(name)
+    sel = ZoneSelector(Parameters.thesis(), **kw["zone_selector"])
+    thesis = VariablePidGains.thesis()
+    return {"name": name,
+            "zone_selector": {k: getattr(sel, k) for k in THESIS_ZONE_SELECTOR},
+            "variable_gains_changed": {k: v for k, v in kw["gains"].to_dict().items()
+                                       if v != getattr(thesis, k)},
+            "variable_options": kw["options"].to_dict()}
+
+
+def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
+    g = parser.add_argument_group("p6")
+    g.add_argument("--reference", choices=("square", "random"), default=None,
+                   help="one case (default: both thesis cases)")
+    g.add_argument("--h", type=float, default=None,
+                   help=f"plant (and estimator h0) convection [W/(m^2 K)]; default "
+                        f"{SQUARE_H:g} square, {RANDOM_H:g} random")
+    g.add_argument("--delay", type=float, default=DELAY,
+                   help="initial delay at 0 V (parameter conditioning) [s]")
+    g.add_argument("--duration", type=float, default=None,
+                   help=f"run length [s] (default {SQUARE_DURATION:g} square, "
+                        f"{RANDOM_DURATION:g} random, with the default delay)")
+    g.add_argument("--step-length", type=float, default=RANDOM_STEP,
+                   help="random steps: step length [s]")
+    g.add_argument("--tuning", choices=TUNINGS, default="p6",
+                   help="variable PID and zone selector: the P6 tuning (the library "
+                        "defaults) or thesis 9.1 / MODEL.md 9, for comparison")
+
+
+def run_p6(args) -> dict[str, Any]:
+    """P6: variable vs fixed PID (MODEL.md 10, thesis 9.2)."""
+    p: Parameters = args.parameters
+    kinds = (args.reference,) if args.reference else ("square", "random")
+    cases = {}
+    for kind in kinds:
+        h = args.h if args.h is not None else (SQUARE_H if kind == "square" else RANDOM_H)
+        base = (SQUARE_DURATION if kind == "square" else RANDOM_DURATION) - DELAY
+        duration = args.duration if args.duration is not None else args.delay + base
+        if duration <= args.delay:
+            raise SystemExit(f"p6: --duration ({duration:g} s) must exceed --delay "
+                             f"({args.delay:g} s)")
+        cases[kind] = run_case(kind, kind, h, duration, args.delay, args.seed, p,
+                               args.step_length, args.out, args.plots,
+                               tuning=args.tuning)
+    seeds = {"noise": args.seed, "reference": args.seed if "random" in kinds else None}
+    if len(cases) == 1:
+        doc = dict(next(iter(cases.values())))
+    else:
+        doc = {"cases": cases,
+               "all_targets_met": all(c["comparison"]["all_targets_met"]
+                                      for c in cases.values())}
+    doc["tuning"] = tuning(args.tuning)
+    doc["seeds"] = seeds
+    return doc

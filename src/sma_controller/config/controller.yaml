@@ -1,0 +1,61 @@
+# Parameters of controller_node (sma_controller), MODEL.md section 9, thesis 6.2 and 9.1. Load with:
+#   ros2 run sma_controller controller_node --ros-args --params-file $(ros2 pkg prefix sma_controller)/share/sma_controller/config/controller.yaml
+# Gains are per unit strain error (strain as a fraction) and <= 0: e = eps_ref - eps < 0 asks for heating.
+# Everything but sample_time, qos_depth, executor and variable.conditional_integration can be changed
+# at run time (validated; bumpless). Switching 'controller' hands the integral term over.
+/**:
+  ros__parameters:
+    controller: variable        # variable (zone-scheduled PID, thesis 9.1) | fixed (reference PID, thesis 6.2)
+    # fixed PID (thesis 6.2)
+    kp: -200.0                  # [V] proportional gain
+    ki: -20.0                   # [V/s] integral gain
+    kd: 0.0                     # [V s] derivative gain
+    integral_min: -0.08         # [strain s] lower clamp of the integral of e
+    integral_max: 0.0           # [strain s] upper clamp of the integral of e
+    sample_time: 0.005          # [s] tick period t_s = the controllers' dt (model.t_s is not used)
+    qos_depth: 10               # history depth of the loop topics (read-only)
+    executor: events            # events | single (read-only)
+    # variable PID (thesis 9.1) with the P6 tuning (sma_controller.protocols_control docstring):
+    # sma_controller.pid.VariablePidGains and VariablePidOptions defaults. Thesis 9.1 as implemented
+    # before the tuning (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0,
+    # hold_margin 2.0, error_source measured, approach false, contraction_overshoot 0.0; the zone
+    # selector's thesis values are in zone_selector.yaml.
+    variable:
+      a_kp:                 -5000.0   # [V] zone a: Kp (per unit strain error, <= 0); thesis -1000
+      a_ki_high_h:          -200.0    # [V/s] zone a: Ki at h >= h_high
+      a_ki_low_h:           -190.0    # [V/s] zone a: Ki at h <= h_low
+      a_kd:                 0.0       # [V s] zone a: Kd
+      h_low:                5.0       # [W/(m^2 K)] zone a: h of a_ki_low_h
+      h_high:               35.0      # [W/(m^2 K)] zone a: h of a_ki_high_h
+      t2_cold:              20.0      # [degC] zone a: T2 of t2_factor_cold
+      t2_hot:               90.0      # [degC] zone a: T2 of t2_factor_hot
+      t2_factor_cold:       3.0       # [-] zone a: gain factor at T2 <= t2_cold
+      t2_factor_hot:        1.0       # [-] zone a: gain factor at T2 >= t2_hot
+      bc_kp:                -300.0    # [V] zones b, c: Kp
+      bc_ki:                -20.0     # [V/s] zones b, c: Ki
+      bc_kd:                0.0       # [V s] zones b, c: Kd
+      d_kp:                 -10000.0  # [V] zone d: Kp (P only, full voltage)
+      e_kp:                 -200.0    # [V] zone e: Kp
+      e_ki:                 -20.0     # [V/s] zone e: Ki
+      e_kd:                 0.0       # [V s] zone e: Kd
+      f_kp:                 -100.0    # [V] zone f: Kp
+      f_ki:                 -10.0     # [V/s] zone f: Ki
+      g_kp:                 -1000.0   # [V] zone g: Kp on the strain beyond eps_max
+      eps_max:              0.06      # [strain fraction] zone g: strain limit eps_MAX (0 < eps_max < 0.2)
+      hold_kt:              0.5       # [W/K] zone h: proportional gain on T1
+      hold_margin:          0.5       # [degC] zone h: margin above the martensite start on cooling
+      hold_cooling_margin:  0.5       # [degC] zone h: margin above the entry T1 after a cooling
+      hold_ke:              2000.0    # [degC] zone h: target shift per unit strain error beyond the deadband
+      hold_deadband:        0.0003    # [strain fraction] zone h: strain error dead zone half-width
+      integral_min:         0.0       # [V] lower clamp of the integral term
+      integral_max:         1.0       # [V] upper clamp of the integral term
+      t_max:                110.0     # [degC] T_MAX: the estimated T1 must not exceed it
+      t_max_band:           5.0       # [degC] voltage ceiling falls from V_SAT to 0 over this band below T_MAX
+      conditional_integration: true  # anti-windup at the ceiling (read-only)
+      # options (extensions of thesis 9.1, P6 tuning)
+      error_source:         estimate  # estimate (r - estimated strain) | measured (r - y, thesis 6.2)
+      approach:             true      # zone h first finishes the move (ceiling or 0 V); false: thesis
+      approach_tolerance:   2.0e-05   # [strain fraction] error at which the approach is complete
+      contraction_overshoot: 0.0008   # [strain fraction] a contraction aims at r - this (needs approach)
+    model:
+      parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

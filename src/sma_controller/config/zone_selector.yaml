@@ -1,0 +1,21 @@
+# Parameters of zone_selector_node (sma_controller), MODEL.md section 9. Load with:
+#   ros2 run sma_controller zone_selector_node --ros-args --params-file $(ros2 pkg prefix sma_controller)/share/sma_controller/config/zone_selector.yaml
+# Units: MODEL.md section 1. All but sample_time, qos_depth and executor can be changed at run time
+# (the selector's filters and hold are kept).
+/**:
+  ros__parameters:
+    derivative_cutoff_hz: 50.0     # [Hz] low-pass on the rates of T1 and sigma (thesis 7.5)
+    hold_s: 0.1                    # [s] zone hold after a sign change of the strain rate (thesis 7.5)
+    xi_tolerance: 0.01             # [fraction] zones f, g: xi within this of 0 or 1 (< 0.5)
+    strain_rate_cutoff_hz: 1.0     # [Hz] low-pass on the measured strain rate (hold trigger)
+    strain_rate_deadband: 0.002    # [1/s] Schmitt trigger half-width on the strain rate sign
+    use_estimator_zone: true       # use the estimator's transformation zone (else computed here)
+    # P6 tuning (sma_controller.protocols_control docstring); MODEL.md 9 / thesis values:
+    # hold_after_cooling: false, error_deadband: 0.0 (sma_controller.zones.THESIS_ZONE_SELECTOR)
+    hold_after_cooling: true       # extension: zone h also after a cooling reaches the reference
+    error_deadband: 0.0005         # [strain fraction] error band treated as zero (0: MODEL.md table)
+    sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)
+    qos_depth: 10                  # history depth of the loop topics (read-only)
+    executor: events               # events | single (read-only)
+    model:
+      parameter_set: thesis        # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

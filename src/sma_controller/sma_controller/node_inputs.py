@@ -1,0 +1,106 @@
+"""Input plumbing shared by zone_selector_node and controller_node (imports no rclpy).
+
+* :class:`EstimateView`: an ``sma_msgs/EstimatedState`` seen with the attribute names of
+  ``sma_ekf.filter.Estimate`` (T1, T2, xi_s, xi_t, xi, strain, r_el, sigma, h, zone,
+  stale), which is what the cores (:class:`~sma_controller.zones.ZoneSelector`,
+  :class:`~sma_controller.pid.VariablePid`) read in the offline loop. The float64 fields
+  of the message carry the estimate's values bitwise, so the cores compute the same.
+* :class:`TickInputs`: the lockstep bookkeeping of a node fed by several topics: a
+  :class:`~sma_plant.node_util.TickSync` (duck typed: ``put``, ``last_fired``, ``reset``),
+  duplicates of an already processed tick (the plant re-sends strain(k) until it has
+  voltage(k): the node re-publishes its output of that tick), a restart of the tick count
+  (strain with a tick below the last processed one: a new run), and the step dt of a tick
+  after a gap (ticks lost in real time).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+ESTIMATE_FIELDS = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
+_MSG_FIELDS = ("t1", "t2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
+
+
+class EstimateView:
+    """Read-only view of an EstimatedState message (module docstring): the nine
+    quantities [degC, fraction, ohm, MPa, W/(m^2 K)], ``zone`` = the message's
+    ``estimator_zone``, ``stale``, ``tick``."""
+
+    __slots__ = (*ESTIMATE_FIELDS, "zone", "stale", "tick")
+
+    def __init__(self, msg: Any) -> None:
+        for name, field in zip(ESTIMATE_FIELDS, _MSG_FIELDS):
+            object.__setattr__(self, name, float(getattr(msg, field)))
+        object.__setattr__(self, "zone", int(msg.estimator_zone))
+        object.__setattr__(self, "stale", bool(msg.stale))
+        object.__setattr__(self, "tick", int(msg.tick))
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("EstimateView is read-only")
+
+    def finite(self) -> bool:
+        """True when all nine quantities are finite."""
+        return all(math.isfinite(getattr(self, n)) for n in ESTIMATE_FIELDS)
+
+    def bad_fields(self) -> list[str]:
+        """Names of the non-finite quantities."""
+        return [n for n in ESTIMATE_FIELDS if not math.isfinite(getattr(self, n))]
+
+
+class TickInputs:
+    """Routes the messages of a node's input topics (all carrying ``tick``) to ``sync``.
+
+    ``receive(key, msg)``:
+
+    * ``tick == sync.last_fired``: a duplicate of the tick already answered:
+      ``on_duplicate(tick)`` (re-publish that tick's output), counted in ``duplicates``;
+    * ``tick < sync.last_fired``: on the ``restart_key`` topic (the strain) the tick count
+      started again (a new run): ``on_restart(tick)`` and the sync is reset, counted in
+      ``restarts``; on the other topics a late message, dropped and counted in ``late``;
+    * otherwise ``sync.put``; the sync's callback runs when the tick is complete.
+
+    :meth:`dt_for` gives the step of a fired tick: None (the cores' own t_s, as the
+    offline loop) after the previous tick or on the first one, ``gap * sample_time`` after
+    a gap of lost ticks (real time only: lockstep never skips a tick).
+    """
+
+    def __init__(self, sync: Any, sample_time: float, on_duplicate: Callable[[int], None],
+                 on_restart: Callable[[int], None], restart_key: str = "strain") -> None:
+        self.sync = sync
+        self.sample_time = float(sample_time)
+        self._on_duplicate = on_duplicate
+        self._on_restart = on_restart
+        self.restart_key = restart_key
+        self.previous_tick: int | None = None  # last tick handled by dt_for
+        self.duplicates = 0
+        self.restarts = 0
+        self.late = 0
+
+    def receive(self, key: str, msg: Any) -> bool:
+        """Route one message; True if it completed (and fired) its tick."""
+        tick = int(msg.tick)
+        last = self.sync.last_fired
+        if tick == last:
+            self.duplicates += 1
+            self._on_duplicate(tick)
+            return False
+        if tick < last:
+            if key != self.restart_key:
+                self.late += 1
+                return False
+            self.restarts += 1
+            self.sync.reset()
+            self.previous_tick = None
+            self._on_restart(tick)
+        return self.sync.put(key, tick, msg)
+
+    def dt_for(self, tick: int) -> float | None:
+        """Step [s] from the previous fired tick to ``tick`` (class docstring); call once
+        per fired tick."""
+        prev = self.previous_tick
+        self.previous_tick = tick
+        if prev is None or tick - prev == 1 or tick <= prev:
+            return None
+        return (tick - prev) * self.sample_time

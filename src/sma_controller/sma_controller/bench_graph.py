@@ -1,0 +1,301 @@
+"""bench_graph: the real-time benchmark of the whole node graph (issue 7).
+
+    python -m sma_controller.bench_graph --seconds N --plant sim|serial
+        [--scenario p6_square] [--controller variable|fixed] [--port PATH]
+        [--reference-delay S] [--warmup S] [--param ROLE.NAME=VALUE ...]
+        [--priority nice:N|rt:N] [--json FILE]
+
+Runs the graph in real time through the bring-up (:class:`sma_controller.bringup.Bringup`:
+the same executables, params files, start order and CPU accounting as
+``python -m sma_controller.bringup --clock realtime``) for N seconds, with
+
+* ``--plant sim``: plant_node (real-time 200 Hz loop);
+* ``--plant serial``: serial_driver_node talking to the board emulator
+  (``python -m sma_plant.emulator``, started here with the scenario's load, h and noise
+  seed, on a pty behind a symlink, its CPU reported apart), or to a real board with
+  ``--port PATH``.
+
+A probe node in this process subscribes ``strain`` and ``voltage_cmd`` and stamps every
+arrival; after a ``--warmup`` (default 1 s) it gives
+
+* tick rate: strain samples per second of wall time, and ticks per second from the tick
+  numbers;
+* missed ticks: tick numbers never published (gaps), samples never answered by a
+  voltage_cmd, and answers that arrived after the next sample (too late for their tick);
+* strain-to-voltage latency: arrival of voltage_cmd(k) minus arrival of strain(k) at the
+  probe, p50 / p99 / max (the graph's estimator -> zone selector -> controller chain;
+  the plant's own figure, which includes one more DDS hop, is printed too);
+* CPU per node (% of one core, utime + stime over the run, from the bring-up).
+
+The default scenario's 120 s parameter conditioning at 0 V is shortened to
+``--reference-delay`` (default 5 s) so that a short run exercises the closed loop. Figures
+are printed (and written with ``--json``), never asserted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from sma_controller.bringup import (
+    EXIT_USAGE,
+    Bringup,
+    BringupError,
+    RunOptions,
+    Scenario,
+    cpu_seconds,
+    domain_id,
+    node_parameters,
+    parse_overrides,
+    parse_priority,
+)
+
+
+class Probe:
+    """Arrival times of strain(k) and voltage_cmd(k), in its own context and thread."""
+
+    def __init__(self, namespace: str) -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from sma_msgs.msg import StrainMeasurement, VoltageCommand
+
+        from sma_plant.node_util import control_qos
+
+        self._rclpy = rclpy
+        self.context = rclpy.context.Context()
+        rclpy.init(args=[], context=self.context)
+        self.node = rclpy.create_node("bench_probe", namespace=namespace,
+                                      context=self.context, start_parameter_services=False)
+        self.strain: dict[int, int] = {}  # tick -> monotonic ns of the first arrival
+        self.strain_order: list[int] = []
+        self.command: dict[int, int] = {}
+        self.first_ns: int | None = None
+        self.on_first = None
+        qos = control_qos(1000)
+        self.node.create_subscription(StrainMeasurement, "strain", self._on_strain, qos)
+        self.node.create_subscription(VoltageCommand, "voltage_cmd", self._on_cmd, qos)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="probe", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        try:
+            while self.context.ok():
+                self.executor.spin_once(timeout_sec=0.05)
+        except Exception:  # context shut down while spinning
+            pass
+
+    def _on_strain(self, m) -> None:
+        now = time.monotonic_ns()
+        k = int(m.tick)
+        if k not in self.strain:
+            self.strain[k] = now
+            self.strain_order.append(k)
+        if self.first_ns is None:
+            self.first_ns = now
+            if self.on_first is not None:
+                self.on_first()
+
+    def _on_cmd(self, m) -> None:
+        self.command.setdefault(int(m.tick), time.monotonic_ns())
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self._rclpy.try_shutdown(context=self.context)
+        self._thread.join(2.0)
+
+    def figures(self, warmup_s: float) -> dict[str, Any]:
+        """The module docstring's figures, over the samples after the warm-up."""
+        if self.first_ns is None:
+            return {"samples": 0}
+        t0 = self.first_ns + int(warmup_s * 1e9)
+        ticks = [k for k in self.strain_order if self.strain[k] >= t0]
+        if len(ticks) < 2:
+            return {"samples": len(ticks)}
+        times = [self.strain[k] for k in ticks]
+        span = (times[-1] - times[0]) * 1e-9
+        gaps = sum(max(0, b - a - 1) for a, b in zip(ticks, ticks[1:]))
+        lat = []
+        unanswered = late = 0
+        for i, k in enumerate(ticks):
+            c = self.command.get(k)
+            if c is None:
+                unanswered += 1
+                continue
+            lat.append((c - self.strain[k]) * 1e-9)
+            nxt = ticks[i + 1] if i + 1 < len(ticks) else None
+            if nxt is not None and c > self.strain[nxt]:
+                late += 1
+        lat.sort()
+
+        def pct(q: float) -> float:
+            return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else math.nan
+
+        return {
+            "samples": len(ticks), "window_s": span,
+            "rate_hz": (len(ticks) - 1) / span if span > 0 else math.nan,
+            "tick_rate_hz": (ticks[-1] - ticks[0]) / span if span > 0 else math.nan,
+            "tick_gaps": gaps, "unanswered": unanswered, "late_answers": late,
+            "missed_ticks": gaps + unanswered + late,
+            "latency_n": len(lat), "latency_p50_ms": pct(0.5) * 1e3,
+            "latency_p99_ms": pct(0.99) * 1e3,
+            "latency_max_ms": lat[-1] * 1e3 if lat else math.nan,
+        }
+
+
+def start_emulator(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float,
+                   workdir: Path) -> tuple[subprocess.Popen, str]:
+    """The board emulator with the scenario's plant load, h and noise seed."""
+    plant = node_parameters(sc, "plant", "realtime", "variable", seconds, overrides)
+    link = workdir / "board"
+    cmd = [sys.executable, "-m", "sma_plant.emulator", "--link", str(link),
+           "--sigma", str(float(plant.get("sigma", 200.0))),
+           "--h", str(float(plant.get("h", 15.0))),
+           "--seed", str(int(plant.get("noise_seed", 1))),
+           "--noise-variance", str(float(plant.get("noise_variance", 5e-8)))]
+    if plant.get("coated") is False:
+        cmd.append("--naked")
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    first = proc.stdout.readline().strip()
+    if not first.startswith("port "):
+        proc.kill()
+        raise BringupError(f"the emulator did not start: {first!r}")
+    threading.Thread(target=lambda: [None for _ in proc.stdout], daemon=True).start()
+    return proc, first[5:]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sma_controller.bench_graph",
+                                 description="Real-time benchmark of the SMA node graph.")
+    ap.add_argument("--seconds", type=float, default=30.0, help="run length [s] (wall)")
+    ap.add_argument("--plant", choices=("sim", "serial"), default="sim")
+    ap.add_argument("--port", default="", help="--plant serial: a real board's device "
+                    "(default: start the emulator)")
+    ap.add_argument("--scenario", default="p6_square")
+    ap.add_argument("--controller", choices=("variable", "fixed"), default=None)
+    ap.add_argument("--reference-delay", type=float, default=5.0, metavar="S",
+                    help="reference start [s] (the scenario's conditioning delay is "
+                         "shortened to this; default 5)")
+    ap.add_argument("--warmup", type=float, default=1.0, metavar="S",
+                    help="seconds of samples left out of the figures (default 1)")
+    ap.add_argument("--param", "-p", action="append", default=[], metavar="ROLE.NAME=VALUE")
+    ap.add_argument("--domain-id", default=None, help="ROS_DOMAIN_ID (number or 'auto')")
+    ap.add_argument("--priority", default="", metavar="nice:N|rt:N")
+    ap.add_argument("--json", type=Path, default=None, help="write the figures here")
+    ap.add_argument("--log-dir", type=Path, default=None)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    try:
+        sc = Scenario.load(ns.scenario)
+        overrides = parse_overrides(ns.param)
+        overrides.setdefault("reference", {}).setdefault("delay", float(ns.reference_delay))
+        # the plant (or driver) holds its first tick until the probe is matched too
+        n_down = len([r for r in sc.graph if r != "plant"])
+        overrides.setdefault("plant", {}).setdefault("start_after_subscribers", n_down + 1)
+        dom = domain_id(ns.domain_id)
+        if not ns.seconds > 0:
+            raise BringupError("--seconds must be > 0")
+    except BringupError as exc:
+        print(f"[bench] error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    os.environ["ROS_DOMAIN_ID"] = str(dom)
+    workdir = Path(ns.log_dir) if ns.log_dir else Path(tempfile.mkdtemp(prefix="sma_bench_"))
+    workdir.mkdir(parents=True, exist_ok=True)
+    emu = None
+    port = ns.port
+    if ns.plant == "serial" and not port:
+        emu, port = start_emulator(sc, overrides, ns.seconds, workdir)
+    probe = Probe("/sma")
+    emu_cpu: dict[str, float] = {}
+    if emu is not None:
+        def _emu_start() -> None:
+            emu_cpu["t_start"] = time.monotonic()
+            emu_cpu["start"] = cpu_seconds(emu.pid) or 0.0
+
+        probe.on_first = _emu_start
+    opts = RunOptions(scenario=sc, clock="realtime",
+                      controller=ns.controller or sc.controller, duration=float(ns.seconds),
+                      plant=ns.plant, port=port, log_dir=workdir, domain_id=dom,
+                      overrides=overrides, settle=1.0, priority=parse_priority(ns.priority),
+                      progress_every=max(2.0, ns.seconds / 10.0))
+    try:
+        b = Bringup(opts)
+        b.plan()
+        code = b.run()
+    except BringupError as exc:
+        print(f"[bench] error: {exc}", file=sys.stderr)
+        code = EXIT_USAGE
+        b = None
+    finally:
+        if emu is not None:
+            emu_cpu["t_end"] = time.monotonic()
+            emu_cpu["end"] = cpu_seconds(emu.pid) or 0.0
+            emu.terminate()
+            try:
+                emu.wait(5)
+            except subprocess.TimeoutExpired:
+                emu.kill()
+                emu.wait()
+        fig = probe.figures(ns.warmup)
+        probe.close()
+    res = b.result if b is not None else {}
+    report = {"scenario": sc.name, "plant": ns.plant, "port": port,
+              "seconds": ns.seconds, "domain_id": dom, "exit_code": code,
+              "probe": fig, "plant_log": res.get("plant_log", {}),
+              "cpu_percent": {r: e.get("cpu_percent") for r, e in
+                              res.get("nodes", {}).items()},
+              "graph_cpu_percent": res.get("graph_cpu_percent"),
+              "logs": str(workdir / "logs")}
+    if "t_start" in emu_cpu and emu_cpu["t_end"] > emu_cpu["t_start"]:
+        report["cpu_percent"]["board_emulator"] = 100.0 * (
+            emu_cpu["end"] - emu_cpu["start"]) / (emu_cpu["t_end"] - emu_cpu["t_start"])
+    print_report(report)
+    if ns.json is not None:
+        ns.json.write_text(json.dumps(report, indent=2) + "\n")
+    return code
+
+
+def print_report(r: dict[str, Any]) -> None:
+    p = r["probe"]
+    exe = "plant_node" if r["plant"] == "sim" else \
+        f"serial_driver_node on {r['port']}"
+    print(f"[bench] {r['scenario']}, plant {r['plant']} ({exe}), {r['seconds']:g} s real time,"
+          f" exit {r['exit_code']}")
+    if p.get("samples", 0) < 2:
+        print("[bench]   no samples reached the probe")
+        return
+    print(f"[bench]   tick rate: {p['samples']} samples in {p['window_s']:.2f} s = "
+          f"{p['rate_hz']:.3f} Hz (tick numbers: {p['tick_rate_hz']:.3f} Hz)")
+    print(f"[bench]   missed ticks: {p['missed_ticks']} = {p['tick_gaps']} never published + "
+          f"{p['unanswered']} unanswered + {p['late_answers']} answered after the next sample")
+    print(f"[bench]   strain-to-voltage latency (probe, n = {p['latency_n']}): "
+          f"p50 {p['latency_p50_ms']:.3f} ms, p99 {p['latency_p99_ms']:.3f} ms, "
+          f"max {p['latency_max_ms']:.3f} ms")
+    pl = r.get("plant_log", {})
+    if "rate_hz" in pl:
+        print(f"[bench]   plant's own: rate {pl['rate_hz']:.3f} Hz, late ticks "
+              f"{pl['late_ticks']}, missed commands {pl['missed_commands']}, latency p50 "
+              f"{pl['latency_p50_ms']:.3f} ms p99 {pl['latency_p99_ms']:.3f} ms")
+    cpu = ", ".join(f"{k} {v:.1f}" for k, v in r["cpu_percent"].items() if v is not None)
+    graph = r.get("graph_cpu_percent")
+    print(f"[bench]   CPU (% of one core): {cpu}"
+          + (f"; graph {graph:.1f}" if isinstance(graph, float) else ""))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -7,6 +7,11 @@
 #                (package.xml, setup.py, setup.cfg, CMakeLists.txt, msg/, resource/, config/,
 #                launch/) change. Python sources need no rebuild (symlink install).
 #   make test    setup when needed, then ruff and pytest over src/*/test and test/.
+#   make demo    setup when needed, then protocol P6's square reference on the node graph in
+#                lockstep with the variable and the fixed PID (two recorded runs in
+#                $(DEMO_DIR), default out/demo), the report (metrics.json + plots) in
+#                $(DEMO_DIR)/report; DEMO_ARGS passes options to the bring-up (e.g.
+#                DEMO_ARGS="--duration 200").
 #   make clean   remove build/, install/, log/ and caches; `make distclean` also removes .venv.
 #   make lock    regenerate requirements-lock.txt from requirements.txt.
 
@@ -38,7 +43,7 @@ COLCON_ARGS := --symlink-install --base-paths src \
 
 PYTEST_ARGS ?=
 
-.PHONY: setup build test lint pytest clean distclean lock FORCE
+.PHONY: setup build test lint pytest clean distclean lock demo FORCE
 
 setup: $(BUILD_STAMP)
 
@@ -83,6 +88,23 @@ test: setup
 	tests=0 && $(MAKE) --no-print-directory pytest || tests=$$?; \
 	if [ "$$lint" -ne 0 ]; then echo "make test: ruff check failed" >&2; fi; \
 	if [ "$$lint" -ne 0 ] || [ "$$tests" -ne 0 ]; then exit 1; fi
+
+DEMO_DIR ?= out/demo
+DEMO_ARGS ?=
+
+demo: setup
+	@start=$$(date +%s); rm -rf $(DEMO_DIR)/p6_square_variable $(DEMO_DIR)/p6_square_fixed \
+	  $(DEMO_DIR)/report; mkdir -p $(DEMO_DIR); \
+	. ./env.sh && for c in variable fixed; do \
+	  python -m sma_controller.bringup p6_square --clock lockstep --controller $$c \
+	    --record $(DEMO_DIR)/p6_square_$$c --domain-id auto --progress 10 $(DEMO_ARGS) \
+	    || exit 1; \
+	done && \
+	python -m sma_controller.report $(DEMO_DIR)/p6_square_variable \
+	  $(DEMO_DIR)/p6_square_fixed --out $(DEMO_DIR)/report && \
+	echo "demo: bags in $(DEMO_DIR)/p6_square_variable/bag and $(DEMO_DIR)/p6_square_fixed/bag" && \
+	echo "demo: metrics in $(DEMO_DIR)/report/metrics.json, plots: $$(ls $(DEMO_DIR)/report/*.png)" && \
+	echo "demo: done in $$(( $$(date +%s) - start )) s"
 
 clean:
 	rm -rf build install log .pytest_cache .ruff_cache .hypothesis

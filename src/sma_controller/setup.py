@@ -26,6 +26,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/config", _files("config/*")),
+        ("share/" + package_name + "/config/scenarios", _files("config/scenarios/*")),
         ("share/" + package_name + "/launch", _files("launch/*")),
     ],
     install_requires=["setuptools"],
@@ -37,6 +38,12 @@ setup(
     entry_points={
         # One line per executable, e.g. "controller_node = sma_controller.controller_node:main".
         "console_scripts": [
+            "reference_node = sma_controller.reference_node:main",
+            "zone_selector_node = sma_controller.zone_selector_node:main",
+            "controller_node = sma_controller.controller_node:main",
+            "recorder_node = sma_controller.recorder:main",
+            "open_loop_node = sma_controller.open_loop_node:main",
+            "bringup = sma_controller.bringup:main",
         ],
     },
 )

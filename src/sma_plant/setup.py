@@ -38,6 +38,7 @@ setup(
         # One line per executable, e.g. "plant_node = sma_plant.plant_node:main".
         "console_scripts": [
             "plant_node = sma_plant.plant_node:main",
+            "serial_driver_node = sma_plant.serial_driver_node:main",
         ],
     },
 )

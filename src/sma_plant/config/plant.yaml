@@ -15,7 +15,7 @@
     noise_cutoff_hz: 10.0      # [Hz]
     noise_seed: 1              # -1: random seed
     internal_dt: 0.005         # [s] largest internal integration step (Heun)
-    watchdog_timeout: 0.04     # [s] realtime: 0 V when no command for this long
+    watchdog_timeout: 0.035    # [s] realtime: 0 V when no command for this long (kill -> 0 V < 50 ms)
     lockstep_resend_s: 0.5     # [s] lockstep: re-send strain(k) while waiting for its command
     duration: 0.0              # [s] stop after this simulated time (0 = run until stopped)
     publish_state: true        # ground truth on plant/state

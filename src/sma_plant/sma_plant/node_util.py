@@ -341,10 +341,16 @@ class Diagnostics:
                                 hardware_id=self.hardware_id, values=kv)
 
     def publish(self) -> None:
+        if not self._node.context.ok():  # timer fired during shutdown (SIGINT)
+            return
         msg = DiagnosticArray()
         msg.header.stamp = self._node.get_clock().now().to_msg()
         msg.status = [self.status()]
-        self._pub.publish(msg)
+        try:
+            self._pub.publish(msg)
+        except Exception:
+            if self._node.context.ok():
+                raise  # a real error; during shutdown the publisher may be gone
 
 
 def _fmt(v: Any) -> str:
@@ -430,6 +436,8 @@ class DeadlineTicker:
         self.late = 0
         self.max_lateness_s = 0.0
         self.start_ns = 0
+        self.first_tick_ns = 0  # monotonic start time of tick 0
+        self.last_tick_ns = 0  # monotonic start time of the latest tick
         self._lateness: list[float] = []
         self.error: BaseException | None = None
 
@@ -458,7 +466,11 @@ class DeadlineTicker:
                         break
                 while time.monotonic_ns() < deadline:
                     pass
-                lateness = time.monotonic_ns() - deadline
+                started = time.monotonic_ns()
+                lateness = started - deadline
+                if k == 0:
+                    self.first_tick_ns = started
+                self.last_tick_ns = started
                 if lateness > self.late_tolerance_ns:
                     self.late += 1
                 if len(self._lateness) < 2_000_000:
@@ -471,10 +483,11 @@ class DeadlineTicker:
             self.error = exc
 
     def rate_hz(self) -> float:
-        """Mean tick rate since the first tick [Hz]."""
+        """Mean tick rate [Hz]: ticks started per second between the start of the first
+        and of the latest tick (exact after the loop stopped, too)."""
         if self.ticks < 2:
             return 0.0
-        elapsed = (time.monotonic_ns() - self.start_ns) * 1e-9
+        elapsed = (self.last_tick_ns - self.first_tick_ns) * 1e-9
         return (self.ticks - 1) / elapsed if elapsed > 0 else 0.0
 
     def lateness_percentiles(self, qs: Sequence[float] = (50, 99)) -> list[float]:
@@ -505,8 +518,18 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
          executor: str | None = None) -> int:
     """Standard main(): init, build the node (a ParameterError ends it with exit code 2 and
     the reason), spin until SIGINT/SIGTERM or until the node calls ``request_shutdown``,
-    then destroy and shut down. Returns the process exit code."""
-    rclpy.init(args=args)
+    then destroy and shut down. Returns the process exit code.
+
+    SIGINT and SIGTERM only ask the loop to stop (rclpy's own handler is off): the
+    context is shut down after the last callback has returned, so that no callback
+    publishes on a context that a signal already invalidated."""
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    previous = {s: signal.signal(s, lambda *_: stop.set())
+                for s in (signal.SIGINT, signal.SIGTERM)} \
+        if threading.current_thread() is threading.main_thread() else {}
     node = None
     code = 0
     try:
@@ -517,9 +540,9 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
             return 2
         ex = make_executor(executor or _executor_from(node))
         ex.add_node(node)
-        signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
         try:
-            while rclpy.ok() and not getattr(node, "shutdown_requested", False):
+            while rclpy.ok() and not stop.is_set() \
+                    and not getattr(node, "shutdown_requested", False):
                 ex.spin_once(timeout_sec=0.1)
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
@@ -531,6 +554,8 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
                 closer()
             node.destroy_node()
         rclpy.try_shutdown()
+        for s, h in previous.items():
+            signal.signal(s, h)
     return code
 
 

@@ -91,12 +91,17 @@ PLANT_SPECS = [
               read_only=True),
     ParamSpec("internal_dt", 0.005, "largest internal integration step", "s", 1e-5, 0.1,
               read_only=True),
-    ParamSpec("watchdog_timeout", 0.04, "realtime: 0 V when no command arrived for this long",
+    ParamSpec("watchdog_timeout", 0.035, "realtime: 0 V when no command arrived for this long",
               "s", 0.005, 10.0),
     ParamSpec("lockstep_resend_s", 0.5, "lockstep: re-send strain(k) after this wall time "
               "without its command", "s", 0.01, 60.0),
     ParamSpec("duration", 0.0, "stop after this simulated time (0: run until stopped)",
               "s", 0.0, 1e7),
+    ParamSpec("start_after_subscribers", 0, "hold the first tick until 'strain' has this "
+              "many matched subscriptions and 'voltage_cmd' a publisher (0: start at once)",
+              "", 0, 1000, read_only=True),
+    ParamSpec("start_after_state_subscribers", 0, "and until 'plant/state' has this many "
+              "(e.g. 1 for a bag recorder)", "", 0, 1000, read_only=True),
     ParamSpec("publish_state", True, "publish the ground truth on plant/state"),
     ParamSpec("frame_id", "sma_wire", "frame_id of the headers"),
     ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
@@ -136,8 +141,9 @@ class PlantNode(Node):
                                                 qos_overriding_options=qos_overrides())
         self.pub_state = self.create_publisher(ActuatorStateMsg, "plant/state", qos,
                                                qos_overriding_options=qos_overrides())
-        self.create_subscription(VoltageCommand, "voltage_cmd", self._on_command, qos,
-                                 qos_overriding_options=qos_overrides())
+        self.sub_cmd = self.create_subscription(VoltageCommand, "voltage_cmd",
+                                                self._on_command, qos,
+                                                qos_overriding_options=qos_overrides())
         self.pub_clock = (self.create_publisher(Clock, "/clock", clock_qos())
                           if self.lockstep else None)
         # command state
@@ -153,21 +159,51 @@ class PlantNode(Node):
         self.diag = Diagnostics(self, "simulated plant", "sma_plant/sim", values=self._diag_values)
         self._apply_inputs(0.0)
         self._last_state = self.actuator.state
-        if self.lockstep:
-            self._publish(self._last_state)
-            self._last_send = time.monotonic()
-            from rclpy.clock import Clock as RclClock
-            from rclpy.clock import ClockType
+        self.ticker = None
+        self.started = False
+        from rclpy.clock import Clock as RclClock
+        from rclpy.clock import ClockType
 
-            self._resend_timer = self.create_timer(
-                0.01, self._lockstep_resend, clock=RclClock(clock_type=ClockType.STEADY_TIME))
-            self.ticker = None
+        self._steady = RclClock(clock_type=ClockType.STEADY_TIME)
+        if v["start_after_subscribers"] > 0 or v["start_after_state_subscribers"] > 0:
+            # wait until the graph is matched (no lost first ticks, no missed commands)
+            self.get_logger().info(
+                f"plant: waiting for {v['start_after_subscribers']} subscriptions of strain "
+                "and a publisher of voltage_cmd")
+            self._start_timer = self.create_timer(0.005, self._start_when_matched,
+                                                  clock=self._steady)
         else:
-            self.ticker = DeadlineTicker(self.dt, self._realtime_tick, name="plant_tick")
-            self.ticker.start()
+            self._begin()
         self.get_logger().info(
             f"plant: clock={v['clock']} t_s={self.dt} s sigma={v['sigma']} MPa h={v['h']} "
             f"W/(m^2 K) coated={v['coated']}")
+
+    def _start_when_matched(self) -> None:
+        n = int(self.params["start_after_subscribers"])
+        n_state = int(self.params["start_after_state_subscribers"])
+        if (self.pub_strain.get_subscription_count() >= n
+                and self.pub_state.get_subscription_count() >= n_state
+                and (n == 0 or self.sub_cmd.get_publisher_count() >= 1)):
+            self._start_timer.cancel()
+            self.destroy_timer(self._start_timer)
+            self._begin()
+
+    def _begin(self) -> None:
+        """First tick: lockstep publishes tick 0 and waits for its command; real time
+        starts the 200 Hz loop."""
+        if self.started:
+            return
+        self.started = True
+        if self.lockstep:
+            with self._lock:
+                self._publish(self._last_state)
+                self._last_send = time.monotonic()
+            self._resend_timer = self.create_timer(0.01, self._lockstep_resend,
+                                                   clock=self._steady)
+        else:
+            self.ticker = DeadlineTicker(self.dt, self._realtime_tick, name="plant_tick")
+            self.ticker.start()
+        self.get_logger().info("plant: first tick")
 
     # ---- parameters --------------------------------------------------------------
     def _validate_all(self, values: dict[str, Any]) -> str | None:
@@ -363,6 +399,15 @@ class PlantNode(Node):
         with 0 V in real time by the driver; the simulation just stops)."""
         if self.ticker is not None:
             self.ticker.stop()
+        # the last samples must reach every reliable reader before the process exits
+        from rclpy.duration import Duration
+
+        for pub in (self.pub_strain, self.pub_state):
+            try:
+                pub.wait_for_all_acked(Duration(seconds=1.0))
+            except Exception:  # context already shut down (SIGINT): nothing to wait for
+                pass
+        if self.ticker is not None:
             if self.ticker.error is not None:
                 self.get_logger().error(f"tick loop failed: {self.ticker.error!r}")
                 self.exit_code = 1

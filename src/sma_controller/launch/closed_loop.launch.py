@@ -1,0 +1,97 @@
+# Launch the SMA node graph for one scenario (the same graph and parameters as
+# `ros2 run sma_controller bringup`):
+#
+#   ros2 launch sma_controller closed_loop.launch.py
+#   ros2 launch sma_controller closed_loop.launch.py scenario:=p5_case3 clock:=lockstep \
+#       controller:=fixed duration:=600.0 record:=/tmp/p5c3
+#
+# Arguments: scenario (an installed scenario name or a YAML file), clock (lockstep |
+# realtime), controller (variable | fixed), duration [s] (empty: the scenario's; 0: run
+# until Ctrl-C), namespace, record (a run directory: the bag is written to <record>/bag by
+# recorder_node; empty: no recording). The node parameters are computed by
+# sma_controller.bringup.node_parameters from the scenario, exactly as the bring-up
+# script does; the plant holds its first tick until every subscriber of `strain` is
+# matched (start_after_subscribers), and the launch shuts down when the plant exits at
+# the end of `duration`.
+
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
+from launch.event_handlers import OnProcessExit
+from launch.events import Shutdown
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import Node
+
+
+def _graph(context, *args, **kwargs):
+    from pathlib import Path
+
+    from sma_controller.bringup import (
+        EXECUTABLES,
+        PLANTS,
+        RECORD_QOS_DEPTH,
+        Scenario,
+        expand_covariances,
+        node_parameters,
+        open_loop_pulses,
+    )
+
+    def arg(name):
+        return LaunchConfiguration(name).perform(context)
+
+    sc = Scenario.load(arg("scenario"))
+    clock = arg("clock") or sc.clock
+    controller = arg("controller") or sc.controller
+    duration = float(arg("duration")) if arg("duration") else sc.duration
+    namespace = "/" + arg("namespace").strip("/")
+    record = arg("record")
+
+    roles = [r for r in sc.graph if r != "plant"]
+    if record:
+        roles.insert(0, "recorder")
+    actions = []
+    for role in roles + ["plant"]:
+        package, executable = PLANTS["sim"] if role == "plant" else EXECUTABLES[role]
+        params = node_parameters(sc, role, clock, controller, duration)
+        if role == "open_loop":
+            params.update(open_loop_pulses(sc, duration))
+        if role == "estimator":
+            params = expand_covariances(params)
+        if record and role != "recorder":
+            params.setdefault("qos_depth", RECORD_QOS_DEPTH)
+        if role == "plant":
+            params.setdefault("start_after_subscribers", len(roles))
+            if record:
+                params.setdefault("start_after_state_subscribers", 1)
+        if role == "recorder":
+            Path(record).mkdir(parents=True, exist_ok=True)
+            scenario_file = Path(record) / "scenario.yaml"
+            scenario_file.write_text(sc.text, encoding="utf-8")
+            params["output"] = str(Path(record) / "bag")
+            params["custom_data_file"] = str(scenario_file)
+        node = Node(package=package, executable=executable, namespace=namespace,
+                    parameters=[params], output="screen", emulate_tty=True)
+        actions.append(node)
+        if role == "plant" and duration > 0.0:
+            # the plant exits when the duration is reached: end the whole launch
+            actions.append(RegisterEventHandler(OnProcessExit(
+                target_action=node, on_exit=[EmitEvent(event=Shutdown(
+                    reason="plant reached its duration"))])))
+    return actions
+
+
+def generate_launch_description():
+    return LaunchDescription([
+        DeclareLaunchArgument("scenario", default_value="p6_square",
+                              description="scenario name (config/scenarios) or YAML file"),
+        DeclareLaunchArgument("clock", default_value="",
+                              description="lockstep | realtime (default: the scenario's)"),
+        DeclareLaunchArgument("controller", default_value="",
+                              description="variable | fixed (default: the scenario's)"),
+        DeclareLaunchArgument("duration", default_value="",
+                              description="simulated time [s] (default: the scenario's)"),
+        DeclareLaunchArgument("namespace", default_value="/sma",
+                              description="namespace of the graph"),
+        DeclareLaunchArgument("record", default_value="",
+                              description="run directory for the bag (empty: no bag)"),
+        OpaqueFunction(function=_graph),
+    ])

@@ -345,8 +345,9 @@ def decode(line: bytes | str) -> Frame:
     payload, cc = line[1:-3], line[-2:]
     if any(b < 0x20 or b > 0x7E or b in (0x24, 0x2A) for b in payload):
         raise ProtocolError("garbled", "bad characters in the payload")
-    if not all(c in b"0123456789ABCDEFabcdef" for c in cc):
-        raise ProtocolError("garbled", f"checksum {cc!r} is not hex")
+    if not all(c in b"0123456789ABCDEF" for c in cc):
+        # upper case only: a flipped case bit in the checksum must not pass unnoticed
+        raise ProtocolError("garbled", f"checksum {cc!r} is not upper-case hex")
     crc = int(cc.decode("ascii"), 16)
     if crc8(payload) != crc:
         raise ProtocolError("checksum", f"CRC {cc.decode()} != {crc8(payload):02X}")

@@ -69,11 +69,14 @@ def test_known_lines():
     assert encode(Sample(1, math.nan, 0.0, 0.0, 0, -1)) == _line("D,1,nan,0.0,0.0,00,-1")
     assert encode(ErrorReply(-1, "CRC", "checksum")) == _line("E,-1,CRC,checksum")
     assert decode(_line("Q,5")) == Query(5)
-    # firmware-style numbers: fixed, exponent, lower-case hex checksum, CRLF
+    # firmware-style numbers: fixed, exponent, CRLF
     s = decode(_line("D,9,4.1e-2,1.25,0.500,21,-1").replace(b"\n", b"\r\n"))
     assert s == Sample(9, 0.041, 1.25, 0.5, 0x21, -1)
-    low = _line("H,1")
-    assert decode(low[:-3] + low[-3:-1].lower() + b"\n") == Ping(1)
+    # a lower-case checksum is refused: a flipped case bit must be a detected error
+    low = _line("H,2840")
+    assert low[-3:-1] == b"C3"
+    with pytest.raises(ProtocolError):
+        decode(low[:-3] + low[-3:-1].lower() + b"\n")
 
 
 @pytest.mark.parametrize("line, reason", [

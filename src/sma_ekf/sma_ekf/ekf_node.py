@@ -20,6 +20,7 @@ return, the missed ticks are predicted first, so the filter's time stays the pla
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from collections import deque
@@ -142,7 +143,7 @@ class EkfNode(Node):
         self._nis: deque[bool] = deque(maxlen=int(v["nis_window"]))
         self.divergences = 0
         self.stale = False
-        self._t0_stamp: float | None = None
+        self._pre_coast: tuple[StateEstimator, int] | None = None
         self.diag = Diagnostics(self, "state estimator", "sma_ekf", values=self._diag_values)
         if not self.lockstep:
             self._watch = self.create_timer(self.dt, self._check_timeout,
@@ -223,6 +224,11 @@ class EkfNode(Node):
         tick = int(msg.tick)
         z = zone if self.use_zone else None
         V = self._voltage(msg)
+        if self._pre_coast is not None:
+            # a real sample after coasting: restart from the last real sample and predict
+            # the ticks in between, so the coasted predictions are replaced by the truth
+            self.estimator, self.filter_tick = self._pre_coast
+            self._pre_coast = None
         try:
             # ticks missed without coasting (dropped samples): predict them first
             if self.filter_tick >= 0:
@@ -253,6 +259,10 @@ class EkfNode(Node):
         due = self.last_tick + int(gap / self.dt)
         if not self.stale:
             self.stale = True
+            # keep the filter as it was at the last real sample: if the samples were only
+            # late (e.g. this process stalled), they are replayed from here, so coasting
+            # never leaves the filter ahead of the plant
+            self._pre_coast = (copy.deepcopy(self.estimator), self.filter_tick)
             self.diag.count("strain_timeouts")
             self.diag.warn(f"no strain for {gap * 1e3:.0f} ms: coasting (prediction only)")
         while self.filter_tick < due:

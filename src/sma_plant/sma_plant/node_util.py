@@ -16,6 +16,7 @@ imports rclpy; the science modules never do).
 
 from __future__ import annotations
 
+import gc
 import math
 import signal
 import threading
@@ -540,6 +541,10 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
             return 2
         ex = make_executor(executor or _executor_from(node))
         ex.add_node(node)
+        # everything built so far lives as long as the node: move it out of the
+        # collector's generations, so that a full collection does not stall the 200 Hz
+        # loop for 10-25 ms (measured in the graph runs)
+        gc.freeze()
         try:
             while rclpy.ok() and not stop.is_set() \
                     and not getattr(node, "shutdown_requested", False):

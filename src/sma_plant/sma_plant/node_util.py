@@ -499,6 +499,15 @@ class DeadlineTicker:
         return [data[min(len(data) - 1, int(q / 100.0 * len(data)))] for q in qs]
 
 
+def timing_line(rep: dict[str, float]) -> str:
+    """The real-time summary a plant or driver logs at exit (the bring-up parses it):
+    rate [Hz], late ticks, missed commands, strain-to-voltage latency p50/p99 [ms]."""
+    return (f"plant timing: rate {rep.get('rate_hz', 0.0):.3f} Hz, late ticks "
+            f"{rep.get('late_ticks', 0):.0f}, missed commands {rep['missed_commands']:.0f}, "
+            f"latency p50 {rep['latency_p50_s'] * 1e3:.3f} ms "
+            f"p99 {rep['latency_p99_s'] * 1e3:.3f} ms")
+
+
 # -------------------------------------------------------------------------------------
 # Running a node
 

@@ -41,6 +41,7 @@ from sma_plant.node_util import (
     model_param_specs,
     qos_overrides,
     spin,
+    timing_line,
 )
 
 
@@ -413,11 +414,7 @@ class PlantNode(Node):
                 self.exit_code = 1
         rep = self.timing_report()
         if not self.lockstep and rep["ticks"] > 0:
-            self.get_logger().info(
-                f"plant timing: rate {rep.get('rate_hz', 0.0):.3f} Hz, late ticks "
-                f"{rep.get('late_ticks', 0):.0f}, missed commands {rep['missed_commands']:.0f}, "
-                f"latency p50 {rep['latency_p50_s'] * 1e3:.3f} ms "
-                f"p99 {rep['latency_p99_s'] * 1e3:.3f} ms")
+            self.get_logger().info(timing_line(rep))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -54,6 +54,7 @@ from sma_plant.node_util import (
     control_qos,
     qos_overrides,
     spin,
+    timing_line,
 )
 from sma_plant.serial_protocol import (
     FLAG_OVERCURRENT,
@@ -662,11 +663,7 @@ class SerialDriverNode(Node):
         if self.published > 0:
             # same format as plant_node (the bring-up parses it); late ticks = samples the
             # board numbered but the host never received
-            self.get_logger().info(
-                f"plant timing: rate {rep['rate_hz']:.3f} Hz, late ticks "
-                f"{rep['late_ticks']:.0f}, missed commands {rep['missed_commands']:.0f}, "
-                f"latency p50 {rep['latency_p50_s'] * 1e3:.3f} ms "
-                f"p99 {rep['latency_p99_s'] * 1e3:.3f} ms")
+            self.get_logger().info(timing_line(rep))
 
 
 def main(args: list[str] | None = None) -> int:

@@ -38,7 +38,9 @@ import numpy as np
 #: zone of tick k-1 can only use voltage(k-2) (the selector runs before the controller),
 #: and in closed loop the thermal balance of a holding wire changes sign with the
 #: controller's noise on almost every tick, so that one-tick lag mismatches the plant's
-#: zone on every flip (measured on P5: see ``sma_controller.protocols_ekf``).
+#: zone on every flip. Measured (fixed PID, seed 1): the estimator's zone agrees with the
+#: plant's on 99.8 % of the P5 ticks with its own choice, 92 % with the selector's (P4:
+#: 99.2-99.7 % vs 88-91 %), and the h error std grows from 0.042 to 0.050 (P5).
 ESTIMATOR_ZONE_FROM_SELECTOR = False
 
 

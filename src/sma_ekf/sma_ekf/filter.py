@@ -64,15 +64,18 @@ are in unstated units (and 8x8 for 9 states); these are re-derived. Two process 
 ``q`` inside the transformation zones and for ``zone_noise_hold`` = 1 s after the last one
 (chattering at a zone edge), ``q_none`` elsewhere.
 
-* Q_T1 = 3e-6 degC^2, Q_T2 = 1e-5 degC^2 (``q``). The plant and this model are the same
+* Q_T1 = 1e-5 degC^2, Q_T2 = 1e-6 degC^2 (``q``). The plant and this model are the same
   equations, so the process noise stands for what the estimator cannot reproduce: in
   closed loop the heat balance of a holding wire changes sign with the controller's noise
   almost every tick, and every sign change leaves or re-enters a zone and re-anchors the
-  kinetic law (whose slope is zero at entry), so the latent heat taken up depends on the
-  exact sequence of zone flips, which an estimated state cannot replay. Values from 1e-7
-  to 1e-4 were tried on P5 with a 30 s conditioning: below 1e-6 the filter is
-  overconfident in T1/T2 during the first actuation and corrects the strain with h and
-  sigma instead (h error std 0.4-0.5, sigma bias -0.18 MPa); above 3e-5 h gets noisy.
+  kinetic law (whose slope is zero at entry), so the latent heat taken up by the *wire*
+  depends on the exact sequence of zone flips, which an estimated state cannot replay;
+  the coating sees it only through T1, hence the smaller Q_T2. Tried on P5 (30 s and
+  120 s conditioning) and P3 with Q_T1, Q_T2 from 1e-7 to 1e-4: with Q_T1 below 1e-6 the
+  filter is overconfident in T1 during the first actuation and corrects the strain with h
+  and sigma instead (h error std 0.4-0.5, sigma bias -0.18 MPa); a larger Q_T2 (1e-5)
+  helps the 30 s case a little (h std 0.1 instead of 0.14-0.22) but slows the h
+  convergence after the first actuation (P5 case 1: h mean error 0.05 instead of 0.02).
   Away from the zones (``q_none``) the model is exact: Q_T1 = Q_T2 = 1e-8.
 * Q_xi_s = Q_xi_t = 1e-9 in ``q``, 0 in ``q_none``: away from the zones the model says
   the fractions do not move, and a fraction random walk there would make sigma
@@ -100,9 +103,24 @@ are in unstated units (and 8x8 for 9 states); these are re-derived. Two process 
   wire) does not leave a fraction error that the strain would pin on sigma (5.5 MPa bias
   without it).
 
-Consistency is measured, not assumed: on P3-P5 the NIS lies inside the single-sample
-95 % chi^2(1) bounds on 94.8-95.0 % of the ticks and its 1 s means inside the chi^2(200)/200
-bounds on 93-96 % of the windows (``sma_controller.protocols_ekf.nis_statistics``).
+Consistency is measured, not assumed: on P3-P5 (and the 36-case load / h / wrong-start
+sweep of ``sma_controller.protocols_ekf``) the NIS lies inside the single-sample 95 %
+chi^2(1) bounds on 94.9-95.0 % of the ticks, its mean is 1.00, and its 1 s means lie
+inside the chi^2(200)/200 bounds on 95-96 % of the windows
+(``sma_controller.protocols_ekf.nis_statistics``).
+
+Alternatives measured on the same runs (P3 h = 5, P4, P5 cases 1-4):
+
+* white noise (``noise_cutoff_hz=None``, R = 5e-8, which is the *long-run* variance of the
+  coloured noise, alpha/(2-alpha) 5e-8 (1 + pole)/(1 - pole)): smaller errors (h error
+  std 0.016-0.023 instead of 0.04-0.07, T1 zone-1 error 0.05 instead of 0.11 degC; with
+  a 30 s conditioning sigma |mean| <= 0.015 MPa, h std <= 0.09) because the large R acts
+  as a low-pass on the model mismatch, but S is 6.4 times the real innovation variance:
+  NIS mean 0.15, 1 s windows inside their bounds 0 % (single-sample test still 93.6 %).
+  Kept as an option; the default is the consistent filter, whose covariance can be
+  trusted by the consumers of the estimate.
+* ``'euler'``: P5 h error means 0.018-0.026 instead of 0.011-0.018, same otherwise
+  (Heun kept: it is the plant's scheme, and the identity test checks it exactly).
 
 **Update.** Joseph form P = (I - K H) P (I - K H)^T + K R K^T, the form filterpy's
 ``ExtendedKalmanFilter.update`` uses; the filterpy object holds x, P, F, Q, R, K, S, y.
@@ -197,8 +215,8 @@ I_T1, I_T2, I_XS, I_XT, I_S, I_H, I_N = range(7)
 #: default process noise per step of t_s (variances, units of INTERNAL_UNITS squared);
 #: the noise entry is replaced by the noise model's alpha^2 var(w). See ``tuning`` notes.
 DEFAULT_Q = {
-    "T1": 3e-6,  # (1.7e-3 degC)^2 per step: zone-timing and latent-heat mismatch
-    "T2": 1e-5,  # (3.2e-3 degC)^2 per step
+    "T1": 1e-5,  # (3.2e-3 degC)^2 per step: zone-timing and latent-heat mismatch
+    "T2": 1e-6,  # (1e-3 degC)^2 per step
     "xi_s": 1e-9,  # (3e-5)^2 per step in a transformation zone only
     "xi_t": 1e-9,
     "sigma": 1e-8,  # MPa^2 per step: 0.1 MPa over 100 s as a random walk
@@ -839,25 +857,7 @@ class StateEstimator:
         """
         V = _check_number("voltage", voltage)
         y = _check_number("strain_measured", strain_measured)
-        z = self._check_zone(zone)
-        snap = self._snapshot()
-        try:
-            self._predict(V, z)
-            innov, S = self._update(y)
-            if self._last_transforming_tick is None:
-                self._project_rest()
-            self._guard()
-            self.tick += 1
-            est = self._make_estimate(innov, S, innov * innov / S, stale=False)
-        except (FloatingPointError, ZeroDivisionError, ValueError, OverflowError,
-                np.linalg.LinAlgError) as exc:
-            self._restore(snap)
-            raise EstimatorDivergence(f"estimator step failed: {exc}") from exc
-        if not self._finite():
-            self._restore(snap)
-            raise EstimatorDivergence("non-finite state or covariance; estimate kept")
-        self.estimate = est
-        return est
+        return self._advance(V, self._check_zone(zone), y)
 
     def _update(self, y: float) -> tuple[float, float]:
         """Measurement update with the scalar strain ``y``; returns (innovation, S).
@@ -890,13 +890,26 @@ class StateEstimator:
         """Prediction without a measurement (missing strain): the estimate is ``stale``,
         its innovation and NIS are NaN."""
         V = _check_number("voltage", voltage)
-        z = self._check_zone(zone)
+        return self._advance(V, self._check_zone(zone), None)
+
+    def _advance(self, V: float, z: int | None, y: float | None) -> Estimate:
+        """One tick of :meth:`step` (``y`` the strain [fraction]) or of
+        :meth:`predict_only` (``y`` None: no update, a stale estimate with NaN innovation,
+        S and NIS), all or nothing: a numerical failure or a non-finite state or
+        covariance restores the state before the tick and raises EstimatorDivergence."""
         snap = self._snapshot()
         try:
             self._predict(V, z)
+            if y is not None:
+                innov, S = self._update(y)
+                if self._last_transforming_tick is None:
+                    self._project_rest()
             self._guard()
             self.tick += 1
-            est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
+            if y is None:
+                est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
+            else:
+                est = self._make_estimate(innov, S, innov * innov / S, stale=False)
         except (FloatingPointError, ZeroDivisionError, ValueError, OverflowError,
                 np.linalg.LinAlgError) as exc:
             self._restore(snap)

@@ -37,33 +37,35 @@ class MultipleExecutables(LookupError):
 
 
 def executable_paths(package: str) -> list[str]:
-    """All executables of ``package``, as ros2pkg lists them (``ros2 pkg executables``).
+    """All executables of ``package``, as ros2pkg lists them (``ros2 pkg executables``):
+    :func:`sma_controller.bringup.executable_paths`, the one implementation. Raises
+    ``ament_index_python.packages.PackageNotFoundError`` for an unknown package."""
+    from sma_controller import bringup
 
-    Walks ``<prefix>/lib/<package>`` (skipping folders that start with '.' or '_') and keeps
-    the files the user may execute. Raises
-    ``ament_index_python.packages.PackageNotFoundError`` for an unknown package.
-    """
-    from ament_index_python.packages import get_package_prefix
-
-    base = os.path.join(get_package_prefix(package), "lib", package)
-    found: list[str] = []
-    for dirpath, dirnames, filenames in os.walk(base):
-        dirnames[:] = sorted(d for d in dirnames if d[0] not in "._")
-        for name in sorted(filenames):
-            path = os.path.join(dirpath, name)
-            if os.path.isfile(path) and os.access(path, os.X_OK):
-                found.append(path)
-    return found
+    return bringup.executable_paths(package)
 
 
 def resolve_executable(package: str, executable: str) -> str:
-    """The path that ``ros2 run <package> <executable>`` would execute."""
-    matches = [p for p in executable_paths(package) if os.path.basename(p) == executable]
-    if not matches:
-        raise ExecutableNotFound(f"no executable {executable!r} in package {package!r}")
-    if len(matches) > 1:
-        raise MultipleExecutables(f"several executables {executable!r}: {matches}")
-    return matches[0]
+    """The path that ``ros2 run <package> <executable>`` would execute: the launcher's own
+    resolution (:func:`sma_controller.bringup.resolve_executable`), its failures mapped to
+    ros2run's (unknown package: ``PackageNotFoundError``; none: :class:`ExecutableNotFound`;
+    several: :class:`MultipleExecutables`) and its answer checked independently against the
+    layout ros2run expects: an executable file named ``executable`` below
+    ``<prefix>/lib/<package>``, the prefix from the ament index."""
+    from ament_index_python.packages import get_package_prefix
+
+    from sma_controller import bringup
+
+    lib = Path(get_package_prefix(package)) / "lib" / package  # PackageNotFoundError
+    try:
+        path = bringup.resolve_executable(package, executable)
+    except bringup.BringupError as exc:
+        n = sum(os.path.basename(p) == executable for p in executable_paths(package))
+        raise (MultipleExecutables if n > 1 else ExecutableNotFound)(str(exc)) from None
+    found = Path(path)
+    assert found.is_relative_to(lib) and found.name == executable, (path, lib)
+    assert found.is_file() and os.access(path, os.X_OK), path
+    return path
 
 
 @pytest.fixture(scope="session")

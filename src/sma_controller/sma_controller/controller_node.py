@@ -79,7 +79,7 @@ from sma_msgs.msg import ControllerStatus, EstimatedState, StrainMeasurement, Vo
 from sma_msgs.msg import ControlZone as ControlZoneMsg
 from sma_msgs.msg import StrainReference
 
-from sma_controller.node_inputs import EstimateView, TickInputs
+from sma_controller.node_inputs import EstimateView, TickInputsNode
 from sma_controller.pid import (
     CONTROLLER_KINDS,
     ERROR_SOURCES,
@@ -198,7 +198,6 @@ CONTROLLER_SPECS = [
     EXECUTOR_SPEC,
 ] + model_param_specs()
 
-_GOOD_TICKS_TO_CLEAR = 200
 _ZONES = frozenset(int(z) for z in ControlZone)
 
 
@@ -228,8 +227,10 @@ def make_controller(values: dict[str, Any]) -> SwitchedController:
     return SwitchedController(model, values["controller"], fixed, variable)
 
 
-class ControllerNode(Node):
+class ControllerNode(TickInputsNode, Node):
     """See the module docstring."""
+
+    RESET_TEXT = "controllers reset"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", namespace="/sma", **kwargs)
@@ -240,20 +241,15 @@ class ControllerNode(Node):
         self.dt = float(v["sample_time"])
         self.shutdown_requested = False
         self.exit_code = 0
-        self._last_cmd: VoltageCommand | None = None
         self._last_status: ControllerStatus | None = None
-        self._last_fault_tick: int | None = None
-        self.sync = TickSync(("strain", "estimate", "zone", "reference"), self._on_tick)
-        self.inputs = TickInputs(self.sync, self.dt, self._republish, self._restart)
         qos = control_qos(int(v["qos_depth"]))
         self.pub_cmd = self.create_publisher(VoltageCommand, "voltage_cmd", qos,
                                              qos_overriding_options=qos_overrides())
         self.pub_status = self.create_publisher(ControllerStatus, "controller/status", qos,
                                                 qos_overriding_options=qos_overrides())
-        for key, typ in (("strain", StrainMeasurement), ("estimate", EstimatedState),
-                         ("zone", ControlZoneMsg), ("reference", StrainReference)):
-            self.create_subscription(typ, key, self._receiver(key), qos,
-                                     qos_overriding_options=qos_overrides())
+        self._subscribe_inputs((("strain", StrainMeasurement), ("estimate", EstimatedState),
+                                ("zone", ControlZoneMsg), ("reference", StrainReference)),
+                               TickSync, qos, qos_overrides)
         self.diag = Diagnostics(self, "controller", values=self._diag_values)
         self.get_logger().info(f"controller: {self.controller.kind}, V_SAT="
                                f"{self.controller.params.V_SAT} V, t_s={self.dt} s")
@@ -288,20 +284,8 @@ class ControllerNode(Node):
         self.diag.count("parameter_changes")
         return None
 
-    # ---- inputs ------------------------------------------------------------------
-    def _receiver(self, key: str):
-        def receive(msg: Any) -> None:
-            self.inputs.receive(key, msg)
-        return receive
-
-    def _republish(self, tick: int) -> None:
-        if self._last_cmd is not None and self._last_cmd.tick == tick:
-            self.diag.count("duplicates_republished")
-            self.pub_cmd.publish(self._last_cmd)
-
-    def _restart(self, tick: int) -> None:
-        self.get_logger().warn(f"strain tick went back to {tick}: new run, controllers reset")
-        self.diag.count("tick_restarts")
+    # ---- inputs (the rest in TickInputsNode) ------------------------------------
+    def _reset_run(self) -> None:
         self.controller.reset()
 
     # ---- one tick ----------------------------------------------------------------
@@ -310,9 +294,7 @@ class ControllerNode(Node):
         ref: StrainReference = msgs["reference"]
         zone = int(msgs["zone"].zone)
         est = EstimateView(msgs["estimate"])
-        dt = self.inputs.dt_for(tick)
-        if dt is not None:
-            self.diag.count("tick_gaps")
+        dt = self._tick_dt(tick)
         y = float(strain_msg.strain)
         r = float(ref.strain)
         ctrl = self.controller
@@ -326,20 +308,13 @@ class ControllerNode(Node):
             voltage = ctrl.command(tick * self.dt, r, y, zone, est, dt)
             stepped = True
         voltage = self._sanitize(voltage)
-        if problem is not None:
-            self._last_fault_tick = tick
-            self.diag.warn(f"tick {tick}: {problem}: 0 V")
-        elif (self._last_fault_tick is not None
-              and tick - self._last_fault_tick >= _GOOD_TICKS_TO_CLEAR):
-            self._last_fault_tick = None
-            self.diag.ok()
+        self._report_fault(tick, None if problem is None else f"tick {tick}: {problem}: 0 V")
 
         cmd = VoltageCommand()
         cmd.header = strain_msg.header
         cmd.tick = tick
         cmd.voltage = voltage
-        self._last_cmd = cmd
-        self.pub_cmd.publish(cmd)
+        self._publish_output(self.pub_cmd, cmd)  # re-published for a duplicate of the tick
         self._last_status = self._status(strain_msg, tick, zone, r, y, est, voltage, stepped)
         self.pub_status.publish(self._last_status)
 
@@ -407,9 +382,7 @@ class ControllerNode(Node):
         return m
 
     def _diag_values(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"controller": self.controller.kind,
-                               "dropped_ticks": self.sync.dropped,
-                               "late_inputs": self.inputs.late}
+        out: dict[str, Any] = {"controller": self.controller.kind, **self._input_counts()}
         s = self._last_status
         if s is not None:
             out.update({"tick": s.tick, "zone": s.zone, "voltage [V]": s.voltage,

@@ -11,14 +11,18 @@
   voltage(k): the node re-publishes its output of that tick), a restart of the tick count
   (strain with a tick below the last processed one: a new run), and the step dt of a tick
   after a gap (ticks lost in real time).
+* :class:`TickInputsNode`: the node side of that plumbing, a mixin of both nodes: the
+  subscriptions, the re-publish of a duplicate tick, the reset of a new run, the dt of a
+  gap and the warning that clears after a run of good ticks.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
+GOOD_TICKS_TO_CLEAR = 200  # a warning stays on /diagnostics for >= 1 s of good ticks
 ESTIMATE_FIELDS = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
 _MSG_FIELDS = ("t1", "t2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
 
@@ -104,3 +108,83 @@ class TickInputs:
         if prev is None or tick - prev == 1 or tick <= prev:
             return None
         return (tick - prev) * self.sample_time
+
+
+class TickInputsNode:
+    """Mixin of a node (rclpy ``Node``, duck typed) whose input topics all go through one
+    :class:`TickInputs`: zone_selector_node and controller_node.
+
+    The node provides ``dt`` (the tick period [s]), ``diag``
+    (:class:`~sma_plant.node_util.Diagnostics`), ``_on_tick(tick, msgs)`` (the tick is
+    complete), ``_reset_run()`` (a new run: reset the cores) and ``RESET_TEXT`` (what
+    that reset is, for the log). In return:
+
+    * :meth:`_subscribe_inputs` makes ``sync`` and ``inputs`` and subscribes the topics;
+    * :meth:`_publish_output` publishes a tick's output and keeps it: a duplicate of that
+      tick re-publishes it (counted ``duplicates_republished``);
+    * a strain tick below the last one (a new run): a warning, ``tick_restarts`` counted,
+      ``_reset_run()``;
+    * :meth:`_tick_dt`: :meth:`TickInputs.dt_for`, a gap counted ``tick_gaps``;
+    * :meth:`_report_fault`: a problem of a tick is a warning on /diagnostics, cleared
+      after :data:`GOOD_TICKS_TO_CLEAR` good ticks;
+    * :meth:`_input_counts`: the dropped ticks and late inputs for ``diag`` values.
+    """
+
+    RESET_TEXT = "state reset"
+    _last_out: Any = None  # the last output message published by _publish_output
+    _out_pub: Any = None  # its publisher
+    _last_fault_tick: int | None = None
+
+    def _subscribe_inputs(self, topics: Sequence[tuple[str, Any]], sync_type: Any, qos: Any,
+                          overrides: Callable[[], Any]) -> None:
+        """``sync = sync_type(keys, self._on_tick)`` over the topic names (the sync keys)
+        and a subscription per ``(topic, msg type)`` of ``topics`` with ``qos`` and
+        ``qos_overriding_options=overrides()``."""
+        self.sync = sync_type(tuple(key for key, _ in topics), self._on_tick)
+        self.inputs = TickInputs(self.sync, self.dt, self._republish, self._restart)
+        for key, typ in topics:
+            self.create_subscription(typ, key, self._receiver(key), qos,
+                                     qos_overriding_options=overrides())
+
+    def _receiver(self, key: str) -> Callable[[Any], None]:
+        def receive(msg: Any) -> None:
+            self.inputs.receive(key, msg)
+        return receive
+
+    def _publish_output(self, pub: Any, msg: Any) -> None:
+        """Publish the output ``msg`` (with a ``tick``) of a tick; kept for duplicates."""
+        self._last_out = msg
+        self._out_pub = pub
+        pub.publish(msg)
+
+    def _republish(self, tick: int) -> None:
+        last = self._last_out
+        if last is not None and last.tick == tick:
+            self.diag.count("duplicates_republished")
+            self._out_pub.publish(last)
+
+    def _restart(self, tick: int) -> None:
+        self.get_logger().warn(f"strain tick went back to {tick}: new run, {self.RESET_TEXT}")
+        self.diag.count("tick_restarts")
+        self._reset_run()
+
+    def _tick_dt(self, tick: int) -> float | None:
+        """The dt of a fired tick (:meth:`TickInputs.dt_for`); a gap is counted."""
+        dt = self.inputs.dt_for(tick)
+        if dt is not None:
+            self.diag.count("tick_gaps")
+        return dt
+
+    def _report_fault(self, tick: int, problem: str | None) -> None:
+        """``problem`` (None: a good tick) of ``tick`` as a warning on /diagnostics; back to
+        OK after :data:`GOOD_TICKS_TO_CLEAR` ticks without one."""
+        if problem is not None:
+            self._last_fault_tick = tick
+            self.diag.warn(problem)
+        elif (self._last_fault_tick is not None
+              and tick - self._last_fault_tick >= GOOD_TICKS_TO_CLEAR):
+            self._last_fault_tick = None
+            self.diag.ok()
+
+    def _input_counts(self) -> dict[str, int]:
+        return {"dropped_ticks": self.sync.dropped, "late_inputs": self.inputs.late}

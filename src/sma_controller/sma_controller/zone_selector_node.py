@@ -48,7 +48,7 @@ from rclpy.node import Node
 from sma_msgs.msg import ControlZone as ControlZoneMsg
 from sma_msgs.msg import EstimatedState, StrainMeasurement, StrainReference
 
-from sma_controller.node_inputs import EstimateView, TickInputs
+from sma_controller.node_inputs import EstimateView, TickInputsNode
 from sma_controller.zones import ZoneSelector, reference_changed, strain_error
 from sma_plant.node_util import (
     EXECUTOR_SPEC,
@@ -98,8 +98,6 @@ ZONE_SPECS = SELECTOR_SPECS + [
     EXECUTOR_SPEC,
 ] + model_param_specs()
 
-_GOOD_TICKS_TO_CLEAR = 200  # a warning stays on /diagnostics for >= 1 s of good ticks
-
 
 def make_selector(values: dict[str, Any]) -> ZoneSelector:
     """The ZoneSelector the parameter values describe (ValueError with the reason)."""
@@ -108,8 +106,10 @@ def make_selector(values: dict[str, Any]) -> ZoneSelector:
                         **{k: values[k] for k in SELECTOR_KEYS})
 
 
-class ZoneSelectorNode(Node):
+class ZoneSelectorNode(TickInputsNode, Node):
     """See the module docstring."""
+
+    RESET_TEXT = "selector reset"
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("zone_selector", namespace="/sma", **kwargs)
@@ -121,17 +121,11 @@ class ZoneSelectorNode(Node):
         self.shutdown_requested = False
         self.exit_code = 0
         self._prev_index: int | None = None
-        self._last_out: ControlZoneMsg | None = None
-        self._last_fault_tick: int | None = None
-        self.sync = TickSync(("estimate", "strain", "reference"), self._on_tick)
-        self.inputs = TickInputs(self.sync, self.dt, self._republish, self._restart)
         qos = control_qos(int(v["qos_depth"]))
         self.pub = self.create_publisher(ControlZoneMsg, "zone", qos,
                                          qos_overriding_options=qos_overrides())
-        for key, typ in (("estimate", EstimatedState), ("strain", StrainMeasurement),
-                         ("reference", StrainReference)):
-            self.create_subscription(typ, key, self._receiver(key), qos,
-                                     qos_overriding_options=qos_overrides())
+        self._subscribe_inputs((("estimate", EstimatedState), ("strain", StrainMeasurement),
+                                ("reference", StrainReference)), TickSync, qos, qos_overrides)
         self.diag = Diagnostics(self, "zone selector", values=self._diag_values)
         self.get_logger().info(
             "zone selector: " + ", ".join(f"{k}={v[k]}" for k in SELECTOR_KEYS))
@@ -157,20 +151,8 @@ class ZoneSelectorNode(Node):
         self.diag.count("parameter_changes")
         return None
 
-    # ---- inputs ------------------------------------------------------------------
-    def _receiver(self, key: str):
-        def receive(msg: Any) -> None:
-            self.inputs.receive(key, msg)
-        return receive
-
-    def _republish(self, tick: int) -> None:
-        if self._last_out is not None and self._last_out.tick == tick:
-            self.diag.count("duplicates_republished")
-            self.pub.publish(self._last_out)
-
-    def _restart(self, tick: int) -> None:
-        self.get_logger().warn(f"strain tick went back to {tick}: new run, selector reset")
-        self.diag.count("tick_restarts")
+    # ---- inputs (the rest in TickInputsNode) ------------------------------------
+    def _reset_run(self) -> None:
         self.selector.reset()
         self._prev_index = None
 
@@ -179,9 +161,7 @@ class ZoneSelectorNode(Node):
         strain_msg: StrainMeasurement = msgs["strain"]
         ref: StrainReference = msgs["reference"]
         est = EstimateView(msgs["estimate"])
-        dt = self.inputs.dt_for(tick)
-        if dt is not None:
-            self.diag.count("tick_gaps")
+        dt = self._tick_dt(tick)
         y = float(strain_msg.strain)
         r = float(ref.strain)
         index = int(ref.step_index)
@@ -197,8 +177,7 @@ class ZoneSelectorNode(Node):
         out.zone = int(zone)
         out.transformation_zone = int(zs.transformation_zone)
         out.held = bool(zs.held)
-        self._last_out = out
-        self.pub.publish(out)
+        self._publish_output(self.pub, out)  # re-published for a duplicate of the tick
 
     def _check_inputs(self, tick: int, est: EstimateView, y: float, r: float) -> None:
         """Count and report what the selector will reject (it keeps the zone)."""
@@ -218,21 +197,14 @@ class ZoneSelectorNode(Node):
             problems.append(f"estimator zone {est.zone}")
         if est.stale:
             self.diag.count("stale_estimates")
-        if problems:
-            self._last_fault_tick = tick
-            self.diag.warn(f"tick {tick}: rejected non-finite/invalid {', '.join(problems)}; "
-                           "zone kept")
-        elif (self._last_fault_tick is not None
-              and tick - self._last_fault_tick >= _GOOD_TICKS_TO_CLEAR):
-            self._last_fault_tick = None
-            self.diag.ok()
+        self._report_fault(tick, f"tick {tick}: rejected non-finite/invalid "
+                           f"{', '.join(problems)}; zone kept" if problems else None)
 
     def _diag_values(self) -> dict[str, Any]:
         zs = self.selector
         out: dict[str, Any] = {"zone": int(zs.zone), "transformation_zone":
                                int(zs.transformation_zone), "held": zs.held,
-                               "dropped_ticks": self.sync.dropped,
-                               "late_inputs": self.inputs.late}
+                               **self._input_counts()}
         if self._last_out is not None:
             out["tick"] = self._last_out.tick
         return out

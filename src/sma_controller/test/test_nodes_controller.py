@@ -6,7 +6,6 @@ the offline runner (sma_controller.loop)."""
 from __future__ import annotations
 
 import math
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -16,8 +15,6 @@ rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("sma_msgs.msg")
 
 import yaml  # noqa: E402
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import ControllerStatus, EstimatedState, StrainMeasurement  # noqa: E402
 from sma_msgs.msg import ControlZone as ControlZoneMsg  # noqa: E402
 from sma_msgs.msg import StrainReference, VoltageCommand  # noqa: E402
@@ -37,73 +34,16 @@ from sma_controller.reference_node import ReferenceNode  # noqa: E402
 from sma_controller.zone_selector_node import ZoneSelectorNode  # noqa: E402
 from sma_controller.zones import ControlZone, ZoneSelector  # noqa: E402
 from sma_plant.model import Parameters  # noqa: E402
-from sma_plant.node_util import ParameterError, TickSync, control_qos  # noqa: E402
+from sma_plant import testing  # noqa: E402
+from sma_plant.node_util import ParameterError, TickSync  # noqa: E402
+from sma_plant.testing import Harness, params  # noqa: E402
 
 P = Parameters.thesis()
 DT = 0.005
 Z = ControlZone
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 pytestmark = pytest.mark.timeout(60)
-
-
-@pytest.fixture
-def ctx():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
-def _params(**kw):
-    return [Parameter(k, value=v) for k, v in kw.items()]
-
-
-class Harness:
-    """The nodes under test plus a peer node that publishes their inputs and records
-    their outputs, all on one executor."""
-
-    def __init__(self, ctx, *nodes):
-        self.nodes = list(nodes)
-        self.peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
-        self.ex = SingleThreadedExecutor(context=ctx)
-        for n in [*nodes, self.peer]:
-            self.ex.add_node(n)
-        self.pubs = {}
-
-    def publisher(self, typ, topic):
-        self.pubs[topic] = self.peer.create_publisher(typ, topic, control_qos())
-        return self.pubs[topic]
-
-    def recorder(self, typ, topic):
-        got = []
-        self.peer.create_subscription(typ, topic, got.append, control_qos())
-        return got
-
-    def spin_until(self, cond, timeout=5.0):
-        end = time.monotonic() + timeout
-        while time.monotonic() < end and not cond():
-            self.ex.spin_once(timeout_sec=0.01)
-        return cond()
-
-    def wait_len(self, items, n, timeout=5.0):
-        """Until ``items`` (a recorder list) has at least n elements."""
-        return self.spin_until(lambda: len(items) >= n, timeout)
-
-    def wait_connected(self, timeout=5.0):
-        """Until every publisher of the peer is matched by the nodes' subscriptions."""
-        assert self.spin_until(lambda: all(p.get_subscription_count() > 0
-                                           for p in self.pubs.values()), timeout)
-
-    def spin_for(self, seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            self.ex.spin_once(timeout_sec=0.005)
-
-    def close(self):
-        self.ex.shutdown()
-        for n in self.nodes:
-            n.destroy_node()
-        self.peer.destroy_node()
+ctx = testing.ctx  # the rclpy Context fixture
 
 
 def _stamp(msg, k):
@@ -194,7 +134,7 @@ def test_tick_inputs_duplicates_restart_late_and_gaps():
 
 # ---- reference_node ---------------------------------------------------------------------
 def test_reference_node_follows_the_generator_and_rebuilds(ctx, tmp_path):
-    node = ReferenceNode(context=ctx, parameter_overrides=_params(
+    node = ReferenceNode(context=ctx, parameter_overrides=params(
         kind="square", period=1.0, time_high=0.4, low=0.01, high=0.03, delay=0.25))
     h = Harness(ctx, node)
     pub = h.publisher(StrainMeasurement, "strain")
@@ -224,16 +164,16 @@ def test_reference_node_follows_the_generator_and_rebuilds(ctx, tmp_path):
         assert dup == out[-1]
         assert node.diag.counters["duplicates_republished"] == 1
         # run-time: invalid values are refused with the reason, the old ones kept
-        res = node.set_parameters(_params(high=3.0))[0]
+        res = node.set_parameters(params(high=3.0))[0]
         assert not res.successful and "percent" in res.reason
-        res = node.set_parameters(_params(low=0.04))[0]  # low >= high
+        res = node.set_parameters(params(low=0.04))[0]  # low >= high
         assert not res.successful and "low" in res.reason
-        res = node.set_parameters(_params(kind="csv"))[0]  # csv without a file
+        res = node.set_parameters(params(kind="csv"))[0]  # csv without a file
         assert not res.successful and "csv_path" in res.reason
         assert node.params["high"] == 0.03 and node.generator.to_dict() == gen.to_dict()
         # a valid change rebuilds the generator; step_index keeps counting value changes
         # (several parameters at once: atomically, else each one is validated alone)
-        res = node.set_parameters_atomically(_params(kind="random", step_length=0.2, seed=5))
+        res = node.set_parameters_atomically(params(kind="random", step_length=0.2, seed=5))
         assert res.successful, res.reason
         rnd = RandomSteps(step_length=0.2, low=0.01, high=0.03, delay=0.25, seed=5)
         out2 = feed(range(300, 500))
@@ -245,7 +185,7 @@ def test_reference_node_follows_the_generator_and_rebuilds(ctx, tmp_path):
         # csv
         path = tmp_path / "ref.csv"
         path.write_text("time,value\n0.0,0.02\n2.6,0.025\n")
-        res = node.set_parameters_atomically(_params(kind="csv", csv_path=str(path)))
+        res = node.set_parameters_atomically(params(kind="csv", csv_path=str(path)))
         assert res.successful, res.reason
         out3 = feed(range(500, 540))
         csv = CsvReference(path)
@@ -261,7 +201,7 @@ def test_reference_node_refuses_invalid_start_values(ctx):
                       ({"kind": "csv"}, "csv_path"), ({"kind": "sine"}, "kind"),
                       ({"kind": "random", "low": 0.03, "high": 0.01}, "low")):
         with pytest.raises(ParameterError, match=match):
-            ReferenceNode(context=ctx, parameter_overrides=_params(**kw))
+            ReferenceNode(context=ctx, parameter_overrides=params(**kw))
 
 
 # ---- zone_selector_node -----------------------------------------------------------------
@@ -329,12 +269,12 @@ def test_zone_selector_node_equals_the_selector_bitwise(ctx):
         assert h.spin_until(lambda: len(got) > n)
         assert got[-1] == got[n - 1] and c["duplicates_republished"] == 1
         # parameters: refused with the reason, accepted ones keep the selector's state
-        res = node.set_parameters(_params(xi_tolerance=0.7))[0]
+        res = node.set_parameters(params(xi_tolerance=0.7))[0]
         assert not res.successful
-        res = node.set_parameters(_params(**{"model.A_S": 70.0}))[0]  # A_S > A_F
+        res = node.set_parameters(params(**{"model.A_S": 70.0}))[0]  # A_S > A_F
         assert not res.successful and "A_S" in res.reason
         zone_before, rate = node.selector.zone, node.selector.dT1
-        res = node.set_parameters(_params(hold_s=0.2))[0]
+        res = node.set_parameters(params(hold_s=0.2))[0]
         assert res.successful and node.selector.hold_s == 0.2
         assert (node.selector.zone, node.selector.dT1) == (zone_before, rate)
     finally:
@@ -343,9 +283,9 @@ def test_zone_selector_node_equals_the_selector_bitwise(ctx):
 
 def test_zone_selector_node_refuses_invalid_start_values(ctx):
     with pytest.raises(ParameterError, match="hold_s"):
-        ZoneSelectorNode(context=ctx, parameter_overrides=_params(hold_s=-1.0))
+        ZoneSelectorNode(context=ctx, parameter_overrides=params(hold_s=-1.0))
     with pytest.raises(ParameterError, match="A_S"):
-        ZoneSelectorNode(context=ctx, parameter_overrides=_params(**{"model.A_S": 70.0}))
+        ZoneSelectorNode(context=ctx, parameter_overrides=params(**{"model.A_S": 70.0}))
 
 
 # ---- controller_node --------------------------------------------------------------------
@@ -404,28 +344,28 @@ def test_controller_node_equals_the_pids_bitwise(ctx):
         for k, row in enumerate(seq):
             if k == options_at:
                 # options at run time: refused with the reason, or applied at once
-                res = node.set_parameters(_params(**{"variable.error_source": "truth"}))[0]
+                res = node.set_parameters(params(**{"variable.error_source": "truth"}))[0]
                 assert not res.successful and "error_source" in res.reason
                 res = node.set_parameters(
-                    _params(**{"variable.contraction_overshoot": 0.01}))[0]
+                    params(**{"variable.contraction_overshoot": 0.01}))[0]
                 assert not res.successful and "contraction_overshoot" in res.reason
                 assert node.controller.variable.options == VariablePidOptions()
-                res = node.set_parameters_atomically(_params(**{
+                res = node.set_parameters_atomically(params(**{
                     f"variable.{k}": v for k, v in thesis_options.to_dict().items()}))
                 assert res.successful, res.reason
                 assert node.controller.variable.options == thesis_options
                 vp.set_options(thesis_options)
             if k == switch_at:
-                res = node.set_parameters(_params(controller="fixed"))[0]
+                res = node.set_parameters(params(controller="fixed"))[0]
                 assert res.successful
                 fp.handover(vp.integral_term)
                 kind = "fixed"
             if k == gain_at:
-                assert not node.set_parameters(_params(kp=5.0))[0].successful
-                bad = node.set_parameters(_params(integral_min=0.5))[0]  # > integral_max
+                assert not node.set_parameters(params(kp=5.0))[0].successful
+                bad = node.set_parameters(params(integral_min=0.5))[0]  # > integral_max
                 assert not bad.successful and "integral_min" in bad.reason
                 assert node.params["kp"] == -200.0 and node.controller.fixed.kp == -200.0
-                assert node.set_parameters_atomically(_params(kp=-300.0, ki=-30.0)).successful
+                assert node.set_parameters_atomically(params(kp=-300.0, ki=-30.0)).successful
                 fp.set_gains(kp=-300.0, ki=-30.0)
             send(k, row)
             assert h.wait_len(cmds, k + 1), f"no command for tick {k}"
@@ -485,12 +425,12 @@ def test_controller_node_equals_the_pids_bitwise(ctx):
         assert cmds[-1] == cmds[n - 1] and len(stats) == ns
         assert c["duplicates_republished"] == 1
         # variable gains: validated together, refused with the reason, old values kept
-        res = node.set_parameters(_params(**{"variable.t2_cold": 95.0}))[0]
+        res = node.set_parameters(params(**{"variable.t2_cold": 95.0}))[0]
         assert not res.successful and "t2_cold" in res.reason
         assert node.controller.variable.gains.t2_cold == 20.0
-        res = node.set_parameters(_params(**{"variable.a_kp": -800.0}))[0]
+        res = node.set_parameters(params(**{"variable.a_kp": -800.0}))[0]
         assert res.successful and node.controller.variable.gains.a_kp == -800.0
-        res = node.set_parameters(_params(controller="pid"))[0]
+        res = node.set_parameters(params(controller="pid"))[0]
         assert not res.successful and node.controller.kind == "fixed"
     finally:
         h.close()
@@ -505,7 +445,7 @@ def test_controller_node_refuses_invalid_start_values(ctx):
                       ({"variable.contraction_overshoot": -1e-4}, "contraction_overshoot"),
                       ({"model.V_SAT": -1.0}, "V_SAT")):
         with pytest.raises(ParameterError, match=match):
-            ControllerNode(context=ctx, parameter_overrides=_params(**kw))
+            ControllerNode(context=ctx, parameter_overrides=params(**kw))
 
 
 # ---- the three nodes in lockstep against the offline runner ------------------------------
@@ -546,7 +486,7 @@ def test_lockstep_graph_equals_the_offline_loop(ctx):
     thesis = offline_run(VariablePidOptions.thesis())[1]
     assert [r.voltage for r in thesis] != [r.voltage for r in offline]
 
-    ref_params = _params(kind="square", **ref_kw)
+    ref_params = params(kind="square", **ref_kw)
     nodes = [ReferenceNode(context=ctx, parameter_overrides=ref_params),
              ZoneSelectorNode(context=ctx), ControllerNode(context=ctx)]
     assert nodes[2].controller.variable.options == VariablePidOptions()

@@ -4,36 +4,24 @@ rejected samples, coasting on missing strain, parameter validation."""
 from __future__ import annotations
 
 import math
-import time
 
 import pytest
 
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("sma_msgs.msg")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import ControlZone, EstimatedState, StrainMeasurement  # noqa: E402
 
 from sma_ekf.ekf_node import EkfNode  # noqa: E402
 from sma_ekf.filter import StateEstimator  # noqa: E402
 from sma_plant.model import Actuator  # noqa: E402
-from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
+from sma_plant import testing  # noqa: E402
+from sma_plant.node_util import ParameterError  # noqa: E402
+from sma_plant.testing import Harness  # noqa: E402
 
 
-@pytest.fixture
-def ctx():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
-def _spin_until(ex, cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        ex.spin_once(timeout_sec=0.01)
-    return cond()
+ctx = testing.ctx  # the rclpy Context fixture
 
 
 def _voltage(k: int) -> float:
@@ -48,16 +36,12 @@ def test_lockstep_equals_the_filter_and_waits_for_zone(ctx):
     node = EkfNode(context=ctx, parameter_overrides=[
         Parameter("clock", value="lockstep"), Parameter("sigma0", value=205.0),
         Parameter("use_zone", value=True)])
-    peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
-    out: list[EstimatedState] = []
-    peer.create_subscription(EstimatedState, "estimate", out.append, control_qos())
-    pub_s = peer.create_publisher(StrainMeasurement, "strain", control_qos())
-    pub_z = peer.create_publisher(ControlZone, "zone", control_qos())
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
-    assert _spin_until(ex, lambda: pub_s.get_subscription_count() > 0
-                       and peer.count_publishers("estimate") > 0, 5.0)
+    h = Harness(ctx, node)
+    out: list[EstimatedState] = h.recorder(EstimatedState, "estimate")
+    pub_s = h.publisher(StrainMeasurement, "strain")
+    pub_z = h.publisher(ControlZone, "zone")
+    assert h.spin_until(lambda: pub_s.get_subscription_count() > 0
+                        and h.peer.count_publishers("estimate") > 0, 5.0)
     plant = Actuator(noise_seed=3)
     samples = [plant.state]
     for k in range(420):
@@ -71,10 +55,10 @@ def test_lockstep_equals_the_filter_and_waits_for_zone(ctx):
         if k > 0:
             # strain(k) must not be processed before zone(k-1): send that zone late
             if k % 50 == 1:
-                assert _spin_until(ex, lambda: False, 0.003) is False
+                assert h.spin_until(lambda: False, 0.003) is False
                 assert len(out) == k, "strain(k) processed before zone(k-1) arrived"
             pub_z.publish(ControlZone(tick=k - 1, zone=0, transformation_zone=_zone(k - 1)))
-        assert _spin_until(ex, lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
+        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
     ref = StateEstimator(sigma0=205.0)
     for k in range(n):
         e = ref.step(_voltage(k - 1) if k else 0.0, samples[k].strain_measured,
@@ -86,24 +70,18 @@ def test_lockstep_equals_the_filter_and_waits_for_zone(ctx):
     # a duplicate strain(k) (plant re-send) is answered with the same estimate
     pub_s.publish(StrainMeasurement(tick=n - 1, strain=samples[n - 1].strain_measured,
                                     voltage_applied=0.0))
-    assert _spin_until(ex, lambda: len(out) == n + 1, 5.0)
+    assert h.spin_until(lambda: len(out) == n + 1, 5.0)
     assert out[-1].tick == n - 1 and out[-1].sigma == out[n - 1].sigma
-    ex.shutdown()
-    node.destroy_node()
-    peer.destroy_node()
+    h.close()
 
 
 def test_lockstep_default_uses_the_estimators_own_zone(ctx):
     node = EkfNode(context=ctx, parameter_overrides=[Parameter("clock", value="lockstep")])
-    peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
-    out: list[EstimatedState] = []
-    peer.create_subscription(EstimatedState, "estimate", out.append, control_qos())
-    pub_s = peer.create_publisher(StrainMeasurement, "strain", control_qos())
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
-    assert _spin_until(ex, lambda: pub_s.get_subscription_count() > 0
-                       and peer.count_publishers("estimate") > 0, 5.0)
+    h = Harness(ctx, node)
+    out: list[EstimatedState] = h.recorder(EstimatedState, "estimate")
+    pub_s = h.publisher(StrainMeasurement, "strain")
+    assert h.spin_until(lambda: pub_s.get_subscription_count() > 0
+                        and h.peer.count_publishers("estimate") > 0, 5.0)
     plant = Actuator(noise_seed=4)
     ref = StateEstimator()
     for k in range(60):
@@ -111,39 +89,33 @@ def test_lockstep_default_uses_the_estimators_own_zone(ctx):
         pub_s.publish(StrainMeasurement(tick=k, strain=plant.state.strain_measured,
                                         voltage_applied=v_prev))
         e = ref.step(v_prev, plant.state.strain_measured, None)
-        assert _spin_until(ex, lambda k=k: len(out) == k + 1, 5.0), "no zone is awaited"
+        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), "no zone is awaited"
         assert (out[-1].t1, out[-1].sigma) == (e.T1, e.sigma)
         plant.step(_voltage(k))
-    ex.shutdown()
-    node.destroy_node()
-    peer.destroy_node()
+    h.close()
 
 
 def test_realtime_rejects_bad_samples_and_coasts(ctx):
     node = EkfNode(context=ctx, parameter_overrides=[Parameter("strain_timeout", value=0.05)])
-    peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
-    out: list[EstimatedState] = []
-    peer.create_subscription(EstimatedState, "estimate", out.append, control_qos())
-    pub_s = peer.create_publisher(StrainMeasurement, "strain", control_qos())
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
-    assert _spin_until(ex, lambda: pub_s.get_subscription_count() > 0, 5.0)
+    h = Harness(ctx, node)
+    out: list[EstimatedState] = h.recorder(EstimatedState, "estimate")
+    pub_s = h.publisher(StrainMeasurement, "strain")
+    assert h.spin_until(lambda: pub_s.get_subscription_count() > 0, 5.0)
     plant = Actuator(noise_seed=5)
     for k in range(20):
         pub_s.publish(StrainMeasurement(tick=k, strain=plant.state.strain_measured))
         plant.step(0.0)
-        ex.spin_once(timeout_sec=0.005)
-    assert _spin_until(ex, lambda: len(out) >= 20, 5.0)
+        h.ex.spin_once(timeout_sec=0.005)
+    assert h.spin_until(lambda: len(out) >= 20, 5.0)
     sigma_before = out[-1].sigma
     for bad in (math.nan, math.inf, 0.9):
         pub_s.publish(StrainMeasurement(tick=20, strain=bad))
-    _spin_until(ex, lambda: False, 0.02)
+    h.spin_until(lambda: False, 0.02)
     assert node.diag.counters["rejected_strain"] == 3
     assert all(math.isfinite(m.sigma) for m in out)
     # no strain: coasting with stale estimates, one per missed tick
     n_fresh = len(out)
-    assert _spin_until(ex, lambda: len(out) > n_fresh + 10, 3.0)
+    assert h.spin_until(lambda: len(out) > n_fresh + 10, 3.0)
     assert all(m.stale for m in out[n_fresh:])
     assert math.isnan(out[-1].nis)
     assert node.stale
@@ -152,12 +124,10 @@ def test_realtime_rejects_bad_samples_and_coasts(ctx):
     # samples return: fresh estimates again, tick continues from the plant's tick
     k = out[-1].tick + 1
     pub_s.publish(StrainMeasurement(tick=k, strain=plant.state.strain_measured))
-    assert _spin_until(ex, lambda: not out[-1].stale, 3.0)
+    assert h.spin_until(lambda: not out[-1].stale, 3.0)
     assert not node.stale and out[-1].tick == k
     assert abs(out[-1].sigma - sigma_before) < 5.0
-    ex.shutdown()
-    node.destroy_node()
-    peer.destroy_node()
+    h.close()
 
 
 def test_invalid_parameters(ctx):

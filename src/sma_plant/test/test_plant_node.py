@@ -10,33 +10,18 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 pytest.importorskip("sma_msgs.msg")
 
-from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import ActuatorState as ActuatorStateMsg  # noqa: E402
 from sma_msgs.msg import StrainMeasurement, VoltageCommand  # noqa: E402
 
 from sma_plant.model import Actuator  # noqa: E402
+from sma_plant import testing  # noqa: E402
 from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
 from sma_plant.plant_node import PlantNode, profile_value  # noqa: E402
+from sma_plant.testing import Harness, params  # noqa: E402
 
 
-@pytest.fixture
-def ctx():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
-
-
-def _params(**kw):
-    return [Parameter(k, value=v) for k, v in kw.items()]
-
-
-def _spin_until(executor, cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        executor.spin_once(timeout_sec=0.01)
-    return cond()
+ctx = testing.ctx  # the rclpy Context fixture
 
 
 def test_profile_value_zero_order_hold():
@@ -47,12 +32,11 @@ def test_profile_value_zero_order_hold():
 
 
 def test_lockstep_is_the_offline_model_bitwise(ctx):
-    plant = PlantNode(context=ctx, parameter_overrides=_params(
+    plant = PlantNode(context=ctx, parameter_overrides=params(
         clock="lockstep", noise_seed=7, sigma=200.0, h=15.0))
-    peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
+    h = Harness(ctx, plant)
     got: list[StrainMeasurement] = []
-    truth: list[ActuatorStateMsg] = []
-    pub = peer.create_publisher(VoltageCommand, "voltage_cmd", control_qos())
+    pub = h.publisher(VoltageCommand, "voltage_cmd")
 
     def voltage_for(k: int) -> float:
         return 0.9 if (k // 150) % 2 == 0 else 0.0
@@ -64,13 +48,10 @@ def test_lockstep_is_the_offline_model_bitwise(ctx):
         got.append(m)
         pub.publish(VoltageCommand(tick=m.tick, voltage=voltage_for(m.tick)))
 
-    peer.create_subscription(StrainMeasurement, "strain", on_strain, control_qos())
-    peer.create_subscription(ActuatorStateMsg, "plant/state", truth.append, control_qos())
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(plant)
-    ex.add_node(peer)
+    h.peer.create_subscription(StrainMeasurement, "strain", on_strain, control_qos())
+    truth: list[ActuatorStateMsg] = h.recorder(ActuatorStateMsg, "plant/state")
     n = 600
-    assert _spin_until(ex, lambda: len(got) > n, 30.0), f"only {len(got)} ticks"
+    assert h.spin_until(lambda: len(got) > n, 30.0), f"only {len(got)} ticks"
     ticks = [m.tick for m in got]
     assert ticks[: n] == list(range(ticks[0], ticks[0] + n))
     # offline reference with the same seed and commands
@@ -85,24 +66,17 @@ def test_lockstep_is_the_offline_model_bitwise(ctx):
             m.tick * 5e6, abs=1)
     assert max(t.t1 for t in truth) > 30.0, "0.9 V pulses heat the wire"
     assert [t.tick for t in truth[:n]] == ticks[:n]
-    ex.shutdown()
-    plant.close()
-    plant.destroy_node()
-    peer.destroy_node()
+    h.close()
 
 
 def test_realtime_ticks_watchdog_and_sanitising(ctx):
-    plant = PlantNode(context=ctx, parameter_overrides=_params(
+    plant = PlantNode(context=ctx, parameter_overrides=params(
         clock="realtime", watchdog_timeout=0.05, noise_variance=0.0))
-    peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
-    got: list[StrainMeasurement] = []
-    peer.create_subscription(StrainMeasurement, "strain", got.append, control_qos())
-    pub = peer.create_publisher(VoltageCommand, "voltage_cmd", control_qos())
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(plant)
-    ex.add_node(peer)
+    h = Harness(ctx, plant)
+    got: list[StrainMeasurement] = h.recorder(StrainMeasurement, "strain")
+    pub = h.publisher(VoltageCommand, "voltage_cmd")
     try:
-        assert _spin_until(ex, lambda: len(got) >= 40, 5.0)
+        assert h.spin_until(lambda: len(got) >= 40, 5.0)
         assert all(m.voltage_applied == 0.0 for m in got), "no command yet: 0 V"
         # commands answering each tick -> applied
         sending = {"v": 0.5}
@@ -111,48 +85,45 @@ def test_realtime_ticks_watchdog_and_sanitising(ctx):
             if sending["v"] is not None:
                 pub.publish(VoltageCommand(tick=m.tick, voltage=sending["v"]))
 
-        peer.create_subscription(StrainMeasurement, "strain", answer, control_qos())
+        h.peer.create_subscription(StrainMeasurement, "strain", answer, control_qos())
         n0 = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n0 + 60, 5.0)
+        assert h.spin_until(lambda: len(got) >= n0 + 60, 5.0)
         assert got[-1].voltage_applied == 0.5
         # out of range is clamped, non-finite replaced by 0 V; both counted
         sending["v"] = 7.0
         n1 = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n1 + 30, 5.0)
+        assert h.spin_until(lambda: len(got) >= n1 + 30, 5.0)
         assert got[-1].voltage_applied == plant.actuator.params.V_SAT
         sending["v"] = math.nan
         n2 = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n2 + 30, 5.0)
+        assert h.spin_until(lambda: len(got) >= n2 + 30, 5.0)
         assert got[-1].voltage_applied == 0.0
         assert plant.diag.counters["clamped_commands"] > 0
         assert plant.diag.counters["rejected_nonfinite_commands"] > 0
         # commands stop -> watchdog -> 0 V within the timeout plus a tick or two
         sending["v"] = 0.5
         n3 = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n3 + 20, 5.0)
+        assert h.spin_until(lambda: len(got) >= n3 + 20, 5.0)
         assert got[-1].voltage_applied == 0.5
         sending["v"] = None
         t_stop = time.monotonic()
-        assert _spin_until(ex, lambda: got[-1].voltage_applied == 0.0, 2.0)
+        assert h.spin_until(lambda: got[-1].voltage_applied == 0.0, 2.0)
         assert time.monotonic() - t_stop < 0.5
         assert plant.watchdog_trips >= 1
         # the tick rate is real (loose bound here: the benchmark measures it precisely)
         assert 150.0 < plant.ticker.rate_hz() < 250.0
         assert plant.latencies_s, "latency of answered ticks is measured"
     finally:
-        ex.shutdown()
-        plant.close()
-        plant.destroy_node()
-        peer.destroy_node()
+        h.close()
 
 
 def test_invalid_parameters_refused(ctx):
     with pytest.raises(ParameterError, match="h"):
-        PlantNode(context=ctx, parameter_overrides=_params(h=-1.0, clock="lockstep"))
+        PlantNode(context=ctx, parameter_overrides=params(h=-1.0, clock="lockstep"))
     with pytest.raises(ParameterError, match="A_S"):
-        PlantNode(context=ctx, parameter_overrides=_params(**{"model.A_S": 70.0},
+        PlantNode(context=ctx, parameter_overrides=params(**{"model.A_S": 70.0},
                                                            clock="lockstep"))
-    plant = PlantNode(context=ctx, parameter_overrides=_params(clock="lockstep"))
+    plant = PlantNode(context=ctx, parameter_overrides=params(clock="lockstep"))
     try:
         res = plant.set_parameters([Parameter("model.A_S", value=60.0)])[0]
         assert not res.successful and "A_S" in res.reason

@@ -17,18 +17,14 @@ from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import StrainMeasurement, VoltageCommand  # noqa: E402
 
 from sma_plant.emulator import BoardEmulator  # noqa: E402
+from sma_plant import testing  # noqa: E402
 from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
 from sma_plant.serial_driver_node import SerialDriverNode  # noqa: E402
+from sma_plant.testing import Harness, spin_until  # noqa: E402
 
 WARN, ERROR = 1, 2  # DiagnosticStatus levels
-
-
-@pytest.fixture
-def ctx():
-    context = rclpy.context.Context()
-    rclpy.init(context=context)
-    yield context
-    rclpy.shutdown(context=context)
+SPIN = 0.005  # spin_once timeout [s]
+ctx = testing.ctx  # the rclpy Context fixture
 
 
 @pytest.fixture
@@ -39,35 +35,25 @@ def board(tmp_path):
     emu.stop()
 
 
-def _spin_until(executor, cond, timeout):
-    end = time.monotonic() + timeout
-    while time.monotonic() < end and not cond():
-        executor.spin_once(timeout_sec=0.005)
-    return cond()
-
-
 def test_samples_commands_watchdog_and_rejected_lines(ctx, board):
     node = SerialDriverNode(context=ctx, parameter_overrides=[
         Parameter("port", value=board.path)])
-    peer = rclpy.create_node("peer", namespace="/sma", context=ctx)
+    h = Harness(ctx, node, period=SPIN)
     got: list[StrainMeasurement] = []
     answer = {"v": 0.5}
-    pub = peer.create_publisher(VoltageCommand, "voltage_cmd", control_qos())
+    pub = h.publisher(VoltageCommand, "voltage_cmd")
 
     def on_strain(m: StrainMeasurement) -> None:
         got.append(m)
         if answer["v"] is not None:
             pub.publish(VoltageCommand(tick=m.tick, voltage=answer["v"]))
 
-    peer.create_subscription(StrainMeasurement, "strain", on_strain, control_qos())
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(peer)
+    h.peer.create_subscription(StrainMeasurement, "strain", on_strain, control_qos())
     try:
-        assert _spin_until(ex, lambda: len(got) >= 20 and node.sub_cmd.get_publisher_count(),
-                           5.0)
+        assert h.spin_until(lambda: len(got) >= 20 and node.sub_cmd.get_publisher_count(),
+                            5.0)
         del got[:]  # matched: from here on every sample arrives
-        assert _spin_until(ex, lambda: len(got) >= 80, 5.0)
+        assert h.spin_until(lambda: len(got) >= 80, 5.0)
         ticks = [m.tick for m in got]
         assert ticks == list(range(ticks[0], ticks[0] + len(ticks)))
         assert node.link == "connected" and node.board_info.board == "sma-emulator"
@@ -76,15 +62,15 @@ def test_samples_commands_watchdog_and_rejected_lines(ctx, board):
         assert m.resistance == pytest.approx(m.voltage_applied / m.current)
         assert 0.0 < m.strain < 0.1
         assert not any(name.endswith("plant/state") for name, _ in
-                       peer.get_topic_names_and_types())  # no ground truth from hardware
+                       h.peer.get_topic_names_and_types())  # no ground truth from hardware
         # clamped / non-finite commands: counted, the board gets [0, V_max]
         answer["v"] = 7.0
         n = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n + 20, 3.0)
+        assert h.spin_until(lambda: len(got) >= n + 20, 3.0)
         assert got[-1].voltage_applied == 1.0
         answer["v"] = math.nan
         n = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n + 20, 3.0)
+        assert h.spin_until(lambda: len(got) >= n + 20, 3.0)
         assert got[-1].voltage_applied == 0.0
         assert node.diag.counters["clamped_commands"] > 0
         assert node.diag.counters["rejected_nonfinite_commands"] > 0
@@ -93,9 +79,9 @@ def test_samples_commands_watchdog_and_rejected_lines(ctx, board):
         n = len(got)
         board.garble(3)
         board.bad_checksum(2)
-        assert _spin_until(ex, lambda: len(got) >= n + 20, 3.0)
+        assert h.spin_until(lambda: len(got) >= n + 20, 3.0)
         board.nonfinite(2)
-        assert _spin_until(ex, lambda: len(got) >= n + 40, 3.0)
+        assert h.spin_until(lambda: len(got) >= n + 40, 3.0)
         c = node.diag.counters
         assert (c.get("rejected_garbled"), c.get("rejected_checksum"),
                 c.get("rejected_nonfinite_strain")) == (3, 2, 2)
@@ -106,20 +92,17 @@ def test_samples_commands_watchdog_and_rejected_lines(ctx, board):
         # commands stop: the host watchdog sends 0 V
         answer["v"] = 0.8
         n = len(got)
-        assert _spin_until(ex, lambda: len(got) >= n + 20 and
-                           got[-1].voltage_applied == 0.8, 3.0)
+        assert h.spin_until(lambda: len(got) >= n + 20 and
+                            got[-1].voltage_applied == 0.8, 3.0)
         answer["v"] = None
         t0 = time.monotonic()
-        assert _spin_until(ex, lambda: got[-1].voltage_applied == 0.0, 1.0)
+        assert h.spin_until(lambda: got[-1].voltage_applied == 0.0, 1.0)
         assert time.monotonic() - t0 < 0.2
         assert node.watchdog_trips == 1
         assert board.stats().watchdog_trips == 0  # the host heartbeats kept the board on
         assert node.latencies_s and node.rate_hz() > 150.0
     finally:
-        ex.shutdown()
-        node.close()
-        node.destroy_node()
-        peer.destroy_node()
+        h.close()
 
 
 def test_invalid_parameters_refused(ctx, tmp_path):
@@ -136,7 +119,7 @@ def test_invalid_parameters_refused(ctx, tmp_path):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     try:
-        assert _spin_until(ex, lambda: node.diag.level == ERROR, 2.0)
+        assert spin_until(ex, lambda: node.diag.level == ERROR, 2.0, SPIN)
         assert node.link == "disconnected" and "cannot open" in node.link_message
         res = node.set_parameters([Parameter("watchdog_timeout", value=-1.0)])[0]
         assert not res.successful and "watchdog_timeout" in res.reason

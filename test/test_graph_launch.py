@@ -143,7 +143,7 @@ def test_launch_starts_the_bringup_graph(monkeypatch, ros2run, tmp_path, scenari
                                               "controller": controller,
                                               "duration": duration, "record": ""})
     assert set(defaults) == {"scenario", "clock", "controller", "duration", "namespace",
-                             "record"}
+                             "record", "plant", "port"}
     nodes = [a for a in actions if type(a).__name__ == "Node"]
     sc = Scenario.load(scenario)
     plan = Bringup(RunOptions(scenario=sc, clock=clock or sc.clock,
@@ -176,3 +176,30 @@ def test_launch_with_recording(monkeypatch, tmp_path):
     assert by["plant_node"]["start_after_subscribers"] == 5
     assert by["plant_node"]["start_after_state_subscribers"] == 1
     assert all(p.get("qos_depth") == 1000 for e, p in by.items() if e != "recorder_node")
+
+
+def test_launch_with_the_serial_driver(monkeypatch, ros2run, tmp_path):
+    """plant:=serial port:=PATH starts serial_driver_node with the bring-up's parameters
+    for --plant serial --port PATH, in real time; a missing port or lockstep is refused."""
+    _defaults, actions = _launch(monkeypatch, {"scenario": "p6_square", "plant": "serial",
+                                               "port": "/dev/ttyACM7"})
+    nodes = {a.kwargs["executable"]: a for a in actions if type(a).__name__ == "Node"}
+    assert "plant_node" not in nodes and "serial_driver_node" in nodes
+    drv = nodes["serial_driver_node"].kwargs
+    assert ros2run.resolve(drv["package"], drv["executable"])
+    sc = Scenario.load("p6_square")
+    plan = Bringup(RunOptions(scenario=sc, clock="realtime", controller=sc.controller,
+                              duration=sc.duration, plant="serial", port="/dev/ttyACM7",
+                              log_dir=tmp_path))
+    children = {c.executable: c for c in plan.plan()}
+    assert set(nodes) == set(children)
+    for exe, n in nodes.items():
+        assert n.kwargs["parameters"][0] == plan.node_params[children[exe].role], exe
+    assert drv["parameters"][0]["port"] == "/dev/ttyACM7"
+    with pytest.raises(RuntimeError, match="port"):
+        _launch(monkeypatch, {"scenario": "p6_square", "plant": "serial"})
+    with pytest.raises(RuntimeError, match="real time"):
+        _launch(monkeypatch, {"scenario": "p6_square", "plant": "serial",
+                              "port": "/dev/ttyACM7", "clock": "lockstep"})
+    with pytest.raises(RuntimeError, match="plant:=usb"):
+        _launch(monkeypatch, {"scenario": "p6_square", "plant": "usb"})

@@ -4,11 +4,13 @@
 #   ros2 launch sma_controller closed_loop.launch.py
 #   ros2 launch sma_controller closed_loop.launch.py scenario:=p5_case3 clock:=lockstep \
 #       controller:=fixed duration:=600.0 record:=/tmp/p5c3
+#   ros2 launch sma_controller closed_loop.launch.py plant:=serial port:=/dev/ttyACM0
 #
 # Arguments: scenario (an installed scenario name or a YAML file), clock (lockstep |
 # realtime), controller (variable | fixed), duration [s] (empty: the scenario's; 0: run
 # until Ctrl-C), namespace, record (a run directory: the bag is written to <record>/bag by
-# recorder_node; empty: no recording). The node parameters are computed by
+# recorder_node; empty: no recording), plant (sim: plant_node | serial: serial_driver_node
+# on the board at port; serial runs in real time only). The node parameters are computed by
 # sma_controller.bringup.node_parameters from the scenario, exactly as the bring-up
 # script does; the plant holds its first tick until every subscriber of `strain` is
 # matched (start_after_subscribers), and the launch shuts down when the plant exits at
@@ -44,13 +46,23 @@ def _graph(context, *args, **kwargs):
     duration = float(arg("duration")) if arg("duration") else sc.duration
     namespace = "/" + arg("namespace").strip("/")
     record = arg("record")
+    plant = arg("plant") or "sim"
+    port = arg("port")
+    if plant not in PLANTS:
+        raise RuntimeError(f"plant:={plant}: expected one of {', '.join(PLANTS)}")
+    if plant == "serial":
+        if not port:
+            raise RuntimeError("plant:=serial needs port:=PATH (the board's serial device)")
+        if arg("clock") == "lockstep":
+            raise RuntimeError("plant:=serial runs in real time only (clock:=realtime)")
+        clock = "realtime"  # a board has a wall clock only
 
     roles = [r for r in sc.graph if r != "plant"]
     if record:
         roles.insert(0, "recorder")
     actions = []
     for role in roles + ["plant"]:
-        package, executable = PLANTS["sim"] if role == "plant" else EXECUTABLES[role]
+        package, executable = PLANTS[plant] if role == "plant" else EXECUTABLES[role]
         params = node_parameters(sc, role, clock, controller, duration)
         if role == "open_loop":
             params.update(open_loop_pulses(sc, duration))
@@ -58,6 +70,8 @@ def _graph(context, *args, **kwargs):
             params = expand_covariances(params)
         if record and role != "recorder":
             params.setdefault("qos_depth", RECORD_QOS_DEPTH)
+        if role == "plant" and plant == "serial":
+            params["port"] = port
         if role == "plant":
             params.setdefault("start_after_subscribers", len(roles))
             if record:
@@ -93,5 +107,9 @@ def generate_launch_description():
                               description="namespace of the graph"),
         DeclareLaunchArgument("record", default_value="",
                               description="run directory for the bag (empty: no bag)"),
+        DeclareLaunchArgument("plant", default_value="sim",
+                              description="sim (plant_node) | serial (serial_driver_node)"),
+        DeclareLaunchArgument("port", default_value="",
+                              description="plant:=serial: the board's serial device"),
         OpaqueFunction(function=_graph),
     ])

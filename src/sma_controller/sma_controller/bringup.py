@@ -563,6 +563,15 @@ def stop_children(children: list[Child], timeout: float) -> None:
         time.sleep(0.02)
 
 
+def plant_status(status: dict[str, dict[str, str]]) -> dict[str, str]:
+    """The /diagnostics values of the plant role: plant_node ("plant: simulated plant")
+    or serial_driver_node ("plant: serial driver"); both run as node "plant"."""
+    for name, values in status.items():
+        if name.startswith("plant: "):
+            return values
+    return {}
+
+
 # -------------------------------------------------------------------------------------
 # Log parsing (the plant's own figures)
 
@@ -986,9 +995,10 @@ class Bringup:
         dt = t1 / k1 if k1 > 0 else 0.005
         dur = f" / {self.o.duration:g}" if self.o.duration > 0 else ""
         text = f"sim {t1:8.2f}{dur} s   {rate:7.1f} ticks/s   {rate * dt:5.2f}x real time"
-        st = monitor.status.get("plant: simulated plant", {})
+        st = plant_status(monitor.status)
         if self.o.clock == "realtime" and st:
-            text += f"   missed {st.get('missed_commands', '?')} late {st.get('late_ticks', '?')}"
+            late = st.get("late_ticks", st.get("lost_samples", "?"))
+            text += f"   missed {st.get('missed_commands', '?')} late {late}"
         return text
 
     def _stall_report(self, monitor: Monitor, tick: int) -> str:
@@ -1175,15 +1185,18 @@ def options_from_args(ns: argparse.Namespace) -> RunOptions:
     duration = sc.duration if ns.duration is None else float(ns.duration)
     if not duration >= 0.0:
         raise BringupError("--duration must be >= 0 s")
+    # a board has a wall clock only: --plant serial runs in real time unless told otherwise
+    # (and an explicit --clock lockstep is refused by Bringup.plan with the reason)
+    clock = ns.clock or ("realtime" if ns.plant == "serial" else sc.clock)
     return RunOptions(
-        scenario=sc, clock=ns.clock or sc.clock, controller=ns.controller or sc.controller,
+        scenario=sc, clock=clock, controller=ns.controller or sc.controller,
         duration=duration, plant=ns.plant, port=ns.port, record=ns.record,
         log_dir=ns.log_dir, namespace="/" + ns.namespace.strip("/"),
         domain_id=domain_id(ns.domain_id), overrides=parse_overrides(ns.param),
         stop_timeout=ns.stop_timeout, stall_timeout=ns.stall_timeout,
         record_clock=ns.record_clock, progress_every=ns.progress, quiet=ns.quiet,
         settle=(ns.settle if ns.settle is not None
-                else 1.0 if (ns.clock or sc.clock) == "realtime" else 0.0),
+                else 1.0 if clock == "realtime" else 0.0),
         priority=parse_priority(ns.priority))
 
 

@@ -3,7 +3,7 @@
     python -m sma_controller.bench_graph --seconds N --plant sim|serial
         [--scenario p6_square] [--controller variable|fixed] [--port PATH]
         [--reference-delay S] [--warmup S] [--param ROLE.NAME=VALUE ...]
-        [--priority nice:N|rt:N] [--json FILE]
+        [--priority nice:N|rt:N] [--stages] [--json FILE]
 
 Runs the graph in real time through the bring-up (:class:`sma_controller.bringup.Bringup`:
 the same executables, params files, start order and CPU accounting as
@@ -25,7 +25,10 @@ arrival; after a ``--warmup`` (default 1 s) it gives
 * strain-to-voltage latency: arrival of voltage_cmd(k) minus arrival of strain(k) at the
   probe, p50 / p99 / max (the graph's estimator -> zone selector -> controller chain;
   the plant's own figure, which includes one more DDS hop, is printed too);
-* CPU per node (% of one core, utime + stime over the run, from the bring-up).
+* CPU per node (% of one core, utime + stime over the run, from the bring-up), and the
+  bench process's own (probe + monitor: the instrument, outside the graph figure);
+* with ``--stages``: each node's share of the chain, from the DDS source timestamps
+  (the write of its output minus the write of the last input it waits for).
 
 The default scenario's 120 s parameter conditioning at 0 V is shortened to
 ``--reference-delay`` (default 5 s) so that a short run exercises the closed loop. Figures
@@ -61,12 +64,25 @@ from sma_controller.bringup import (
 
 
 class Probe:
-    """Arrival times of strain(k) and voltage_cmd(k), in its own context and thread."""
+    """Arrival times of strain(k) and voltage_cmd(k), in its own context and thread.
 
-    def __init__(self, namespace: str) -> None:
+    With ``stages`` it also subscribes estimate, zone and reference and keeps the DDS
+    source timestamp of every sample (:func:`stage_latencies`); that needs callbacks that
+    take the MessageInfo, which only the SingleThreadedExecutor calls (rclpy 7.1's
+    EventsExecutor raises SystemError), and costs about 25 % of a core more (measured:
+    34 % of one core for five topics at 200 Hz), so it is off by default: the probe is
+    the instrument and should load the 2-core machine as little as it can.
+    """
+
+    def __init__(self, namespace: str, stages: bool = False) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from sma_msgs.msg import StrainMeasurement, VoltageCommand
+        from sma_msgs.msg import (
+            ControlZone,
+            EstimatedState,
+            StrainMeasurement,
+            StrainReference,
+            VoltageCommand,
+        )
 
         from sma_plant.node_util import control_qos
 
@@ -80,10 +96,29 @@ class Probe:
         self.command: dict[int, int] = {}
         self.first_ns: int | None = None
         self.on_first = None
+        #: topic -> tick -> DDS source timestamp [ns, system clock] of the first sample:
+        #: the publisher's own write time, so stage latencies do not include the probe's
+        #: scheduling
+        self.source: dict[str, dict[int, int]] = {t: {} for t in STAGE_TOPICS}
+        self.stages = stages
         qos = control_qos(1000)
-        self.node.create_subscription(StrainMeasurement, "strain", self._on_strain, qos)
-        self.node.create_subscription(VoltageCommand, "voltage_cmd", self._on_cmd, qos)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        if stages:
+            from rclpy.executors import SingleThreadedExecutor
+
+            self.node.create_subscription(StrainMeasurement, "strain", self._on_strain_info,
+                                          qos)
+            self.node.create_subscription(VoltageCommand, "voltage_cmd", self._on_cmd_info,
+                                          qos)
+            for topic, mtype in (("estimate", EstimatedState), ("zone", ControlZone),
+                                 ("reference", StrainReference)):
+                self.node.create_subscription(mtype, topic, self._stamper(topic), qos)
+            self.executor = SingleThreadedExecutor(context=self.context)
+        else:
+            from rclpy.experimental import EventsExecutor
+
+            self.node.create_subscription(StrainMeasurement, "strain", self._on_strain, qos)
+            self.node.create_subscription(VoltageCommand, "voltage_cmd", self._on_cmd, qos)
+            self.executor = EventsExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, name="probe", daemon=True)
         self._thread.start()
@@ -94,6 +129,21 @@ class Probe:
                 self.executor.spin_once(timeout_sec=0.05)
         except Exception:  # context shut down while spinning
             pass
+
+    def _stamper(self, topic: str):
+        book = self.source[topic]
+
+        def cb(m, info) -> None:
+            book.setdefault(int(m.tick), int(info["source_timestamp"]))
+        return cb
+
+    def _on_strain_info(self, m, info) -> None:
+        self.source["strain"].setdefault(int(m.tick), int(info["source_timestamp"]))
+        self._on_strain(m)
+
+    def _on_cmd_info(self, m, info) -> None:
+        self.source["voltage_cmd"].setdefault(int(m.tick), int(info["source_timestamp"]))
+        self._on_cmd(m)
 
     def _on_strain(self, m) -> None:
         now = time.monotonic_ns()
@@ -143,6 +193,7 @@ class Probe:
             return lat[min(len(lat) - 1, int(q * len(lat)))] if lat else math.nan
 
         return {
+            "stages": stage_latencies(self.source, ticks) if self.stages else {},
             "samples": len(ticks), "window_s": span,
             "rate_hz": (len(ticks) - 1) / span if span > 0 else math.nan,
             "tick_rate_hz": (ticks[-1] - ticks[0]) / span if span > 0 else math.nan,
@@ -152,6 +203,47 @@ class Probe:
             "latency_p99_ms": pct(0.99) * 1e3,
             "latency_max_ms": lat[-1] * 1e3 if lat else math.nan,
         }
+
+
+#: the graph's topics in tick order (GRAPH.md "Rate and order of one 5 ms tick")
+STAGE_TOPICS = ("strain", "reference", "estimate", "zone", "voltage_cmd")
+
+#: stage -> (topic whose write ends it, topics whose latest write starts it)
+STAGES = {
+    "reference": ("reference", ("strain",)),
+    "estimator": ("estimate", ("strain",)),
+    "zone_selector": ("zone", ("estimate", "reference")),
+    "controller": ("voltage_cmd", ("zone", "estimate", "reference")),
+    "chain": ("voltage_cmd", ("strain",)),
+}
+
+
+def stage_latencies(source: dict[str, dict[int, int]], ticks: list[int]
+                    ) -> dict[str, dict[str, float]]:
+    """Per-stage latency of tick k from the DDS source timestamps: the write of a node's
+    output minus the write of the last input it waits for (TickSync), p50 / p99 / max
+    [ms], and how many ticks took longer than 1 ms. ``chain`` is strain(k) to
+    voltage_cmd(k), publisher to publisher; ``over_period`` counts the chains longer than
+    one 5 ms tick (the plant's own missed-command count adds one more DDS hop)."""
+    out: dict[str, dict[str, float]] = {}
+    for name, (end, starts) in STAGES.items():
+        lat = []
+        for k in ticks:
+            e = source[end].get(k)
+            s = [source[t].get(k) for t in starts]
+            if e is None or any(x is None for x in s):
+                continue
+            lat.append((e - max(s)) * 1e-6)
+        lat.sort()
+        if not lat:
+            continue
+        row = {"n": len(lat), "p50_ms": lat[len(lat) // 2],
+               "p99_ms": lat[min(len(lat) - 1, int(0.99 * len(lat)))], "max_ms": lat[-1],
+               "over_1ms": sum(1 for x in lat if x > 1.0)}
+        if name == "chain":
+            row["over_period"] = sum(1 for x in lat if x > 5.0)
+        out[name] = row
+    return out
 
 
 def start_emulator(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float,
@@ -193,6 +285,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--param", "-p", action="append", default=[], metavar="ROLE.NAME=VALUE")
     ap.add_argument("--domain-id", default=None, help="ROS_DOMAIN_ID (number or 'auto')")
     ap.add_argument("--priority", default="", metavar="nice:N|rt:N")
+    ap.add_argument("--stages", action="store_true",
+                    help="also time each node of the chain from the DDS source stamps "
+                         "(probe subscribes 5 topics: about 25 %% of a core more)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
     ap.add_argument("--log-dir", type=Path, default=None)
     return ap
@@ -220,14 +315,17 @@ def main(argv: list[str] | None = None) -> int:
     port = ns.port
     if ns.plant == "serial" and not port:
         emu, port = start_emulator(sc, overrides, ns.seconds, workdir)
-    probe = Probe("/sma")
+    probe = Probe("/sma", stages=ns.stages)
     emu_cpu: dict[str, float] = {}
-    if emu is not None:
-        def _emu_start() -> None:
+    own_cpu: dict[str, float] = {}
+
+    def _first_sample() -> None:
+        own_cpu["t_start"], own_cpu["start"] = time.monotonic(), time.process_time()
+        if emu is not None:
             emu_cpu["t_start"] = time.monotonic()
             emu_cpu["start"] = cpu_seconds(emu.pid) or 0.0
 
-        probe.on_first = _emu_start
+    probe.on_first = _first_sample
     opts = RunOptions(scenario=sc, clock="realtime",
                       controller=ns.controller or sc.controller, duration=float(ns.seconds),
                       plant=ns.plant, port=port, log_dir=workdir, domain_id=dom,
@@ -242,6 +340,7 @@ def main(argv: list[str] | None = None) -> int:
         code = EXIT_USAGE
         b = None
     finally:
+        own_cpu["t_end"], own_cpu["end"] = time.monotonic(), time.process_time()
         if emu is not None:
             emu_cpu["t_end"] = time.monotonic()
             emu_cpu["end"] = cpu_seconds(emu.pid) or 0.0
@@ -264,6 +363,10 @@ def main(argv: list[str] | None = None) -> int:
     if "t_start" in emu_cpu and emu_cpu["t_end"] > emu_cpu["t_start"]:
         report["cpu_percent"]["board_emulator"] = 100.0 * (
             emu_cpu["end"] - emu_cpu["start"]) / (emu_cpu["t_end"] - emu_cpu["t_start"])
+    if "t_start" in own_cpu and own_cpu["t_end"] > own_cpu["t_start"]:
+        # the instrument's own load (probe + bring-up monitor), outside the graph figure
+        report["cpu_percent"]["bench_probe"] = 100.0 * (
+            own_cpu["end"] - own_cpu["start"]) / (own_cpu["t_end"] - own_cpu["t_start"])
     print_report(report)
     if ns.json is not None:
         ns.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -286,6 +389,11 @@ def print_report(r: dict[str, Any]) -> None:
     print(f"[bench]   strain-to-voltage latency (probe, n = {p['latency_n']}): "
           f"p50 {p['latency_p50_ms']:.3f} ms, p99 {p['latency_p99_ms']:.3f} ms, "
           f"max {p['latency_max_ms']:.3f} ms")
+    for name, st in p.get("stages", {}).items():
+        extra = f", over 5 ms {st['over_period']}" if "over_period" in st else ""
+        print(f"[bench]   stage {name:13s} (source stamps, n = {st['n']}): p50 "
+              f"{st['p50_ms']:.3f} ms, p99 {st['p99_ms']:.3f} ms, max {st['max_ms']:.3f} ms, "
+              f"over 1 ms {st['over_1ms']}{extra}")
     pl = r.get("plant_log", {})
     if "rate_hz" in pl:
         print(f"[bench]   plant's own: rate {pl['rate_hz']:.3f} Hz, late ticks "

@@ -19,6 +19,7 @@ from __future__ import annotations
 import gc
 import math
 import signal
+import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Sequence
@@ -418,11 +419,14 @@ class DeadlineTicker:
     starts more than ``late_tolerance_s`` after its deadline counts as late, and if the
     loop falls a whole period behind, the ticks are run back to back (none skipped, so the
     simulated time never drifts from the wall clock). The thread sleeps until
-    ``spin_s`` before the deadline, then spins for accuracy.
+    ``spin_s`` before the deadline, then spins for accuracy, yielding the GIL on every
+    turn. The default is no spin: a Python busy wait holds the GIL against the executor
+    thread that takes the commands in (measured: 0.3 ms of spin missed 24-32 commands in
+    30 s of P6; the sleep alone starts the tick 0.05-0.1 ms late, well inside a period).
     """
 
     def __init__(self, period_s: float, callback: Callable[[int], None],
-                 late_tolerance_s: float | None = None, spin_s: float = 0.0003,
+                 late_tolerance_s: float | None = None, spin_s: float = 0.0,
                  name: str = "tick") -> None:
         if not period_s > 0.0:
             raise ValueError("period_s must be > 0")
@@ -466,7 +470,7 @@ class DeadlineTicker:
                     if self._stop.wait(wait * 1e-9):
                         break
                 while time.monotonic_ns() < deadline:
-                    pass
+                    time.sleep(0)  # releases the GIL: the executor thread may run
                 started = time.monotonic_ns()
                 lateness = started - deadline
                 if k == 0:
@@ -524,6 +528,10 @@ def make_executor(kind: str = "events"):
     return SingleThreadedExecutor()
 
 
+#: ``sys.setswitchinterval`` of every node process [s] (see :func:`spin`)
+SWITCH_INTERVAL_S = 0.0005
+
+
 def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
          executor: str | None = None) -> int:
     """Standard main(): init, build the node (a ParameterError ends it with exit code 2 and
@@ -554,6 +562,10 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
         # collector's generations, so that a full collection does not stall the 200 Hz
         # loop for 10-25 ms (measured in the graph runs)
         gc.freeze()
+        # a node's second Python thread (the plant's 200 Hz ticker, the driver's serial
+        # reader) waits at most this long for the GIL held by the other (default 5 ms:
+        # a whole period)
+        sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
             while rclpy.ok() and not stop.is_set() \
                     and not getattr(node, "shutdown_requested", False):

@@ -1,0 +1,66 @@
+"""bench_graph's figures from synthetic arrival and source stamps (no graph is started:
+the real-time runs are the benchmark itself, never a test)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("rclpy")
+
+from sma_controller import bench_graph  # noqa: E402
+from sma_controller.bringup import build_parser, options_from_args  # noqa: E402
+
+MS = 1_000_000  # ns
+
+
+def _stamps(ticks, per_stage_ms):
+    """Source stamps of a chain whose stages take the given times [ms] on every tick."""
+    src = {t: {} for t in bench_graph.STAGE_TOPICS}
+    for k in ticks:
+        t0 = k * 5 * MS
+        src["strain"][k] = t0
+        src["reference"][k] = t0 + int(per_stage_ms["reference"] * MS)
+        src["estimate"][k] = t0 + int(per_stage_ms["estimator"] * MS)
+        zone_start = max(src["estimate"][k], src["reference"][k])
+        src["zone"][k] = zone_start + int(per_stage_ms["zone_selector"] * MS)
+        src["voltage_cmd"][k] = src["zone"][k] + int(per_stage_ms["controller"] * MS)
+    return src
+
+
+def test_stage_latencies_split_the_chain_into_its_nodes():
+    ticks = list(range(100))
+    src = _stamps(ticks, {"reference": 0.2, "estimator": 0.8, "zone_selector": 0.5,
+                          "controller": 0.4})
+    # one slow estimator tick: 4.5 ms more, so that its chain exceeds the 5 ms period
+    src["estimate"][50] += int(4.5 * MS)
+    src["zone"][50] += int(4.5 * MS)
+    src["voltage_cmd"][50] += int(4.5 * MS)
+    st = bench_graph.stage_latencies(src, ticks)
+    assert set(st) == set(bench_graph.STAGES)
+    assert st["estimator"]["p50_ms"] == pytest.approx(0.8)
+    assert st["estimator"]["max_ms"] == pytest.approx(5.3)
+    assert st["zone_selector"]["max_ms"] == pytest.approx(0.5)
+    assert st["controller"]["p50_ms"] == pytest.approx(0.4)
+    assert st["chain"]["p50_ms"] == pytest.approx(1.7)
+    assert st["chain"]["over_period"] == 1
+    assert st["estimator"]["over_1ms"] == 1
+    assert st["chain"]["n"] == 100
+
+
+def test_stage_latencies_skip_ticks_with_a_missing_sample():
+    ticks = list(range(10))
+    src = _stamps(ticks, {"reference": 0.1, "estimator": 0.5, "zone_selector": 0.3,
+                          "controller": 0.3})
+    del src["zone"][3]
+    st = bench_graph.stage_latencies(src, ticks)
+    assert st["zone_selector"]["n"] == 9 and st["controller"]["n"] == 9
+    assert st["estimator"]["n"] == 10
+    assert bench_graph.stage_latencies({t: {} for t in bench_graph.STAGE_TOPICS},
+                                       ticks) == {}
+
+
+def test_serial_plant_defaults_to_real_time():
+    ns = build_parser().parse_args(["p6_square", "--plant", "serial", "--port", "/dev/x"])
+    assert options_from_args(ns).clock == "realtime"
+    ns = build_parser().parse_args(["p6_square"])
+    assert options_from_args(ns).clock == "lockstep"

@@ -143,7 +143,7 @@ def test_launch_starts_the_bringup_graph(monkeypatch, ros2run, tmp_path, scenari
                                               "controller": controller,
                                               "duration": duration, "record": ""})
     assert set(defaults) == {"scenario", "clock", "controller", "duration", "namespace",
-                             "record", "plant", "port"}
+                             "record", "plant", "port", "rt_priority"}
     nodes = [a for a in actions if type(a).__name__ == "Node"]
     sc = Scenario.load(scenario)
     plan = Bringup(RunOptions(scenario=sc, clock=clock or sc.clock,
@@ -203,3 +203,15 @@ def test_launch_with_the_serial_driver(monkeypatch, ros2run, tmp_path):
                               "port": "/dev/ttyACM7", "clock": "lockstep"})
     with pytest.raises(RuntimeError, match="plant:=usb"):
         _launch(monkeypatch, {"scenario": "p6_square", "plant": "usb"})
+
+
+def test_launch_real_time_priority(monkeypatch):
+    """rt_priority:=N prefixes every node but the recorder with `chrt -f N`."""
+    _d, actions = _launch(monkeypatch, {"scenario": "p6_square", "clock": "realtime",
+                                        "rt_priority": "50"})
+    nodes = [a.kwargs for a in actions if type(a).__name__ == "Node"]
+    assert nodes and all(n.get("prefix") == "chrt -f 50" for n in nodes)
+    _d, actions = _launch(monkeypatch, {"scenario": "p6_square"})
+    assert all("prefix" not in a.kwargs for a in actions if type(a).__name__ == "Node")
+    with pytest.raises(RuntimeError, match="rt_priority"):
+        _launch(monkeypatch, {"scenario": "p6_square", "rt_priority": "120"})

@@ -10,7 +10,9 @@
 # realtime), controller (variable | fixed), duration [s] (empty: the scenario's; 0: run
 # until Ctrl-C), namespace, record (a run directory: the bag is written to <record>/bag by
 # recorder_node; empty: no recording), plant (sim: plant_node | serial: serial_driver_node
-# on the board at port; serial runs in real time only). The node parameters are computed by
+# on the board at port; serial runs in real time only), rt_priority (SCHED_FIFO priority
+# 1..99 of every node but the recorder, through `chrt -f N`, as the bring-up's
+# --priority rt:N; empty: normal scheduling; needs CAP_SYS_NICE or an rtprio limit). The node parameters are computed by
 # sma_controller.bringup.node_parameters from the scenario, exactly as the bring-up
 # script does; the plant holds its first tick until every subscriber of `strain` is
 # matched (start_after_subscribers), and the launch shuts down when the plant exits at
@@ -56,6 +58,9 @@ def _graph(context, *args, **kwargs):
         if arg("clock") == "lockstep":
             raise RuntimeError("plant:=serial runs in real time only (clock:=realtime)")
         clock = "realtime"  # a board has a wall clock only
+    rt = arg("rt_priority").strip()
+    if rt and not (rt.isdigit() and 1 <= int(rt) <= 99):
+        raise RuntimeError(f"rt_priority:={rt}: expected 1..99 (or empty)")
 
     roles = [r for r in sc.graph if r != "plant"]
     if record:
@@ -82,8 +87,9 @@ def _graph(context, *args, **kwargs):
             scenario_file.write_text(sc.text, encoding="utf-8")
             params["output"] = str(Path(record) / "bag")
             params["custom_data_file"] = str(scenario_file)
+        extra = {"prefix": f"chrt -f {int(rt)}"} if rt and role != "recorder" else {}
         node = Node(package=package, executable=executable, namespace=namespace,
-                    parameters=[params], output="screen", emulate_tty=True)
+                    parameters=[params], output="screen", emulate_tty=True, **extra)
         actions.append(node)
         if role == "plant" and duration > 0.0:
             # the plant exits when the duration is reached: end the whole launch
@@ -111,5 +117,8 @@ def generate_launch_description():
                               description="sim (plant_node) | serial (serial_driver_node)"),
         DeclareLaunchArgument("port", default_value="",
                               description="plant:=serial: the board's serial device"),
+        DeclareLaunchArgument("rt_priority", default_value="",
+                              description="SCHED_FIFO priority 1..99 of the nodes (chrt -f); "
+                                          "empty: normal scheduling"),
         OpaqueFunction(function=_graph),
     ])

@@ -3,7 +3,7 @@
     python -m sma_controller.bench_graph --seconds N --plant sim|serial
         [--scenario p6_square] [--controller variable|fixed] [--port PATH]
         [--reference-delay S] [--warmup S] [--param ROLE.NAME=VALUE ...]
-        [--priority nice:N|rt:N] [--stages] [--json FILE]
+        [--priority auto|normal|nice:N|rt:N] [--stages] [--json FILE]
 
 Runs the graph in real time through the bring-up (:class:`sma_controller.bringup.Bringup`:
 the same executables, params files, start order and CPU accounting as
@@ -55,11 +55,13 @@ from sma_controller.bringup import (
     BringupError,
     RunOptions,
     Scenario,
+    child_setup,
     cpu_seconds,
     domain_id,
     node_parameters,
     parse_overrides,
     parse_priority,
+    priority_text,
 )
 
 
@@ -247,8 +249,10 @@ def stage_latencies(source: dict[str, dict[int, int]], ticks: list[int]
 
 
 def start_emulator(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float,
-                   workdir: Path) -> tuple[subprocess.Popen, str]:
-    """The board emulator with the scenario's plant load, h and noise seed."""
+                   workdir: Path, priority: tuple[str, int] | None = None
+                   ) -> tuple[subprocess.Popen, str]:
+    """The board emulator with the scenario's plant load, h and noise seed, at the nodes'
+    scheduling priority (it stands for a board with its own processor)."""
     plant = node_parameters(sc, "plant", "realtime", "variable", seconds, overrides)
     link = workdir / "board"
     cmd = [sys.executable, "-m", "sma_plant.emulator", "--link", str(link),
@@ -259,6 +263,7 @@ def start_emulator(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: 
     if plant.get("coated") is False:
         cmd.append("--naked")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            preexec_fn=child_setup(priority),
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     first = proc.stdout.readline().strip()
     if not first.startswith("port "):
@@ -284,7 +289,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="seconds of samples left out of the figures (default 1)")
     ap.add_argument("--param", "-p", action="append", default=[], metavar="ROLE.NAME=VALUE")
     ap.add_argument("--domain-id", default=None, help="ROS_DOMAIN_ID (number or 'auto')")
-    ap.add_argument("--priority", default="", metavar="nice:N|rt:N")
+    ap.add_argument("--priority", default="auto", metavar="auto|normal|nice:N|rt:N",
+                    help="scheduling of the nodes (and of the emulator), as the bring-up's: "
+                         "auto = SCHED_FIFO 50 where permitted, else normal")
     ap.add_argument("--stages", action="store_true",
                     help="also time each node of the chain from the DDS source stamps "
                          "(probe subscribes 5 topics: about 25 %% of a core more)")
@@ -303,6 +310,7 @@ def main(argv: list[str] | None = None) -> int:
         n_down = len([r for r in sc.graph if r != "plant"])
         overrides.setdefault("plant", {}).setdefault("start_after_subscribers", n_down + 1)
         dom = domain_id(ns.domain_id)
+        priority = parse_priority(ns.priority, "realtime")
         if not ns.seconds > 0:
             raise BringupError("--seconds must be > 0")
     except BringupError as exc:
@@ -314,7 +322,7 @@ def main(argv: list[str] | None = None) -> int:
     emu = None
     port = ns.port
     if ns.plant == "serial" and not port:
-        emu, port = start_emulator(sc, overrides, ns.seconds, workdir)
+        emu, port = start_emulator(sc, overrides, ns.seconds, workdir, priority)
     probe = Probe("/sma", stages=ns.stages)
     emu_cpu: dict[str, float] = {}
     own_cpu: dict[str, float] = {}
@@ -329,7 +337,7 @@ def main(argv: list[str] | None = None) -> int:
     opts = RunOptions(scenario=sc, clock="realtime",
                       controller=ns.controller or sc.controller, duration=float(ns.seconds),
                       plant=ns.plant, port=port, log_dir=workdir, domain_id=dom,
-                      overrides=overrides, settle=1.0, priority=parse_priority(ns.priority),
+                      overrides=overrides, settle=1.0, priority=priority,
                       progress_every=max(2.0, ns.seconds / 10.0))
     try:
         b = Bringup(opts)
@@ -354,6 +362,7 @@ def main(argv: list[str] | None = None) -> int:
         probe.close()
     res = b.result if b is not None else {}
     report = {"scenario": sc.name, "plant": ns.plant, "port": port,
+              "scheduling": priority_text(priority),
               "seconds": ns.seconds, "domain_id": dom, "exit_code": code,
               "probe": fig, "plant_log": res.get("plant_log", {}),
               "cpu_percent": {r: e.get("cpu_percent") for r, e in
@@ -378,7 +387,7 @@ def print_report(r: dict[str, Any]) -> None:
     exe = "plant_node" if r["plant"] == "sim" else \
         f"serial_driver_node on {r['port']}"
     print(f"[bench] {r['scenario']}, plant {r['plant']} ({exe}), {r['seconds']:g} s real time,"
-          f" exit {r['exit_code']}")
+          f" scheduling {r.get('scheduling', 'normal')}, exit {r['exit_code']}")
     if p.get("samples", 0) < 2:
         print("[bench]   no samples reached the probe")
         return
@@ -386,9 +395,11 @@ def print_report(r: dict[str, Any]) -> None:
           f"{p['rate_hz']:.3f} Hz (tick numbers: {p['tick_rate_hz']:.3f} Hz)")
     print(f"[bench]   missed ticks: {p['missed_ticks']} = {p['tick_gaps']} never published + "
           f"{p['unanswered']} unanswered + {p['late_answers']} answered after the next sample")
+    biased = " (biased low: the probe runs at normal priority, behind the nodes)" \
+        if str(r.get("scheduling", "")).startswith("SCHED_FIFO") else ""
     print(f"[bench]   strain-to-voltage latency (probe, n = {p['latency_n']}): "
           f"p50 {p['latency_p50_ms']:.3f} ms, p99 {p['latency_p99_ms']:.3f} ms, "
-          f"max {p['latency_max_ms']:.3f} ms")
+          f"max {p['latency_max_ms']:.3f} ms{biased}")
     for name, st in p.get("stages", {}).items():
         extra = f", over 5 ms {st['over_period']}" if "over_period" in st else ""
         print(f"[bench]   stage {name:13s} (source stamps, n = {st['n']}): p50 "

@@ -438,15 +438,40 @@ def _set_pdeathsig() -> None:  # pragma: no cover - runs in the child
         pass
 
 
-def parse_priority(text: str) -> tuple[str, int] | None:
-    """``--priority``: '' (none), 'nice:N' (N = -20..19) or 'rt:N' (SCHED_FIFO, 1..99)."""
-    if not text:
+#: the real-time priority that ``--priority auto`` gives the nodes of a real-time run
+#: (SCHED_FIFO; the priority ros2_control gives its real-time loop)
+AUTO_RT_PRIORITY = 50
+
+
+def rt_permitted(priority: int = AUTO_RT_PRIORITY) -> bool:
+    """Whether a process started here may take SCHED_FIFO ``priority`` (root with
+    CAP_SYS_NICE, or an ``rtprio`` limit): tried in a short-lived child, so that this
+    process keeps its own scheduling."""
+    code = ("import os; os.sched_setscheduler(0, os.SCHED_FIFO, "
+            f"os.sched_param({int(priority)}))")
+    try:
+        return subprocess.run([sys.executable, "-c", code], stdout=subprocess.DEVNULL,
+                              stderr=subprocess.DEVNULL, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+def parse_priority(text: str, clock: str = "realtime") -> tuple[str, int] | None:
+    """``--priority``: 'auto' (the default: in real time SCHED_FIFO
+    :data:`AUTO_RT_PRIORITY` where permitted, else normal; normal in lockstep, which has
+    no deadline), '' or 'normal' (none), 'nice:N' (N = -20..19) or 'rt:N' (SCHED_FIFO,
+    1..99)."""
+    if text == "auto":
+        if clock == "realtime" and rt_permitted():
+            return ("rt", AUTO_RT_PRIORITY)
+        return None
+    if not text or text == "normal":
         return None
     kind, _, num = text.partition(":")
     try:
         n = int(num)
     except ValueError:
-        raise BringupError(f"--priority {text!r}: nice:N or rt:N") from None
+        raise BringupError(f"--priority {text!r}: auto, normal, nice:N or rt:N") from None
     if kind == "nice" and -20 <= n <= 19:
         return ("nice", n)
     if kind == "rt" and 1 <= n <= 99:
@@ -454,7 +479,15 @@ def parse_priority(text: str) -> tuple[str, int] | None:
     raise BringupError(f"--priority {text!r}: nice:-20..19 or rt:1..99")
 
 
-def _child_setup(priority: tuple[str, int] | None):
+def priority_text(priority: tuple[str, int] | None) -> str:
+    """'normal', 'nice N' or 'SCHED_FIFO N' (for the logs and the run summary)."""
+    if priority is None:
+        return "normal"
+    kind, n = priority
+    return f"nice {n}" if kind == "nice" else f"SCHED_FIFO {n}"
+
+
+def child_setup(priority: tuple[str, int] | None):
     def setup() -> None:  # pragma: no cover - runs in the child
         _set_pdeathsig()
         if priority is None:
@@ -502,7 +535,7 @@ class Child:
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True,
-                                     preexec_fn=_child_setup(priority))
+                                     preexec_fn=child_setup(priority))
         log.close()
         self.started = time.monotonic()
 
@@ -849,9 +882,13 @@ class Bringup:
                 rec = by_role.get("recorder")
                 self.say(f"scenario {o.scenario.name}: clock {o.clock}, controller "
                          f"{o.controller}, duration {o.duration:g} s, domain {o.domain_id}, "
-                         f"namespace {o.namespace}; logs in {self.log_dir}")
+                         f"namespace {o.namespace}, scheduling {priority_text(o.priority)}; "
+                         f"logs in {self.log_dir}")
                 if rec is not None:
-                    rec.start(o.namespace, env, o.priority)
+                    # the recorder is no part of the loop: normal priority, so that
+                    # its bag writes never preempt a node of the chain
+                    rec.start(o.namespace, env,
+                              None if o.priority and o.priority[0] == "rt" else o.priority)
                     self._wait(monitor, lambda: "recorder" in monitor.subscribers("strain"),
                                o.start_timeout, "the recorder's subscriptions")
                 for c in downstream:
@@ -1020,7 +1057,7 @@ class Bringup:
             "scenario": o.scenario.name, "scenario_file": str(o.scenario.path or ""),
             "clock": o.clock, "controller": o.controller, "duration_s": o.duration,
             "plant": o.plant, "namespace": o.namespace, "domain_id": o.domain_id,
-            "exit_code": code, "failure": failure, "run_dir": str(self.run_dir),
+            "scheduling": priority_text(o.priority), "exit_code": code, "failure": failure, "run_dir": str(self.run_dir),
             "bag": str(self.bag_dir) if self.bag_dir else None,
             "nodes": {},
         }
@@ -1154,10 +1191,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--settle", type=float, default=None, metavar="S",
                     help="wait S seconds after the graph is up before the plant starts "
                          "(default 1 in real time, 0 in lockstep)")
-    ap.add_argument("--priority", default="", metavar="nice:N|rt:N",
-                    help="scheduling of the nodes: nice:N (-20..19) or rt:N (SCHED_FIFO "
-                         "priority 1..99, needs CAP_SYS_NICE or an rtprio limit); "
-                         "default: normal")
+    ap.add_argument("--priority", default="auto", metavar="auto|normal|nice:N|rt:N",
+                    help="scheduling of the nodes: auto (default: in real time SCHED_FIFO "
+                         f"{AUTO_RT_PRIORITY} where permitted, else normal), normal, nice:N "
+                         "(-20..19) or rt:N (SCHED_FIFO priority 1..99, needs CAP_SYS_NICE "
+                         "or an rtprio limit)")
     ap.add_argument("--dry-run", action="store_true",
                     help="resolve executables, write the params files, print the commands")
     ap.add_argument("--quiet", action="store_true", help="no progress and summary")
@@ -1197,7 +1235,7 @@ def options_from_args(ns: argparse.Namespace) -> RunOptions:
         record_clock=ns.record_clock, progress_every=ns.progress, quiet=ns.quiet,
         settle=(ns.settle if ns.settle is not None
                 else 1.0 if clock == "realtime" else 0.0),
-        priority=parse_priority(ns.priority))
+        priority=parse_priority(ns.priority, clock))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -64,3 +64,26 @@ def test_serial_plant_defaults_to_real_time():
     assert options_from_args(ns).clock == "realtime"
     ns = build_parser().parse_args(["p6_square"])
     assert options_from_args(ns).clock == "lockstep"
+
+
+def test_priority_choices():
+    from sma_controller.bringup import (
+        AUTO_RT_PRIORITY,
+        BringupError,
+        parse_priority,
+        priority_text,
+        rt_permitted,
+    )
+
+    assert parse_priority("auto", "lockstep") is None  # no deadline: no real-time class
+    expect = ("rt", AUTO_RT_PRIORITY) if rt_permitted() else None
+    assert parse_priority("auto", "realtime") == expect
+    assert parse_priority("normal") is None and parse_priority("") is None
+    assert parse_priority("nice:5") == ("nice", 5)
+    assert parse_priority("rt:80") == ("rt", 80)
+    for bad in ("rt:0", "rt:100", "nice:20", "fifo:3", "rt:x"):
+        with pytest.raises(BringupError, match="priority"):
+            parse_priority(bad)
+    assert priority_text(None) == "normal"
+    assert priority_text(("rt", 50)) == "SCHED_FIFO 50"
+    assert priority_text(("nice", -5)) == "nice -5"

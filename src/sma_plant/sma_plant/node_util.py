@@ -169,6 +169,7 @@ class ParameterSet:
         self._on_change = on_change
         self._validate_all = validate_all
         values: dict[str, Any] = {}
+        _widen_integer_overrides(node, specs)
         for s in specs:
             try:
                 initial = Parameter.Type.DOUBLE_ARRAY if s.default == [] else s.default
@@ -220,6 +221,26 @@ class ParameterSet:
                 return SetParametersResult(successful=False, reason=reason)
         self.values = new
         return SetParametersResult(successful=True)
+
+
+def _widen_integer_overrides(node: Node, specs: Sequence[ParamSpec]) -> None:
+    """Start-up overrides given as integers for floating-point parameters (``-p h:=35``
+    on the command line, ``h: 35`` in a params file) become doubles, as a user means them;
+    rclpy would refuse them with a type error. (``ros2 param set`` at run time still needs
+    ``35.0``: rclpy checks the declared type before any callback.)"""
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        return
+    for s in specs:
+        prm = overrides.get(s.name)
+        if prm is None:
+            continue
+        if isinstance(s.default, float) and prm.type_ == Parameter.Type.INTEGER:
+            overrides[s.name] = Parameter(s.name, Parameter.Type.DOUBLE, float(prm.value))
+        elif (isinstance(s.default, list) and (not s.default or isinstance(s.default[0], float))
+              and prm.type_ == Parameter.Type.INTEGER_ARRAY):
+            overrides[s.name] = Parameter(s.name, Parameter.Type.DOUBLE_ARRAY,
+                                          [float(v) for v in prm.value])
 
 
 def _plain(value: Any) -> Any:

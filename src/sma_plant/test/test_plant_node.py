@@ -138,3 +138,20 @@ def test_invalid_parameters_refused(ctx):
     finally:
         plant.close()
         plant.destroy_node()
+
+
+def test_integer_start_values_of_float_parameters_are_taken(ctx):
+    """`-p h:=35` (an integer literal) and `load_profile: [0, 200, 10, 250]` in a params file
+    mean floats: taken, not refused with rclpy's type error; a wrong value still refused."""
+    plant = PlantNode(context=ctx, parameter_overrides=params(
+        h=35, sigma=180, clock="lockstep", load_profile=[0, 200, 10, 250]))
+    try:
+        assert plant.params["h"] == 35.0 and isinstance(plant.params["h"], float)
+        assert plant.params["sigma"] == 180.0
+        assert plant.params["load_profile"] == [0.0, 200.0, 10.0, 250.0]
+        assert plant.get_parameter("h").type_ == Parameter.Type.DOUBLE
+    finally:
+        plant.close()
+        plant.destroy_node()
+    with pytest.raises(ParameterError, match="h"):
+        PlantNode(context=ctx, parameter_overrides=params(h=-3, clock="lockstep"))

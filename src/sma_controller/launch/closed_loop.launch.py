@@ -12,11 +12,11 @@
 # recorder_node; empty: no recording), plant (sim: plant_node | serial: serial_driver_node
 # on the board at port; serial runs in real time only), rt_priority (SCHED_FIFO priority
 # 1..99 of every node but the recorder, through `chrt -f N`, as the bring-up's
-# --priority rt:N; empty: normal scheduling; needs CAP_SYS_NICE or an rtprio limit). The node parameters are computed by
-# sma_controller.bringup.node_parameters from the scenario, exactly as the bring-up
-# script does; the plant holds its first tick until every subscriber of `strain` is
-# matched (start_after_subscribers), and the launch shuts down when the plant exits at
-# the end of `duration`.
+# --priority rt:N; empty: normal scheduling; needs CAP_SYS_NICE or an rtprio limit).
+# The node parameters are computed by sma_controller.bringup.node_parameters from the
+# scenario, exactly as the bring-up script does; the plant holds its first tick until
+# every subscriber of `strain` is matched (start_after_subscribers), and the launch shuts
+# down when the plant exits at the end of `duration`.
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler

@@ -1057,7 +1057,8 @@ class Bringup:
             "scenario": o.scenario.name, "scenario_file": str(o.scenario.path or ""),
             "clock": o.clock, "controller": o.controller, "duration_s": o.duration,
             "plant": o.plant, "namespace": o.namespace, "domain_id": o.domain_id,
-            "scheduling": priority_text(o.priority), "exit_code": code, "failure": failure, "run_dir": str(self.run_dir),
+            "scheduling": priority_text(o.priority), "exit_code": code,
+            "failure": failure, "run_dir": str(self.run_dir),
             "bag": str(self.bag_dir) if self.bag_dir else None,
             "nodes": {},
         }

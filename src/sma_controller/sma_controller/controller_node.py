@@ -74,7 +74,6 @@ import math
 from dataclasses import fields
 from typing import Any
 
-from rclpy.node import Node
 from sma_msgs.msg import ControllerStatus, EstimatedState, StrainMeasurement, VoltageCommand
 from sma_msgs.msg import ControlZone as ControlZoneMsg
 from sma_msgs.msg import StrainReference
@@ -91,16 +90,15 @@ from sma_controller.pid import (
 )
 from sma_controller.zones import ControlZone, strain_error
 from sma_plant.node_util import (
-    EXECUTOR_SPEC,
     Diagnostics,
+    LoopNode,
     ParamSpec,
-    ParameterSet,
     TickSync,
-    control_qos,
+    loop_specs,
     model_from_values,
     model_param_specs,
-    qos_overrides,
     spin,
+    validator,
 )
 
 VARIABLE_PREFIX = "variable."
@@ -191,11 +189,7 @@ CONTROLLER_SPECS = [
     ParamSpec("integral_max", 0.0, "fixed PID: upper clamp of the integral of e",
               "strain s"),
     *_variable_specs(),
-    ParamSpec("sample_time", 0.005, "tick period t_s (the controllers' dt)", "s", 1e-4, 0.1,
-              read_only=True),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
-    EXECUTOR_SPEC,
+    *loop_specs("tick period t_s (the controllers' dt)"),
 ] + model_param_specs()
 
 _ZONES = frozenset(int(z) for z in ControlZone)
@@ -227,46 +221,31 @@ def make_controller(values: dict[str, Any]) -> SwitchedController:
     return SwitchedController(model, values["controller"], fixed, variable)
 
 
-class ControllerNode(TickInputsNode, Node):
+class ControllerNode(TickInputsNode, LoopNode):
     """See the module docstring."""
 
     RESET_TEXT = "controllers reset"
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("controller", namespace="/sma", **kwargs)
-        self.params = ParameterSet(self, CONTROLLER_SPECS, on_change=self._on_change,
-                                   validate_all=self._validate_all)
-        v = self.params.values
-        self.controller = make_controller(v)
-        self.dt = float(v["sample_time"])
-        self.shutdown_requested = False
-        self.exit_code = 0
+        super().__init__("controller", CONTROLLER_SPECS, on_change=self._on_change,
+                         validate_all=validator(make_controller), **kwargs)
+        self.controller = make_controller(self.params.values)
         self._last_status: ControllerStatus | None = None
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub_cmd = self.create_publisher(VoltageCommand, "voltage_cmd", qos,
-                                             qos_overriding_options=qos_overrides())
-        self.pub_status = self.create_publisher(ControllerStatus, "controller/status", qos,
-                                                qos_overriding_options=qos_overrides())
+        self.pub_cmd = self.loop_publisher(VoltageCommand, "voltage_cmd")
+        self.pub_status = self.loop_publisher(ControllerStatus, "controller/status")
         self._subscribe_inputs((("strain", StrainMeasurement), ("estimate", EstimatedState),
                                 ("zone", ControlZoneMsg), ("reference", StrainReference)),
-                               TickSync, qos, qos_overrides)
+                               TickSync)
         self.diag = Diagnostics(self, "controller", values=self._diag_values)
         self.get_logger().info(f"controller: {self.controller.kind}, V_SAT="
                                f"{self.controller.params.V_SAT} V, t_s={self.dt} s")
 
     # ---- parameters --------------------------------------------------------------
-    def _validate_all(self, values: dict[str, Any]) -> str | None:
-        try:
-            make_controller(values)
-        except ValueError as exc:
-            return str(exc)
-        return None
-
     def _on_change(self, changed: dict[str, Any]) -> str | None:
         new = changed["__all__"]
         keys = set(changed) - {"__all__"}
         ctrl = self.controller
-        try:  # validated by _validate_all already: these cannot fail
+        try:  # validated by make_controller already: these cannot fail
             if any(k.startswith("model.") for k in keys):
                 ctrl.set_model(model_from_values(new))
             if keys & set(FIXED_KEYS):

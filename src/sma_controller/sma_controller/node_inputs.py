@@ -1,4 +1,5 @@
-"""Input plumbing shared by zone_selector_node and controller_node (imports no rclpy).
+"""Input plumbing shared by zone_selector_node and controller_node, and the re-publish of
+a duplicate tick shared with reference_node and open_loop_node (imports no rclpy).
 
 * :class:`EstimateView`: an ``sma_msgs/EstimatedState`` seen with the attribute names of
   ``sma_ekf.filter.Estimate`` (T1, T2, xi_s, xi_t, xi, strain, r_el, sigma, h, zone,
@@ -11,6 +12,8 @@
   voltage(k): the node re-publishes its output of that tick), a restart of the tick count
   (strain with a tick below the last processed one: a new run), and the step dt of a tick
   after a gap (ticks lost in real time).
+* :class:`LastOutput`: a node's last output message of a tick, re-published for a
+  duplicate of that tick (also used by reference_node and open_loop_node).
 * :class:`TickInputsNode`: the node side of that plumbing, a mixin of both nodes: the
   subscriptions, the re-publish of a duplicate tick, the reset of a new run, the dt of a
   gap and the warning that clears after a run of good ticks.
@@ -110,18 +113,48 @@ class TickInputs:
         return (tick - prev) * self.sample_time
 
 
-class TickInputsNode:
+class LastOutput:
+    """Mixin of a node that answers each tick with one output message (with a ``tick``)
+    and answers a duplicate of that tick (the lockstep re-send) with the same message.
+    The node provides ``diag`` (:class:`~sma_plant.node_util.Diagnostics`).
+
+    * :meth:`_publish_output` publishes a tick's output and keeps it (``_last_out``);
+    * :meth:`_republish` re-publishes it for a duplicate of its tick (counted
+      ``duplicates_republished``).
+    """
+
+    _last_out: Any = None  # the last output message published by _publish_output
+    _out_pub: Any = None  # its publisher
+
+    def _publish_output(self, pub: Any, msg: Any) -> None:
+        """Publish the output ``msg`` (with a ``tick``) of a tick; kept for duplicates."""
+        self._last_out = msg
+        self._out_pub = pub
+        pub.publish(msg)
+
+    def _republish(self, tick: int) -> bool:
+        """Re-publish the last output if it is the one of ``tick``; True if it was."""
+        last = self._last_out
+        if last is not None and last.tick == tick:
+            self.diag.count("duplicates_republished")
+            self._out_pub.publish(last)
+            return True
+        return False
+
+
+class TickInputsNode(LastOutput):
     """Mixin of a node (rclpy ``Node``, duck typed) whose input topics all go through one
     :class:`TickInputs`: zone_selector_node and controller_node.
 
     The node provides ``dt`` (the tick period [s]), ``diag``
-    (:class:`~sma_plant.node_util.Diagnostics`), ``_on_tick(tick, msgs)`` (the tick is
-    complete), ``_reset_run()`` (a new run: reset the cores) and ``RESET_TEXT`` (what
-    that reset is, for the log). In return:
+    (:class:`~sma_plant.node_util.Diagnostics`), ``loop_subscription(msg_type, topic,
+    callback)`` (:class:`~sma_plant.node_util.LoopNode`), ``_on_tick(tick, msgs)`` (the
+    tick is complete), ``_reset_run()`` (a new run: reset the cores) and ``RESET_TEXT``
+    (what that reset is, for the log). In return:
 
     * :meth:`_subscribe_inputs` makes ``sync`` and ``inputs`` and subscribes the topics;
     * :meth:`_publish_output` publishes a tick's output and keeps it: a duplicate of that
-      tick re-publishes it (counted ``duplicates_republished``);
+      tick re-publishes it (counted ``duplicates_republished``, :class:`LastOutput`);
     * a strain tick below the last one (a new run): a warning, ``tick_restarts`` counted,
       ``_reset_run()``;
     * :meth:`_tick_dt`: :meth:`TickInputs.dt_for`, a gap counted ``tick_gaps``;
@@ -131,37 +164,20 @@ class TickInputsNode:
     """
 
     RESET_TEXT = "state reset"
-    _last_out: Any = None  # the last output message published by _publish_output
-    _out_pub: Any = None  # its publisher
     _last_fault_tick: int | None = None
 
-    def _subscribe_inputs(self, topics: Sequence[tuple[str, Any]], sync_type: Any, qos: Any,
-                          overrides: Callable[[], Any]) -> None:
+    def _subscribe_inputs(self, topics: Sequence[tuple[str, Any]], sync_type: Any) -> None:
         """``sync = sync_type(keys, self._on_tick)`` over the topic names (the sync keys)
-        and a subscription per ``(topic, msg type)`` of ``topics`` with ``qos`` and
-        ``qos_overriding_options=overrides()``."""
+        and a ``loop_subscription`` per ``(topic, msg type)`` of ``topics``."""
         self.sync = sync_type(tuple(key for key, _ in topics), self._on_tick)
         self.inputs = TickInputs(self.sync, self.dt, self._republish, self._restart)
         for key, typ in topics:
-            self.create_subscription(typ, key, self._receiver(key), qos,
-                                     qos_overriding_options=overrides())
+            self.loop_subscription(typ, key, self._receiver(key))
 
     def _receiver(self, key: str) -> Callable[[Any], None]:
         def receive(msg: Any) -> None:
             self.inputs.receive(key, msg)
         return receive
-
-    def _publish_output(self, pub: Any, msg: Any) -> None:
-        """Publish the output ``msg`` (with a ``tick``) of a tick; kept for duplicates."""
-        self._last_out = msg
-        self._out_pub = pub
-        pub.publish(msg)
-
-    def _republish(self, tick: int) -> None:
-        last = self._last_out
-        if last is not None and last.tick == tick:
-            self.diag.count("duplicates_republished")
-            self._out_pub.publish(last)
 
     def _restart(self, tick: int) -> None:
         self.get_logger().warn(f"strain tick went back to {tick}: new run, {self.RESET_TEXT}")

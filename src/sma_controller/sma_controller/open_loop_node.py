@@ -23,20 +23,19 @@ from __future__ import annotations
 import threading
 from typing import Any
 
-from rclpy.node import Node
 from sma_msgs.msg import EstimatedState, StrainMeasurement, VoltageCommand
 from sma_plant.node_util import (
-    EXECUTOR_SPEC,
     Diagnostics,
+    LoopNode,
     ParamSpec,
-    ParameterSet,
     TickSync,
-    control_qos,
-    qos_overrides,
+    clock_spec,
+    loop_specs,
     spin,
 )
 
 from sma_controller.loop import OpenLoopVoltage, PulseTrain
+from sma_controller.node_inputs import LastOutput
 
 
 def _pulses_check(values: list[float]) -> str | None:
@@ -53,15 +52,11 @@ OPEN_LOOP_SPECS = [
     ParamSpec("pulses", [], "voltage on over [on, off) intervals: [on0, off0, on1, off1, ...]",
               "s", validator=_pulses_check),
     ParamSpec("level", 1.0, "voltage inside the pulses", "V", 0.0, 10.0),
-    ParamSpec("clock", "realtime", "lockstep: answer strain(k) once estimate(k) is in too "
-              "(with wait_for_estimate)", choices=("realtime", "lockstep"), read_only=True),
+    clock_spec("lockstep: answer strain(k) once estimate(k) is in too (with "
+               "wait_for_estimate)"),
     ParamSpec("wait_for_estimate", True, "lockstep: keep the estimator in the handshake",
               read_only=True),
-    ParamSpec("sample_time", 0.005, "tick period t_s: tick k is at t = k * t_s", "s",
-              1e-4, 0.1, read_only=True),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
-    EXECUTOR_SPEC,
+    *loop_specs("tick period t_s: tick k is at t = k * t_s"),
 ]
 
 
@@ -70,29 +65,20 @@ def source_from_values(values: dict[str, Any]) -> OpenLoopVoltage:
     return OpenLoopVoltage(PulseTrain(list(zip(p[0::2], p[1::2])), float(values["level"])))
 
 
-class OpenLoopNode(Node):
+class OpenLoopNode(LastOutput, LoopNode):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("open_loop", namespace="/sma", **kwargs)
+        super().__init__("open_loop", OPEN_LOOP_SPECS, on_change=self._on_change, **kwargs)
         self._lock = threading.RLock()  # the sync fires _answer under the lock
-        self.params = ParameterSet(self, OPEN_LOOP_SPECS, on_change=self._on_change)
         v = self.params.values
         self.source = source_from_values(v)
-        self.dt = float(v["sample_time"])
-        self.shutdown_requested = False
-        self.exit_code = 0
-        self._last: VoltageCommand | None = None
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub = self.create_publisher(VoltageCommand, "voltage_cmd", qos,
-                                         qos_overriding_options=qos_overrides())
-        self.create_subscription(StrainMeasurement, "strain", self._on_strain, qos,
-                                 qos_overriding_options=qos_overrides())
+        self.pub = self.loop_publisher(VoltageCommand, "voltage_cmd")
+        self.loop_subscription(StrainMeasurement, "strain", self._on_strain)
         self._sync = None
         if v["clock"] == "lockstep" and v["wait_for_estimate"]:
             self._sync = TickSync(("strain", "estimate"), self._on_tick)
-            self.create_subscription(EstimatedState, "estimate", self._on_estimate, qos,
-                                     qos_overriding_options=qos_overrides())
+            self.loop_subscription(EstimatedState, "estimate", self._on_estimate)
         self.diag = Diagnostics(self, "open-loop voltage", values=self._diag_values)
         self.get_logger().info(f"open_loop: {len(v['pulses']) // 2} pulses at "
                                f"{v['level']} V, t_s={self.dt} s")
@@ -112,12 +98,10 @@ class OpenLoopNode(Node):
     def _on_strain(self, msg: StrainMeasurement) -> None:
         tick = int(msg.tick)
         with self._lock:
-            last = self._last
-            if last is not None and tick == last.tick:
-                self.diag.count("duplicates_republished")
-                self.pub.publish(last)
+            if self._republish(tick):  # the lockstep re-send of the tick answered last
                 return
             if self._sync is not None:
+                last = self._last_out
                 if last is not None and tick < last.tick:
                     self._sync.reset()  # a new run
                 self._sync.put("strain", tick, msg)
@@ -131,11 +115,10 @@ class OpenLoopNode(Node):
             out.header = msg.header
             out.tick = tick
             out.voltage = float(self.source.command(tick * self.dt, 0.0, 0.0, 0, None))
-            self._last = out
-        self.pub.publish(out)
+            self._publish_output(self.pub, out)
 
     def _diag_values(self) -> dict[str, Any]:
-        last = self._last
+        last = self._last_out
         return {} if last is None else {"tick": last.tick, "voltage [V]": last.voltage}
 
 

@@ -31,19 +31,18 @@ import math
 import threading
 from typing import Any
 
-from rclpy.node import Node
 from sma_msgs.msg import StrainMeasurement, StrainReference
 
 from sma_controller import reference as refmod
+from sma_controller.node_inputs import LastOutput
 from sma_plant.node_util import (
-    EXECUTOR_SPEC,
     Diagnostics,
+    LoopNode,
     ParameterError,
     ParamSpec,
-    ParameterSet,
-    control_qos,
-    qos_overrides,
+    loop_specs,
     spin,
+    validator,
 )
 
 KINDS = ("square", "random", "constant", "csv")
@@ -75,11 +74,7 @@ REFERENCE_SPECS = [
     ParamSpec("value", 0.02, "constant: value", "strain fraction, 0..0.2", 0.0,
               validator=_strain_check("value")),
     ParamSpec("csv_path", "", "csv: file of 'time [s], value [strain fraction]' rows"),
-    ParamSpec("sample_time", 0.005, "tick period t_s: tick k is at t = k * t_s", "s",
-              1e-4, 0.1, read_only=True),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
-    EXECUTOR_SPEC,
+    *loop_specs("tick period t_s: tick k is at t = k * t_s"),
 ]
 
 
@@ -107,41 +102,25 @@ def generator_from_values(values: dict[str, Any]) -> refmod.Reference:
     raise ValueError(f"kind: {kind!r} is not one of {', '.join(KINDS)}")
 
 
-class ReferenceNode(Node):
+class ReferenceNode(LastOutput, LoopNode):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("reference", namespace="/sma", **kwargs)
+        super().__init__("reference", REFERENCE_SPECS, on_change=self._on_change,
+                         validate_all=validator(generator_from_values), **kwargs)
         self._lock = threading.Lock()
-        self.params = ParameterSet(self, REFERENCE_SPECS, on_change=self._on_change,
-                                   validate_all=self._validate_all)
-        v = self.params.values
         try:
-            self.generator = generator_from_values(v)
+            self.generator = generator_from_values(self.params.values)
         except ValueError as exc:  # validate_all passed, so only a race on the CSV file
             raise ParameterError(str(exc)) from exc
-        self.dt = float(v["sample_time"])
-        self.shutdown_requested = False
-        self.exit_code = 0
         self._offset = 0  # published step_index - generator step_index
         self._rebuilt = False  # a run-time change waits for its first tick
-        self._last: StrainReference | None = None
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub = self.create_publisher(StrainReference, "reference", qos,
-                                         qos_overriding_options=qos_overrides())
-        self.create_subscription(StrainMeasurement, "strain", self._on_strain, qos,
-                                 qos_overriding_options=qos_overrides())
+        self.pub = self.loop_publisher(StrainReference, "reference")
+        self.loop_subscription(StrainMeasurement, "strain", self._on_strain)
         self.diag = Diagnostics(self, "strain reference", values=self._diag_values)
         self.get_logger().info(f"reference: {self.generator.to_dict()} t_s={self.dt} s")
 
     # ---- parameters --------------------------------------------------------------
-    def _validate_all(self, values: dict[str, Any]) -> str | None:
-        try:
-            generator_from_values(values)
-        except ValueError as exc:
-            return str(exc)
-        return None
-
     def _on_change(self, changed: dict[str, Any]) -> str | None:
         try:
             gen = generator_from_values(changed["__all__"])
@@ -164,7 +143,7 @@ class ReferenceNode(Node):
         active = bool(g.active(t))
         if self._rebuilt:
             self._rebuilt = False
-            last = self._last
+            last = self._last_out
             if last is None:
                 self._offset = 0
             else:
@@ -175,11 +154,9 @@ class ReferenceNode(Node):
     def _on_strain(self, msg: StrainMeasurement) -> None:
         tick = int(msg.tick)
         with self._lock:
-            last = self._last
-            if last is not None and tick == last.tick:
-                self.diag.count("duplicates_republished")
-                self.pub.publish(last)
+            if self._republish(tick):  # the lockstep re-send of the tick answered last
                 return
+            last = self._last_out
             if last is not None and tick < last.tick:
                 self.diag.count("tick_restarts")
                 self.diag.warn(f"strain tick went back from {last.tick} to {tick}: new run")
@@ -190,13 +167,12 @@ class ReferenceNode(Node):
             out.strain = value
             out.step_index = index
             out.active = active
-            self._last = out
-        if not math.isfinite(value):  # cannot happen: generators are validated
-            self.diag.error("non-finite reference")
-        self.pub.publish(out)
+            if not math.isfinite(value):  # cannot happen: generators are validated
+                self.diag.error("non-finite reference")
+            self._publish_output(self.pub, out)
 
     def _diag_values(self) -> dict[str, Any]:
-        last = self._last
+        last = self._last_out
         out: dict[str, Any] = {"kind": self.generator.kind}
         if last is not None:
             out.update({"tick": last.tick, "reference": last.strain,

@@ -44,23 +44,21 @@ import inspect
 import math
 from typing import Any
 
-from rclpy.node import Node
 from sma_msgs.msg import ControlZone as ControlZoneMsg
 from sma_msgs.msg import EstimatedState, StrainMeasurement, StrainReference
 
 from sma_controller.node_inputs import EstimateView, TickInputsNode
 from sma_controller.zones import ZoneSelector, reference_changed, strain_error
 from sma_plant.node_util import (
-    EXECUTOR_SPEC,
     Diagnostics,
+    LoopNode,
     ParamSpec,
-    ParameterSet,
     TickSync,
-    control_qos,
+    loop_specs,
     model_from_values,
     model_param_specs,
-    qos_overrides,
     spin,
+    validator,
 )
 
 # the defaults of the ZoneSelector keyword arguments (written once, in zones.py)
@@ -90,13 +88,8 @@ SELECTOR_SPECS = [
 ]
 SELECTOR_KEYS = tuple(s.name for s in SELECTOR_SPECS)
 
-ZONE_SPECS = SELECTOR_SPECS + [
-    ParamSpec("sample_time", 0.005, "tick period t_s (the selector's dt)", "s", 1e-4, 0.1,
-              read_only=True),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
-    EXECUTOR_SPEC,
-] + model_param_specs()
+ZONE_SPECS = [*SELECTOR_SPECS, *loop_specs("tick period t_s (the selector's dt)"),
+              *model_param_specs()]
 
 
 def make_selector(values: dict[str, Any]) -> ZoneSelector:
@@ -106,38 +99,25 @@ def make_selector(values: dict[str, Any]) -> ZoneSelector:
                         **{k: values[k] for k in SELECTOR_KEYS})
 
 
-class ZoneSelectorNode(TickInputsNode, Node):
+class ZoneSelectorNode(TickInputsNode, LoopNode):
     """See the module docstring."""
 
     RESET_TEXT = "selector reset"
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("zone_selector", namespace="/sma", **kwargs)
-        self.params = ParameterSet(self, ZONE_SPECS, on_change=self._on_change,
-                                   validate_all=self._validate_all)
+        super().__init__("zone_selector", ZONE_SPECS, on_change=self._on_change,
+                         validate_all=validator(make_selector), **kwargs)
         v = self.params.values
         self.selector = make_selector(v)
-        self.dt = float(v["sample_time"])
-        self.shutdown_requested = False
-        self.exit_code = 0
         self._prev_index: int | None = None
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub = self.create_publisher(ControlZoneMsg, "zone", qos,
-                                         qos_overriding_options=qos_overrides())
+        self.pub = self.loop_publisher(ControlZoneMsg, "zone")
         self._subscribe_inputs((("estimate", EstimatedState), ("strain", StrainMeasurement),
-                                ("reference", StrainReference)), TickSync, qos, qos_overrides)
+                                ("reference", StrainReference)), TickSync)
         self.diag = Diagnostics(self, "zone selector", values=self._diag_values)
         self.get_logger().info(
             "zone selector: " + ", ".join(f"{k}={v[k]}" for k in SELECTOR_KEYS))
 
     # ---- parameters --------------------------------------------------------------
-    def _validate_all(self, values: dict[str, Any]) -> str | None:
-        try:
-            make_selector(values)
-        except ValueError as exc:
-            return str(exc)
-        return None
-
     def _on_change(self, changed: dict[str, Any]) -> str | None:
         try:
             fresh = make_selector(changed["__all__"])

@@ -27,19 +27,20 @@ from collections import deque
 from typing import Any
 
 from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
 from sma_msgs.msg import ControlZone, EstimatedState, StrainMeasurement, VoltageCommand
 from sma_plant.node_util import (
     EXECUTOR_SPEC,
+    QOS_DEPTH_SPEC,
     Diagnostics,
+    LoopNode,
     ParamSpec,
-    ParameterSet,
     TickSync,
-    control_qos,
+    clock_spec,
     model_from_values,
     model_param_specs,
-    qos_overrides,
+    sample_time_spec,
     spin,
+    validator,
 )
 
 from sma_ekf.filter import INTERNAL_STATE, EstimatorDivergence, StateEstimator
@@ -65,9 +66,8 @@ def _cov_check(name: str):
 
 
 EKF_SPECS = [
-    ParamSpec("clock", "realtime", "realtime: latest zone; lockstep: wait for zone(k-1)",
-              choices=("realtime", "lockstep"), read_only=True),
-    ParamSpec("sample_time", 0.005, "tick period t_s", "s", 1e-4, 0.1, read_only=True),
+    clock_spec("realtime: latest zone; lockstep: wait for zone(k-1)"),
+    sample_time_spec(),
     ParamSpec("sigma0", 200.0, "initial estimate of the load", "MPa", 0.0, 1000.0,
               read_only=True),
     ParamSpec("h0", 15.0, "initial estimate of the convection coefficient", "W/(m^2 K)",
@@ -103,36 +103,27 @@ EKF_SPECS = [
               "strain", 0.001, 1.0),
     ParamSpec("nis_window", 2000, "window of the NIS consistency figure", "ticks", 10,
               1_000_000),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
+    QOS_DEPTH_SPEC,
     EXECUTOR_SPEC,
 ] + model_param_specs()
 
 
-class EkfNode(Node):
+class EkfNode(LoopNode):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("ekf", namespace="/sma", **kwargs)
-        self.params = ParameterSet(self, EKF_SPECS, validate_all=self._validate_all)
+        super().__init__("ekf", EKF_SPECS, validate_all=validator(self._make_estimator),
+                         **kwargs)
         v = self.params.values
-        self.dt = float(v["sample_time"])
         self.estimator = self._make_estimator(v)
         self.lockstep = v["clock"] == "lockstep"
         self.use_zone = bool(v["use_zone"])
-        self.shutdown_requested = False
-        self.exit_code = 0
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub = self.create_publisher(EstimatedState, "estimate", qos,
-                                         qos_overriding_options=qos_overrides())
-        self.create_subscription(StrainMeasurement, "strain", self._on_strain, qos,
-                                 qos_overriding_options=qos_overrides())
-        self.create_subscription(ControlZone, "zone", self._on_zone, qos,
-                                 qos_overriding_options=qos_overrides())
+        self.pub = self.loop_publisher(EstimatedState, "estimate")
+        self.loop_subscription(StrainMeasurement, "strain", self._on_strain)
+        self.loop_subscription(ControlZone, "zone", self._on_zone)
         self._cmd_voltage = 0.0
         if v["voltage_source"] == "command":
-            self.create_subscription(VoltageCommand, "voltage_cmd", self._on_command, qos,
-                                     qos_overriding_options=qos_overrides())
+            self.loop_subscription(VoltageCommand, "voltage_cmd", self._on_command)
         self._zone_latest = 0  # realtime: the latest transformation zone
         self._zones: dict[int, int] = {}  # lockstep: transformation zone per tick
         self._sync = TickSync(("strain", "zone"), self._on_tick)
@@ -163,13 +154,6 @@ class EkfNode(Node):
             noise_variance=float(v["noise_variance"]),
             noise_cutoff_hz=cutoff if cutoff > 0.0 else None,
             discretisation=str(v["discretisation"]))
-
-    def _validate_all(self, values: dict[str, Any]) -> str | None:
-        try:
-            self._make_estimator(values)
-        except ValueError as exc:
-            return str(exc)
-        return None
 
     # ---- inputs -----------------------------------------------------------------------
     def _on_command(self, msg: VoltageCommand) -> None:

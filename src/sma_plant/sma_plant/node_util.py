@@ -12,6 +12,11 @@ imports rclpy; the science modules never do).
 * :class:`DeadlineTicker`: a real-time 200 Hz loop on absolute deadlines, with statistics.
 * :func:`spin`: runs a node with the EventsExecutor (or the single-threaded one) and shuts
   down cleanly on SIGINT / SIGTERM.
+* :class:`LoopNode`: the common start of every loop node (namespace, parameters, dt, loop
+  QoS, publishers and subscriptions with overridable QoS); the parameters they all have
+  (:func:`loop_specs`, :func:`sample_time_spec`, :func:`clock_spec`,
+  :data:`QOS_DEPTH_SPEC`, :data:`EXECUTOR_SPEC`) and :func:`validator`, the
+  ``validate_all`` that builds the node's core object from the values.
 """
 
 from __future__ import annotations
@@ -616,3 +621,74 @@ def _executor_from(node: Node) -> str:
 EXECUTOR_SPEC = ParamSpec("executor", "events",
                           "rclpy executor: events (EventsExecutor, less CPU) or single",
                           choices=("events", "single"), read_only=True)
+
+
+# -------------------------------------------------------------------------------------
+# Loop nodes: the parameters and plumbing every node of the 200 Hz loop has
+
+QOS_DEPTH_SPEC = ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
+                           read_only=True)
+
+
+def sample_time_spec(description: str = "tick period t_s") -> ParamSpec:
+    """``sample_time`` [s]: 0.005 (200 Hz), 1e-4..0.1, read-only; ``description`` says what
+    the node does with it."""
+    return ParamSpec("sample_time", 0.005, description, "s", 1e-4, 0.1, read_only=True)
+
+
+def clock_spec(description: str,
+               validator: Callable[[Any], str | None] | None = None) -> ParamSpec:
+    """``clock``: realtime | lockstep (GRAPH.md), read-only; ``description`` says what each
+    means for the node."""
+    return ParamSpec("clock", "realtime", description, choices=("realtime", "lockstep"),
+                     read_only=True, validator=validator)
+
+
+def loop_specs(sample_time_description: str = "tick period t_s") -> list[ParamSpec]:
+    """``sample_time`` (:func:`sample_time_spec`), ``qos_depth`` and ``executor``."""
+    return [sample_time_spec(sample_time_description), QOS_DEPTH_SPEC, EXECUTOR_SPEC]
+
+
+def validator(make: Callable[[dict[str, Any]], Any]) -> Callable[[dict[str, Any]], str | None]:
+    """A ``validate_all`` of :class:`ParameterSet`: the values are valid when
+    ``make(values)`` (building the node's core object from them) raises no ValueError;
+    else the reason is the error's text."""
+    def validate_all(values: dict[str, Any]) -> str | None:
+        try:
+            make(values)
+        except ValueError as exc:
+            return str(exc)
+        return None
+    return validate_all
+
+
+class LoopNode(Node):
+    """A node of the loop, in namespace ``/sma``, with the parameters ``specs`` (which
+    include ``sample_time`` and ``qos_depth``) declared as ``self.params``
+    (:class:`ParameterSet` with ``on_change`` and ``validate_all``).
+
+    Sets ``dt`` (``sample_time`` [s]), ``loop_qos`` (:func:`control_qos` of ``qos_depth``)
+    and ``shutdown_requested`` / ``exit_code`` (read by :func:`spin`);
+    :meth:`loop_publisher` and :meth:`loop_subscription` use ``loop_qos``, overridable per
+    topic (:func:`qos_overrides`)."""
+
+    def __init__(self, node_name: str, specs: Sequence[ParamSpec],
+                 on_change: Callable[[dict[str, Any]], str | None] | None = None,
+                 validate_all: Callable[[dict[str, Any]], str | None] | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__(node_name, namespace="/sma", **kwargs)
+        self.params = ParameterSet(self, specs, on_change=on_change, validate_all=validate_all)
+        v = self.params.values
+        self.dt = float(v["sample_time"])
+        self.loop_qos = control_qos(int(v["qos_depth"]))
+        self.shutdown_requested = False
+        self.exit_code = 0
+
+    def loop_publisher(self, msg_type: Any, topic: str) -> Any:
+        return self.create_publisher(msg_type, topic, self.loop_qos,
+                                     qos_overriding_options=qos_overrides())
+
+    def loop_subscription(self, msg_type: Any, topic: str,
+                          callback: Callable[[Any], None]) -> Any:
+        return self.create_subscription(msg_type, topic, callback, self.loop_qos,
+                                        qos_overriding_options=qos_overrides())

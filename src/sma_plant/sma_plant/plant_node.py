@@ -23,7 +23,6 @@ import time
 from collections import deque
 from typing import Any
 
-from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 from sma_msgs.msg import ActuatorState as ActuatorStateMsg
 from sma_msgs.msg import StrainMeasurement, VoltageCommand
@@ -31,17 +30,19 @@ from sma_msgs.msg import StrainMeasurement, VoltageCommand
 from sma_plant.model import Actuator, ActuatorState
 from sma_plant.node_util import (
     EXECUTOR_SPEC,
+    QOS_DEPTH_SPEC,
     DeadlineTicker,
     Diagnostics,
+    LoopNode,
     ParamSpec,
-    ParameterSet,
     clock_qos,
-    control_qos,
+    clock_spec,
     model_from_values,
     model_param_specs,
-    qos_overrides,
+    sample_time_spec,
     spin,
     timing_line,
+    validator,
 )
 
 
@@ -73,9 +74,9 @@ def profile_value(profile: list[float], t: float, default: float) -> float:
 
 
 PLANT_SPECS = [
-    ParamSpec("clock", "realtime", "realtime: 200 Hz wall loop; lockstep: publish /clock and "
-              "wait for each command", choices=("realtime", "lockstep"), read_only=True),
-    ParamSpec("sample_time", 0.005, "tick period t_s", "s", 1e-4, 0.1, read_only=True),
+    clock_spec("realtime: 200 Hz wall loop; lockstep: publish /clock and wait for each "
+               "command"),
+    sample_time_spec(),
     ParamSpec("sigma", 200.0, "dead load (stress on the wire)", "MPa", 0.0, 1000.0),
     ParamSpec("h", 15.0, "convection coefficient", "W/(m^2 K)", 0.1, 1000.0),
     ParamSpec("load_profile", [], "load steps [t0, sigma0, t1, sigma1, ...] "
@@ -105,8 +106,7 @@ PLANT_SPECS = [
               "(e.g. 1 for a bag recorder)", "", 0, 1000, read_only=True),
     ParamSpec("publish_state", True, "publish the ground truth on plant/state"),
     ParamSpec("frame_id", "sma_wire", "frame_id of the headers"),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
+    QOS_DEPTH_SPEC,
     EXECUTOR_SPEC,
 ]
 # list parameters need their own validators (ParamSpec is frozen: rebuild)
@@ -117,16 +117,14 @@ PLANT_SPECS = [
 ] + model_param_specs()
 
 
-class PlantNode(Node):
+class PlantNode(LoopNode):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("plant", namespace="/sma", **kwargs)
-        self.params = ParameterSet(self, PLANT_SPECS, on_change=self._on_change,
-                                   validate_all=self._validate_all)
+        super().__init__("plant", PLANT_SPECS, on_change=self._on_change,
+                         validate_all=validator(model_from_values), **kwargs)
         v = self.params.values
         model = model_from_values(v)
-        self.dt = float(v["sample_time"])
         seed = int(v["noise_seed"])
         self.actuator = Actuator(
             model, sigma=float(v["sigma"]), h=float(v["h"]), coated=bool(v["coated"]),
@@ -134,17 +132,10 @@ class PlantNode(Node):
             noise_seed=None if seed < 0 else seed, noise_variance=float(v["noise_variance"]),
             noise_cutoff_hz=float(v["noise_cutoff_hz"]), internal_dt=float(v["internal_dt"]))
         self.lockstep = v["clock"] == "lockstep"
-        self.shutdown_requested = False
-        self.exit_code = 0
         self._lock = threading.Lock()
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub_strain = self.create_publisher(StrainMeasurement, "strain", qos,
-                                                qos_overriding_options=qos_overrides())
-        self.pub_state = self.create_publisher(ActuatorStateMsg, "plant/state", qos,
-                                               qos_overriding_options=qos_overrides())
-        self.sub_cmd = self.create_subscription(VoltageCommand, "voltage_cmd",
-                                                self._on_command, qos,
-                                                qos_overriding_options=qos_overrides())
+        self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
+        self.pub_state = self.loop_publisher(ActuatorStateMsg, "plant/state")
+        self.sub_cmd = self.loop_subscription(VoltageCommand, "voltage_cmd", self._on_command)
         self.pub_clock = (self.create_publisher(Clock, "/clock", clock_qos())
                           if self.lockstep else None)
         # command state
@@ -207,13 +198,6 @@ class PlantNode(Node):
         self.get_logger().info("plant: first tick")
 
     # ---- parameters --------------------------------------------------------------
-    def _validate_all(self, values: dict[str, Any]) -> str | None:
-        try:
-            model_from_values(values)
-        except ValueError as exc:
-            return str(exc)
-        return None
-
     def _on_change(self, changed: dict[str, Any]) -> str | None:
         new = changed["__all__"]
         if any(k.startswith("model.") for k in changed if k != "__all__"):

@@ -43,16 +43,16 @@ import time
 from collections import deque
 from typing import Any
 
-from rclpy.node import Node
 from sma_msgs.msg import StrainMeasurement, VoltageCommand
 
 from sma_plant.node_util import (
     EXECUTOR_SPEC,
+    QOS_DEPTH_SPEC,
     Diagnostics,
+    LoopNode,
     ParamSpec,
-    ParameterSet,
-    control_qos,
-    qos_overrides,
+    clock_spec,
+    sample_time_spec,
     spin,
     timing_line,
 )
@@ -93,14 +93,13 @@ def _port_check(value: str) -> str | None:
 
 
 DRIVER_SPECS = [
-    ParamSpec("clock", "realtime", "real time only (lockstep is refused)",
-              choices=("realtime", "lockstep"), read_only=True, validator=_no_lockstep),
+    clock_spec("real time only (lockstep is refused)", validator=_no_lockstep),
     ParamSpec("port", "/dev/ttyACM0", "serial device of the board", read_only=True,
               validator=_port_check),
     ParamSpec("baudrate", 921600, "serial line speed (ignored by USB CDC and ptys)", "baud",
               1200, 12_000_000, read_only=True),
-    ParamSpec("sample_time", 0.005, "expected board sample period t_s (checked against the "
-              "board's $I reply)", "s", 1e-4, 0.1, read_only=True),
+    sample_time_spec("expected board sample period t_s (checked against the board's $I "
+                     "reply)"),
     ParamSpec("watchdog_timeout", 0.03, "0 V when no voltage_cmd arrived for this long "
               "(shorter than plant_node's 0.04 s: the board applies a command one tick "
               "later)", "s", 0.005, 10.0),
@@ -123,8 +122,7 @@ DRIVER_SPECS = [
               "matched subscriptions and 'voltage_cmd' a publisher (0: at once)", "", 0, 1000,
               read_only=True),
     ParamSpec("frame_id", "sma_wire", "frame_id of the headers"),
-    ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
-              read_only=True),
+    QOS_DEPTH_SPEC,
     EXECUTOR_SPEC,
 ]
 
@@ -132,22 +130,14 @@ LINK_DOWN, LINK_CONNECTING, LINK_UP, LINK_SILENT, LINK_INCOMPATIBLE = (
     "disconnected", "connecting", "connected", "silent", "incompatible")
 
 
-class SerialDriverNode(Node):
+class SerialDriverNode(LoopNode):
     """See the module docstring."""
 
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("plant", namespace="/sma", **kwargs)
-        self.params = ParameterSet(self, DRIVER_SPECS)
+        super().__init__("plant", DRIVER_SPECS, **kwargs)
         v = self.params.values
-        self.dt = float(v["sample_time"])
-        self.shutdown_requested = False
-        self.exit_code = 0
-        qos = control_qos(int(v["qos_depth"]))
-        self.pub_strain = self.create_publisher(StrainMeasurement, "strain", qos,
-                                                qos_overriding_options=qos_overrides())
-        self.sub_cmd = self.create_subscription(VoltageCommand, "voltage_cmd",
-                                                self._on_command, qos,
-                                                qos_overriding_options=qos_overrides())
+        self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
+        self.sub_cmd = self.loop_subscription(VoltageCommand, "voltage_cmd", self._on_command)
         self._lock = threading.Lock()  # command and sample state
         self._io = threading.Lock()  # the port: open / close / write
         self._ser = None

@@ -27,6 +27,8 @@ arrival; after a ``--warmup`` (default 1 s) it gives
   the plant's own figure, which includes one more DDS hop, is printed too);
 * CPU per node (% of one core, utime + stime over the run, from the bring-up), and the
   bench process's own (probe + monitor: the instrument, outside the graph figure);
+* machine wake-up latency (:class:`StallMonitor`): how often a 1 ms thread at the nodes'
+  scheduling woke more than 5 / 2.5 / 1 ms late, the floor under the missed ticks;
 * with ``--stages``: each node's share of the chain, from the DDS source timestamps
   (the write of its output minus the write of the last input it waits for).
 
@@ -207,6 +209,60 @@ class Probe:
         }
 
 
+class StallMonitor:
+    """The machine's own wake-up latency during the run, as cyclictest measures it: a thread
+    of this process, at the nodes' scheduling, sleeps ``period_s`` on absolute deadlines and
+    records how late it wakes. A wake-up later than one 5 ms tick is a stall no node could
+    have met its deadline through; counting them next to the missed ticks tells a slow
+    graph from a machine that stops (a VM whose vCPUs the host deschedules)."""
+
+    def __init__(self, priority: tuple[str, int] | None, period_s: float = 0.001) -> None:
+        self.period_ns = int(period_s * 1e9)
+        self.priority = priority
+        self.late_ns: list[int] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="stall_monitor", daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        self._thread.join(2.0)
+
+    def _run(self) -> None:
+        if self.priority is not None and self.priority[0] == "rt":
+            try:  # this thread only (Linux: pid 0 is the calling thread)
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority[1]))
+            except OSError:
+                pass
+        deadline = time.monotonic_ns()
+        while not self._stop.is_set():
+            deadline += self.period_ns
+            wait = deadline - time.monotonic_ns()
+            if wait > 0:
+                time.sleep(wait * 1e-9)
+            now = time.monotonic_ns()
+            self.late_ns.append(now - deadline)
+            if now - deadline > self.period_ns:  # resynchronise after a stall
+                deadline = now
+
+    def figures(self) -> dict[str, Any]:
+        return stall_figures(self.late_ns, self.period_ns * 1e-9)
+
+
+def stall_figures(late_ns: list[int], period_s: float) -> dict[str, Any]:
+    """Wake-ups, how many were later than 1 ms / 2.5 ms / 5 ms, p99 and max [ms]."""
+    if not late_ns:
+        return {"wakeups": 0}
+    v = sorted(late_ns)
+    return {"wakeups": len(v), "period_ms": period_s * 1e3,
+            "over_1ms": sum(1 for x in v if x > 1_000_000),
+            "over_2_5ms": sum(1 for x in v if x > 2_500_000),
+            "over_5ms": sum(1 for x in v if x > 5_000_000),
+            "p99_ms": v[min(len(v) - 1, int(0.99 * len(v)))] * 1e-6, "max_ms": v[-1] * 1e-6}
+
+
 #: the graph's topics in tick order (GRAPH.md "Rate and order of one 5 ms tick")
 STAGE_TOPICS = ("strain", "reference", "estimate", "zone", "voltage_cmd")
 
@@ -324,10 +380,12 @@ def main(argv: list[str] | None = None) -> int:
     if ns.plant == "serial" and not port:
         emu, port = start_emulator(sc, overrides, ns.seconds, workdir, priority)
     probe = Probe("/sma", stages=ns.stages)
+    stalls = StallMonitor(priority)
     emu_cpu: dict[str, float] = {}
     own_cpu: dict[str, float] = {}
 
     def _first_sample() -> None:
+        stalls.start()
         own_cpu["t_start"], own_cpu["start"] = time.monotonic(), time.process_time()
         if emu is not None:
             emu_cpu["t_start"] = time.monotonic()
@@ -358,13 +416,15 @@ def main(argv: list[str] | None = None) -> int:
             except subprocess.TimeoutExpired:
                 emu.kill()
                 emu.wait()
+        stalls.stop()
         fig = probe.figures(ns.warmup)
         probe.close()
     res = b.result if b is not None else {}
     report = {"scenario": sc.name, "plant": ns.plant, "port": port,
               "scheduling": priority_text(priority),
               "seconds": ns.seconds, "domain_id": dom, "exit_code": code,
-              "probe": fig, "plant_log": res.get("plant_log", {}),
+              "probe": fig, "machine_stalls": stalls.figures(),
+              "plant_log": res.get("plant_log", {}),
               "cpu_percent": {r: e.get("cpu_percent") for r, e in
                               res.get("nodes", {}).items()},
               "graph_cpu_percent": res.get("graph_cpu_percent"),
@@ -410,6 +470,12 @@ def print_report(r: dict[str, Any]) -> None:
         print(f"[bench]   plant's own: rate {pl['rate_hz']:.3f} Hz, late ticks "
               f"{pl['late_ticks']}, missed commands {pl['missed_commands']}, latency p50 "
               f"{pl['latency_p50_ms']:.3f} ms p99 {pl['latency_p99_ms']:.3f} ms")
+    ms = r.get("machine_stalls", {})
+    if ms.get("wakeups"):
+        print(f"[bench]   machine wake-up latency ({ms['wakeups']} wake-ups of a "
+              f"{ms['period_ms']:g} ms thread at the nodes' scheduling): later than 5 ms "
+              f"{ms['over_5ms']}, 2.5 ms {ms['over_2_5ms']}, 1 ms {ms['over_1ms']}; p99 "
+              f"{ms['p99_ms']:.3f} ms, max {ms['max_ms']:.3f} ms")
     cpu = ", ".join(f"{k} {v:.1f}" for k, v in r["cpu_percent"].items() if v is not None)
     graph = r.get("graph_cpu_percent")
     print(f"[bench]   CPU (% of one core): {cpu}"

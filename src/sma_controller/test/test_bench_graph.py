@@ -87,3 +87,28 @@ def test_priority_choices():
     assert priority_text(None) == "normal"
     assert priority_text(("rt", 50)) == "SCHED_FIFO 50"
     assert priority_text(("nice", -5)) == "nice -5"
+
+
+def test_stall_figures_count_late_wakeups():
+    late = [50_000] * 990 + [1_500_000] * 5 + [3_000_000] * 3 + [7_000_000, 33_000_000]
+    f = bench_graph.stall_figures(late, 0.001)
+    assert f["wakeups"] == 1000 and f["period_ms"] == 1.0
+    assert (f["over_1ms"], f["over_2_5ms"], f["over_5ms"]) == (10, 5, 2)
+    assert f["max_ms"] == 33.0
+    assert f["p99_ms"] == 1.5  # the 991st of 1000 sorted
+    assert bench_graph.stall_figures([], 0.001) == {"wakeups": 0}
+
+
+def test_stall_monitor_runs_and_stops():
+    m = bench_graph.StallMonitor(None, period_s=0.002)
+    m.start()
+    import time
+
+    end = time.monotonic() + 5.0
+    while len(m.late_ns) < 5 and time.monotonic() < end:
+        time.sleep(0.01)
+    m.stop()
+    n = len(m.late_ns)
+    assert n >= 5 and all(x >= 0 for x in m.late_ns)
+    time.sleep(0.02)
+    assert len(m.late_ns) == n  # stopped

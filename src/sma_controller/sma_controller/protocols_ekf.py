@@ -328,6 +328,22 @@ def case_metrics(a: dict[str, np.ndarray], transient: float) -> dict[str, Any]:
     return m
 
 
+def case_entry(a: dict[str, np.ndarray], spec: CaseSpec,
+               plot_dir: Path | None) -> dict[str, Any]:
+    """One entry of ``metrics.json``'s ``cases`` from the traces ``a`` of ``spec``: name,
+    inputs, :func:`case_metrics`, the thesis comparison (thesis cases) and, with
+    ``plot_dir``, the plots written there (the offline runner and the bag report)."""
+    m = case_metrics(a, spec.transient)
+    entry: dict[str, Any] = {"name": spec.name, "inputs": asdict(spec)}
+    entry.update(m)
+    cmp = compare_with_thesis(m, spec.thesis)
+    if cmp is not None:
+        entry["thesis"] = cmp
+    if plot_dir is not None:
+        entry["plots"] = plot_case(a, spec, plot_dir)
+    return entry
+
+
 def compare_with_thesis(m: dict[str, Any], key: str | None) -> dict[str, Any] | None:
     """Per-figure verdict: ours <= thesis for |mean| (at the thesis's printed resolution:
     |ours| <= |thesis| + half a unit of its last digit), std and max_abs of sigma and h,
@@ -463,36 +479,39 @@ def _opt(value: Any, default: Any) -> Any:
     return default if value is None else value
 
 
-def p3_cases(h: float | None = None, sigma: float | None = None, h0f: float | None = None,
-             sigma0f: float | None = None, delay: float | None = None,
-             duration: float | None = None, seed: int | None = None) -> list[CaseSpec]:
-    hs = (5.0, 15.0, 35.0) if h is None else (float(h),)
+def _single_h_cases(protocol: str, excitation: str, thesis_hs: tuple[float, ...],
+                    default_delay: float, default_duration: float, h: float | None,
+                    sigma: float | None, h0f: float | None, sigma0f: float | None,
+                    delay: float | None, duration: float | None,
+                    seed: int | None) -> list[CaseSpec]:
+    """One case per h (the thesis's ``thesis_hs`` without ``h``) of P3 or P4; a thesis
+    case when no option changes it."""
+    hs = thesis_hs if h is None else (float(h),)
     s = _opt(sigma, SIGMA0)
     out = []
     for hv in hs:
-        thesis = f"p3_h{hv:g}" if (h is None and sigma is None and h0f is None
-                                   and sigma0f is None) else None
+        thesis = f"{protocol}_h{hv:g}" if (h is None and sigma is None and h0f is None
+                                           and sigma0f is None) else None
         p0s, p0h = P0_CORRECT if (h0f is None and sigma0f is None) else P0_WRONG
-        out.append(CaseSpec(f"p3_h{hv:g}", "p3", "pulses", s, hv, _opt(sigma0f, s),
-                            _opt(h0f, hv), _opt(delay, 60.0), _opt(duration, P3_DURATION),
-                            0.0, _opt(seed, DEFAULT_SEED), thesis, p0s, p0h))
+        out.append(CaseSpec(f"{protocol}_h{hv:g}", protocol, excitation, s, hv,
+                            _opt(sigma0f, s), _opt(h0f, hv), _opt(delay, default_delay),
+                            _opt(duration, default_duration), 0.0,
+                            _opt(seed, DEFAULT_SEED), thesis, p0s, p0h))
     return out
+
+
+def p3_cases(h: float | None = None, sigma: float | None = None, h0f: float | None = None,
+             sigma0f: float | None = None, delay: float | None = None,
+             duration: float | None = None, seed: int | None = None) -> list[CaseSpec]:
+    return _single_h_cases("p3", "pulses", (5.0, 15.0, 35.0), 60.0, P3_DURATION, h, sigma,
+                           h0f, sigma0f, delay, duration, seed)
 
 
 def p4_cases(h: float | None = None, sigma: float | None = None, h0f: float | None = None,
              sigma0f: float | None = None, delay: float | None = None,
              duration: float | None = None, seed: int | None = None) -> list[CaseSpec]:
-    hs = (5.0, 35.0) if h is None else (float(h),)
-    s = _opt(sigma, SIGMA0)
-    out = []
-    for hv in hs:
-        thesis = f"p4_h{hv:g}" if (h is None and sigma is None and h0f is None
-                                   and sigma0f is None) else None
-        p0s, p0h = P0_CORRECT if (h0f is None and sigma0f is None) else P0_WRONG
-        out.append(CaseSpec(f"p4_h{hv:g}", "p4", "random", s, hv, _opt(sigma0f, s),
-                            _opt(h0f, hv), _opt(delay, 120.0), _opt(duration, P4_DURATION),
-                            0.0, _opt(seed, DEFAULT_SEED), thesis, p0s, p0h))
-    return out
+    return _single_h_cases("p4", "random", (5.0, 35.0), 120.0, P4_DURATION, h, sigma, h0f,
+                           sigma0f, delay, duration, seed)
 
 
 def p5_cases(h: float | None = None, sigma: float | None = None, h0f: float | None = None,
@@ -582,16 +601,10 @@ def run_cases(cases: list[CaseSpec], out: str | Path | None = None,
                   f"sigma0f {spec.sigma0f:g} h0f {spec.h0f:g} delay {spec.delay:g} s, "
                   f"{spec.duration:g} s ...", flush=True)
         a = run_case(spec, p, estimator_kwargs, zone_selector)
-        m = case_metrics(a, spec.transient)
-        entry: dict[str, Any] = {"name": spec.name, "inputs": asdict(spec)}
-        entry.update(m)
-        cmp = compare_with_thesis(m, spec.thesis)
-        if cmp is not None:
-            entry["thesis"] = cmp
-        if outdir is not None and plots:
-            entry["plots"] = plot_case(a, spec, outdir)
-        results.append(entry)
+        m = case_entry(a, spec, outdir if plots else None)
+        results.append(m)
         if progress:
+            cmp = m.get("thesis")
             print(f"    sigma err mean {m['sigma_err']['mean']:+.4f} std "
                   f"{m['sigma_err']['std']:.4f} max {m['sigma_err']['max_abs']:.4f} | h err "
                   f"mean {m['h_err']['mean']:+.4f} std {m['h_err']['std']:.4f} max "

@@ -54,7 +54,7 @@ import json
 import math
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from types import SimpleNamespace
@@ -400,21 +400,13 @@ def case_spec(run: Run, duration: float):
 
 def report_estimator(runs: list[Run], out: Path, plots: bool) -> dict[str, Any]:
     """P3-P5: the ``{"cases": [...]}`` of protocols_ekf.run_cases, one case per bag."""
-    from sma_controller.protocols_ekf import case_metrics, compare_with_thesis, plot_case
+    from sma_controller.protocols_ekf import case_entry
 
     results = []
     for run in runs:
         a = build_traces(run)
         spec = case_spec(run, len(a["t"]) * sample_time(run))
-        m = case_metrics(a, spec.transient)
-        entry: dict[str, Any] = {"name": spec.name, "inputs": asdict(spec)}
-        entry.update(m)
-        cmp = compare_with_thesis(m, spec.thesis)
-        if cmp is not None:
-            entry["thesis"] = cmp
-        if plots:
-            entry["plots"] = plot_case(a, spec, out)
-        results.append(entry)
+        results.append(case_entry(a, spec, out if plots else None))
     return {"cases": results}
 
 

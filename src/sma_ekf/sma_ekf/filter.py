@@ -355,6 +355,23 @@ def _check_number(name: str, value: Any) -> float:
     return v
 
 
+def _fractions_moved(xs: float, xt: float, fr0: Sequence[float], fr: Sequence[float],
+                     dT1: Sequence[float]) -> tuple[float, float, list[float], list[float]]:
+    """xi_s, xi_t after T1 moved from the point of ``fr0`` to the point of ``fr`` (both
+    :func:`sma_plant.model.fractions` of the zone's law: values, d/dT1, d/dsigma), as
+    increments of the law on the state's fractions (MODEL.md section 8), and their gradient
+    rows over (T1, T2, xi_s, xi_t, sigma, h) through ``dT1``, the gradient of the new T1."""
+    rs = [fr[2] * g for g in dT1]
+    rs[0] -= fr0[2]
+    rs[2] += 1.0
+    rs[4] += fr[4] - fr0[4]
+    rt = [fr[3] * g for g in dT1]
+    rt[0] -= fr0[3]
+    rt[3] += 1.0
+    rt[4] += fr[5] - fr0[5]
+    return xs + (fr[0] - fr0[0]), xt + (fr[1] - fr0[1]), rs, rt
+
+
 class StateEstimator:
     """Extended Kalman filter of the coated SMA wire (MODEL.md 8), see the module docstring.
 
@@ -579,16 +596,7 @@ class StateEstimator:
                 frp = None
             else:
                 frp = fractions(p, kz, T1p, s, mem)
-                xs_p = xs + (frp[0] - fr0[0])
-                xt_p = xt + (frp[1] - fr0[1])
-                dxsp = [frp[2] * g for g in dT1p]
-                dxsp[0] -= fr0[2]
-                dxsp[2] += 1.0
-                dxsp[4] += frp[4] - fr0[4]
-                dxtp = [frp[3] * g for g in dT1p]
-                dxtp[0] -= fr0[3]
-                dxtp[3] += 1.0
-                dxtp[4] += frp[5] - fr0[5]
+                xs_p, xt_p, dxsp, dxtp = _fractions_moved(xs, xt, fr0, frp, dT1p)
             k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz, mem, frp)
             half = 0.5 * dt
             T1n = T1 + half * (k1 + k2)
@@ -617,16 +625,7 @@ class StateEstimator:
         F[I_T2, :6] = dT2n
         if kz != ZONE_NONE:
             frn = fractions(p, kz, T1n, s, mem)
-            xn[I_XS] = xs + (frn[0] - fr0[0])
-            xn[I_XT] = xt + (frn[1] - fr0[1])
-            rs = [frn[2] * g for g in dT1n]
-            rs[0] -= fr0[2]
-            rs[2] += 1.0
-            rs[4] += frn[4] - fr0[4]
-            rt = [frn[3] * g for g in dT1n]
-            rt[0] -= fr0[3]
-            rt[3] += 1.0
-            rt[4] += frn[5] - fr0[5]
+            xn[I_XS], xn[I_XT], rs, rt = _fractions_moved(xs, xt, fr0, frn, dT1n)
             F[I_XS, :6] = rs
             F[I_XT, :6] = rt
         if self.coloured:

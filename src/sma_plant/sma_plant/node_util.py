@@ -623,6 +623,23 @@ EXECUTOR_SPEC = ParamSpec("executor", "events",
                           choices=("events", "single"), read_only=True)
 
 
+def sanitize_voltage(voltage: float, v_max: float, diag: Diagnostics,
+                     report: Callable[[str], None]) -> float:
+    """A voltage command [V] as a plant or a board may apply it: non-finite -> 0 V
+    (counted ``rejected_nonfinite_commands``), outside [0, v_max] -> clamped (counted
+    ``clamped_commands``); ``report`` gets the reason (plant: a /diagnostics warning;
+    driver: its reject note)."""
+    if not math.isfinite(voltage):
+        diag.count("rejected_nonfinite_commands")
+        report("non-finite voltage command replaced by 0 V")
+        return 0.0
+    if voltage < 0.0 or voltage > v_max:
+        diag.count("clamped_commands")
+        report(f"voltage command {voltage:.4g} V clamped to [0, {v_max:g}] V")
+        return min(max(voltage, 0.0), v_max)
+    return voltage
+
+
 # -------------------------------------------------------------------------------------
 # Loop nodes: the parameters and plumbing every node of the 200 Hz loop has
 

@@ -39,6 +39,7 @@ from sma_plant.node_util import (
     clock_spec,
     model_from_values,
     model_param_specs,
+    sanitize_voltage,
     sample_time_spec,
     spin,
     timing_line,
@@ -218,16 +219,7 @@ class PlantNode(LoopNode):
 
     # ---- commands ----------------------------------------------------------------
     def _sanitize(self, voltage: float) -> float:
-        vsat = self.actuator.params.V_SAT
-        if not math.isfinite(voltage):
-            self.diag.count("rejected_nonfinite_commands")
-            self.diag.warn("non-finite voltage command replaced by 0 V")
-            return 0.0
-        if voltage < 0.0 or voltage > vsat:
-            self.diag.count("clamped_commands")
-            self.diag.warn(f"voltage command {voltage:.4g} V clamped to [0, {vsat}] V")
-            return min(max(voltage, 0.0), vsat)
-        return voltage
+        return sanitize_voltage(voltage, self.actuator.params.V_SAT, self.diag, self.diag.warn)
 
     def _on_command(self, msg: VoltageCommand) -> None:
         voltage = self._sanitize(float(msg.voltage))

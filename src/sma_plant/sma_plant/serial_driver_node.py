@@ -53,6 +53,7 @@ from sma_plant.node_util import (
     ParamSpec,
     clock_spec,
     sample_time_spec,
+    sanitize_voltage,
     spin,
     timing_line,
 )
@@ -201,16 +202,7 @@ class SerialDriverNode(LoopNode):
         return min(float(self.params["model.V_SAT"]), self.board_v_max)
 
     def _sanitize(self, voltage: float) -> float:
-        vmax = self._v_max()
-        if not math.isfinite(voltage):
-            self.diag.count("rejected_nonfinite_commands")
-            self._note_reject("non-finite voltage command replaced by 0 V")
-            return 0.0
-        if voltage < 0.0 or voltage > vmax:
-            self.diag.count("clamped_commands")
-            self._note_reject(f"voltage command {voltage:.4g} V clamped to [0, {vmax:g}] V")
-            return min(max(voltage, 0.0), vmax)
-        return voltage
+        return sanitize_voltage(voltage, self._v_max(), self.diag, self._note_reject)
 
     def _on_command(self, msg: VoltageCommand) -> None:
         voltage = self._sanitize(float(msg.voltage))

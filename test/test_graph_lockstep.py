@@ -75,17 +75,10 @@ def test_p5_case3_graph_equals_offline_bitwise(p5_run):
 
 
 @pytest.mark.timeout(200)
-def test_p6_fixed_graph_equals_offline_bitwise(ros2run, tmp_path):
+@pytest.mark.parametrize("controller", ["fixed", "variable"])
+def test_p6_graph_equals_offline_bitwise(ros2run, tmp_path, controller):
     run_dir = tmp_path / "run"
-    _bringup(ros2run, run_dir, "p6_square", "--controller", "fixed", "--duration",
-             str(P6_DURATION), "-p", f"reference.delay={DELAY}")
-    _assert_equal(check(run_dir))
-
-
-@pytest.mark.timeout(200)
-def test_p6_variable_graph_equals_offline_bitwise(ros2run, tmp_path):
-    run_dir = tmp_path / "run"
-    _bringup(ros2run, run_dir, "p6_square", "--controller", "variable", "--duration",
+    _bringup(ros2run, run_dir, "p6_square", "--controller", controller, "--duration",
              str(P6_DURATION), "-p", f"reference.delay={DELAY}")
     _assert_equal(check(run_dir))
 

@@ -49,6 +49,7 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any
 
 from sma_controller.bringup import (
@@ -209,6 +210,29 @@ class Probe:
         }
 
 
+class CpuWindow:
+    """CPU of one process over a wall-clock window [% of one core]: ``read()`` gives its
+    CPU seconds (``time.process_time`` here, ``/proc`` for a child)."""
+
+    def __init__(self, read: Callable[[], float]) -> None:
+        self._read = read
+        self._start: tuple[float, float] | None = None
+        self._end: tuple[float, float] | None = None
+
+    def start(self) -> None:
+        self._start = (time.monotonic(), self._read())
+
+    def stop(self) -> None:
+        if self._start is not None:
+            self._end = (time.monotonic(), self._read())
+
+    def percent(self) -> float | None:
+        """None when the window never started or has no length."""
+        if self._start is None or self._end is None or self._end[0] <= self._start[0]:
+            return None
+        return 100.0 * (self._end[1] - self._start[1]) / (self._end[0] - self._start[0])
+
+
 class StallMonitor:
     """The machine's own wake-up latency during the run, as cyclictest measures it: a thread
     of this process, at the nodes' scheduling, sleeps ``period_s`` on absolute deadlines and
@@ -228,7 +252,8 @@ class StallMonitor:
 
     def stop(self) -> None:
         self._stop.set()
-        self._thread.join(2.0)
+        if self._thread.is_alive():  # never started when no sample came
+            self._thread.join(2.0)
 
     def _run(self) -> None:
         if self.priority is not None and self.priority[0] == "rt":
@@ -381,15 +406,15 @@ def main(argv: list[str] | None = None) -> int:
         emu, port = start_emulator(sc, overrides, ns.seconds, workdir, priority)
     probe = Probe("/sma", stages=ns.stages)
     stalls = StallMonitor(priority)
-    emu_cpu: dict[str, float] = {}
-    own_cpu: dict[str, float] = {}
+    # the instrument's own load (probe + bring-up monitor), outside the graph figure
+    own_cpu = CpuWindow(time.process_time)
+    emu_cpu = CpuWindow(lambda: cpu_seconds(emu.pid) or 0.0) if emu is not None else None
 
     def _first_sample() -> None:
         stalls.start()
-        own_cpu["t_start"], own_cpu["start"] = time.monotonic(), time.process_time()
-        if emu is not None:
-            emu_cpu["t_start"] = time.monotonic()
-            emu_cpu["start"] = cpu_seconds(emu.pid) or 0.0
+        own_cpu.start()
+        if emu_cpu is not None:
+            emu_cpu.start()
 
     probe.on_first = _first_sample
     opts = RunOptions(scenario=sc, clock="realtime",
@@ -406,10 +431,9 @@ def main(argv: list[str] | None = None) -> int:
         code = EXIT_USAGE
         b = None
     finally:
-        own_cpu["t_end"], own_cpu["end"] = time.monotonic(), time.process_time()
+        own_cpu.stop()
         if emu is not None:
-            emu_cpu["t_end"] = time.monotonic()
-            emu_cpu["end"] = cpu_seconds(emu.pid) or 0.0
+            emu_cpu.stop()
             emu.terminate()
             try:
                 emu.wait(5)
@@ -429,13 +453,10 @@ def main(argv: list[str] | None = None) -> int:
                               res.get("nodes", {}).items()},
               "graph_cpu_percent": res.get("graph_cpu_percent"),
               "logs": str(workdir / "logs")}
-    if "t_start" in emu_cpu and emu_cpu["t_end"] > emu_cpu["t_start"]:
-        report["cpu_percent"]["board_emulator"] = 100.0 * (
-            emu_cpu["end"] - emu_cpu["start"]) / (emu_cpu["t_end"] - emu_cpu["t_start"])
-    if "t_start" in own_cpu and own_cpu["t_end"] > own_cpu["t_start"]:
-        # the instrument's own load (probe + bring-up monitor), outside the graph figure
-        report["cpu_percent"]["bench_probe"] = 100.0 * (
-            own_cpu["end"] - own_cpu["start"]) / (own_cpu["t_end"] - own_cpu["t_start"])
+    for name, window in (("board_emulator", emu_cpu), ("bench_probe", own_cpu)):
+        pct = window.percent() if window is not None else None
+        if pct is not None:
+            report["cpu_percent"][name] = pct
     print_report(report)
     if ns.json is not None:
         ns.json.write_text(json.dumps(report, indent=2) + "\n")

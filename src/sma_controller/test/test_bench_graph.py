@@ -3,6 +3,8 @@ the real-time runs are the benchmark itself, never a test)."""
 
 from __future__ import annotations
 
+import time
+
 import pytest
 
 pytest.importorskip("rclpy")
@@ -100,10 +102,9 @@ def test_stall_figures_count_late_wakeups():
 
 
 def test_stall_monitor_runs_and_stops():
+    bench_graph.StallMonitor(None).stop()  # never started (no sample came): no error
     m = bench_graph.StallMonitor(None, period_s=0.002)
     m.start()
-    import time
-
     end = time.monotonic() + 5.0
     while len(m.late_ns) < 5 and time.monotonic() < end:
         time.sleep(0.01)
@@ -112,3 +113,16 @@ def test_stall_monitor_runs_and_stops():
     assert n >= 5 and all(x >= 0 for x in m.late_ns)
     time.sleep(0.02)
     assert len(m.late_ns) == n  # stopped
+
+
+def test_cpu_window():
+    clock = iter([1.0, 3.0])
+    w = bench_graph.CpuWindow(lambda: next(clock))
+    assert w.percent() is None  # not started
+    w.stop()
+    assert w.percent() is None
+    w.start()
+    time.sleep(0.05)
+    w.stop()
+    pct = w.percent()
+    assert pct is not None and pct > 0.0  # 2 CPU seconds over the (short) window

@@ -379,7 +379,7 @@ def expand_covariances(params: dict[str, Any]) -> dict[str, Any]:
         return params
     from sma_ekf.ekf_node import EKF_SPECS
     from sma_ekf.filter import StateEstimator
-    from sma_plant.node_util import model_from_values
+    from sma_plant.node_util import memory_from_values, model_from_values
 
     v = {s.name: s.default for s in EKF_SPECS} | params
     cutoff = float(v["noise_cutoff_hz"])
@@ -391,7 +391,7 @@ def expand_covariances(params: dict[str, Any]) -> dict[str, Any]:
         p0=dict(v["p0"]) if "p0" in keys else (list(v["p0"]) or None),
         noise_variance=float(v["noise_variance"]),
         noise_cutoff_hz=cutoff if cutoff > 0.0 else None,
-        discretisation=str(v["discretisation"]))
+        discretisation=str(v["discretisation"]), memory=memory_from_values(v))
     out = dict(params)
     for key, m in (("p0", est._P0), ("q", est.Q)):
         if key in keys:

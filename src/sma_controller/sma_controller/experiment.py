@@ -21,9 +21,11 @@ others. A module implements protocol ``name`` with either
 ``add_arguments`` is optional. The runner adds the common options before calling it and
 fills ``args`` with: ``protocol`` (str), ``out`` (pathlib.Path, created), ``seed`` (int),
 ``params`` (the ``--params`` text), ``parameters`` (a ``sma_plant.model.Parameters``),
-``plots`` (bool). ``run`` returns a JSON-able dict of metrics (numpy scalars, tuples and
-non-finite floats are converted: NaN/inf become null). A ``seeds`` entry in it, if any,
-is moved to the top level of metrics.json; otherwise the seeds are ``{"seed": args.seed}``.
+``plots`` (bool), ``memory`` (the ``--memory`` rule of MODEL.md 6, every protocol passes
+it to its plant and estimator). ``run`` returns a JSON-able dict of metrics (numpy
+scalars, tuples and non-finite floats are converted: NaN/inf become null). A ``seeds``
+entry in it, if any, is moved to the top level of metrics.json; otherwise the seeds are
+``{"seed": args.seed}``.
 The protocol writes its PNGs into ``args.out`` when ``args.plots`` is true; use
 :func:`pyplot` to get matplotlib with the Agg backend.
 
@@ -166,6 +168,11 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--params", default="thesis",
                    help="model parameter set: thesis (Table 4), dsc (Table 1) or a YAML file")
     g.add_argument("--no-plots", action="store_true", help="write metrics.json only")
+    from sma_plant.model import DEFAULT_MEMORY, MEMORY_RULES
+
+    g.add_argument("--memory", choices=MEMORY_RULES, default=DEFAULT_MEMORY,
+                   help="transformation memory of plant and estimator (MODEL.md 6): "
+                        "return_point (default) or zone_entry (the thesis rule)")
 
 
 def _list_protocols() -> str:
@@ -205,6 +212,7 @@ def run_protocol(name: str, argv: list[str]) -> dict[str, Any]:
         "command": ["python", "-m", "sma_controller.experiment", name, *argv],
         "inputs": inputs,
         "model_parameters": {"set": args.params, "values": args.parameters.to_dict()},
+        "memory": args.memory,
         "versions": package_versions(),
         "seeds": seeds,
         "wall_time_s": wall,

@@ -33,6 +33,8 @@ def offline_run(run: Any) -> tuple[dict[str, np.ndarray], Any]:
     """The offline runner's traces of the case a recorded run was made of (same model,
     load, h, seed, estimator initial values, reference, controller and duration), and its
     metrics (protocols_ekf.case_metrics / protocols_control.controller_metrics)."""
+    from sma_plant.node_util import memory_from_values
+
     from sma_controller.report import _model, case_spec, sample_time, trace_ticks
 
     protocol = str(run.scenario.get("protocol", ""))
@@ -41,7 +43,8 @@ def offline_run(run: Any) -> tuple[dict[str, np.ndarray], Any]:
         from sma_controller.protocols_ekf import case_metrics, run_case
 
         spec = case_spec(run, duration)
-        a = run_case(spec, _model(run))
+        a = run_case(spec, _model(run), memory=memory_from_values(run.params("plant")),
+                     estimator_memory=memory_from_values(run.params("estimator")))
         return a, case_metrics(a, spec.transient)
     if protocol == "p6":
         from sma_controller import protocols_control as pc
@@ -54,7 +57,8 @@ def offline_run(run: Any) -> tuple[dict[str, np.ndarray], Any]:
                                                                 pc.RANDOM_STEP)),
                                       seed=int(ref.get("seed", 1)))
         res = pc.run_controller(run.controller, reference, float(plant.get("h", 35.0)),
-                                duration, _model(run), int(plant.get("noise_seed", 1)))
+                                duration, _model(run), int(plant.get("noise_seed", 1)),
+                                memory=memory_from_values(plant))
         return res["traces"], pc.controller_metrics(res, delay, _model(run))
     raise ValueError(f"no offline equivalent for protocol {protocol!r}")
 

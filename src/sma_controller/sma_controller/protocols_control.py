@@ -163,7 +163,7 @@ from typing import Any
 
 import numpy as np
 from sma_ekf.filter import StateEstimator
-from sma_plant.model import Actuator, Parameters
+from sma_plant.model import DEFAULT_MEMORY, Actuator, Parameters
 
 from sma_controller.loop import ClosedLoop, TraceRecorder
 from sma_controller.pid import (
@@ -339,17 +339,19 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
                    gains: VariablePidGains | None = None,
                    options: VariablePidOptions | None = None,
                    zone_selector: dict[str, Any] | None = None,
-                   bang_bang: bool = True, noise: bool = True) -> dict[str, Any]:
+                   bang_bang: bool = True, noise: bool = True,
+                   memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """One closed-loop run. Returns ``{"traces": TraceRecorder arrays, "steps": [...],
     "energy_J": ..., "n": ticks}``; each step has its tick ``k``, ``t`` [s],
     ``reference``, ``strain_start`` (true), ``energy_start_J`` and ``bang_bang_s``.
     ``gains``, ``options`` (the variable PID) and ``zone_selector`` (ZoneSelector keyword
     arguments): None for the library defaults, the P6 tuning (:func:`tuning_kwargs`).
-    ``noise`` False: a plant without measurement noise (diagnostics only, not P6)."""
+    ``noise`` False: a plant without measurement noise (diagnostics only, not P6).
+    ``memory``: the memory rule of MODEL.md 6 of the plant and the estimator."""
     p = params or Parameters.thesis()
-    plant = Actuator(p, sigma=SIGMA, h=h, noise=noise, noise_seed=seed)
+    plant = Actuator(p, sigma=SIGMA, h=h, noise=noise, noise_seed=seed, memory=memory)
     est = StateEstimator(p, sigma0=SIGMA, h0=h, dt=p.t_s,
-                         p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]})
+                         p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]}, memory=memory)
     ctl = make_controller(kind, p, gains, options)
     zs = ZoneSelector(p, **(zone_selector or {}))
     loop = ClosedLoop(plant, est, ctl, reference, zs)
@@ -515,7 +517,8 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
 def run_case(name: str, reference: str, h: float, duration: float, delay: float,
              seed: int, params: Parameters, step_length: float = RANDOM_STEP,
              out: Path | None = None, plots: bool = True,
-             progress: bool = True, tuning: str = "p6") -> dict[str, Any]:
+             progress: bool = True, tuning: str = "p6",
+             memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """Both controllers on one case; returns its metrics (and writes its plot).
     ``tuning``: the variable PID and zone selector of :func:`tuning_kwargs` ("p6", the
     library defaults, or "thesis", for comparison)."""
@@ -524,7 +527,7 @@ def run_case(name: str, reference: str, h: float, duration: float, delay: float,
     runs, metrics = {}, {}
     for c in CONTROLLERS:
         t0 = time.perf_counter()
-        runs[c] = run_controller(c, ref, h, duration, params, seed, **kw)
+        runs[c] = run_controller(c, ref, h, duration, params, seed, memory=memory, **kw)
         metrics[c] = controller_metrics(runs[c], delay, params, kw.get("gains"))
         metrics[c]["wall_time_s"] = time.perf_counter() - t0
         if progress:
@@ -535,7 +538,7 @@ def run_case(name: str, reference: str, h: float, duration: float, delay: float,
                   f"IAE {m['iae']:.4f} ({m['wall_time_s']:.1f} s)", flush=True)
     doc: dict[str, Any] = {
         "case": name, "reference": ref.to_dict(), "h": h, "sigma": SIGMA, "delay_s": delay,
-        "duration_s": duration, "seed": seed,
+        "duration_s": duration, "seed": seed, "memory": memory,
         "estimator": {"sigma0": SIGMA, "h0": h, "p0_sigma": P0_CORRECT[0],
                       "p0_h": P0_CORRECT[1]},
         "variable": metrics["variable"], "fixed": metrics["fixed"],
@@ -599,7 +602,8 @@ def run_p6(args) -> dict[str, Any]:
                              f"({args.delay:g} s)")
         cases[kind] = run_case(kind, kind, h, duration, args.delay, args.seed, p,
                                args.step_length, args.out, args.plots,
-                               tuning=args.tuning)
+                               tuning=args.tuning,
+                               memory=getattr(args, "memory", DEFAULT_MEMORY))
     seeds = {"noise": args.seed, "reference": args.seed if "random" in kinds else None}
     if len(cases) == 1:
         doc = dict(next(iter(cases.values())))

@@ -73,7 +73,7 @@ from typing import Any
 
 import numpy as np
 from sma_ekf.filter import StateEstimator, estimator_zone_of_plant_zone
-from sma_plant.model import ZONE_AUSTENITE, Actuator, Parameters
+from sma_plant.model import DEFAULT_MEMORY, ZONE_AUSTENITE, Actuator, Parameters
 
 from sma_controller.loop import (
     ClosedLoop,
@@ -173,13 +173,14 @@ class CaseSpec:
 
 def pulse_schedule(params: Parameters, sigma: float, h: float, start: float,
                    duration: float, over: float = 5.0, under: float = 5.0,
-                   dt: float | None = None) -> list[tuple[float, float]]:
+                   dt: float | None = None,
+                   memory: str = DEFAULT_MEMORY) -> list[tuple[float, float]]:
     """The P3 pulse train (module docstring): [(t_on, t_off), ...] [s] on a noise-free
     plant at load ``sigma`` [MPa] and ``h``: on at 1 V until T1 >= A_F(sigma) + ``over``,
     off until T1 <= M_S + (sigma - sigma_F_cr)/C_M - ``under`` [degC]."""
     p = params
     dt = p.t_s if dt is None else dt
-    a = Actuator(p, sigma=sigma, h=h, noise=False)
+    a = Actuator(p, sigma=sigma, h=h, noise=False, memory=memory)
     t_hot = p.austenite_window(sigma)[1] + over
     t_cold = p.M_S + (sigma - p.sigma_F_cr) / p.C_M - under
     pulses: list[tuple[float, float]] = []
@@ -216,13 +217,20 @@ def make_estimator(params: Parameters, spec: CaseSpec, **kw: Any) -> StateEstima
 
 def run_case(spec: CaseSpec, params: Parameters | None = None,
              estimator_kwargs: dict[str, Any] | None = None,
-             zone_selector: bool = True) -> dict[str, np.ndarray]:
-    """Run one case and return its traces (:class:`~sma_controller.loop.TraceRecorder`)."""
+             zone_selector: bool = True, memory: str = DEFAULT_MEMORY,
+             estimator_memory: str | None = None) -> dict[str, np.ndarray]:
+    """Run one case and return its traces (:class:`~sma_controller.loop.TraceRecorder`).
+    ``memory``: the memory rule of MODEL.md 6 of the plant and (unless
+    ``estimator_memory`` says otherwise) of the estimator."""
     p = params or Parameters.thesis()
-    plant = Actuator(p, sigma=spec.sigma, h=spec.h, noise=True, noise_seed=spec.seed)
-    est = make_estimator(p, spec, **(estimator_kwargs or {}))
+    plant = Actuator(p, sigma=spec.sigma, h=spec.h, noise=True, noise_seed=spec.seed,
+                     memory=memory)
+    ekw = dict(estimator_kwargs or {})
+    ekw.setdefault("memory", estimator_memory or memory)
+    est = make_estimator(p, spec, **ekw)
     if spec.reference == "pulses":
-        pulses = pulse_schedule(p, spec.sigma, spec.h, spec.delay, spec.duration)
+        pulses = pulse_schedule(p, spec.sigma, spec.h, spec.delay, spec.duration,
+                                memory=memory)
         loop = ClosedLoop(plant, est, OpenLoopVoltage(PulseTrain(pulses, p.V_SAT)))
     else:
         if spec.reference == "random":
@@ -589,7 +597,7 @@ def run_cases(cases: list[CaseSpec], out: str | Path | None = None,
               params: Parameters | None = None, plots: bool = True,
               estimator_kwargs: dict[str, Any] | None = None,
               zone_selector: bool = True, progress: bool = True,
-              write_metrics: bool = True) -> dict[str, Any]:
+              write_metrics: bool = True, memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """Run the cases, write the plots and (``write_metrics``) ``metrics.json`` into ``out``
     (if given), and return the metrics dict ``{"cases": [...]}``."""
     p = params or Parameters.thesis()
@@ -600,7 +608,7 @@ def run_cases(cases: list[CaseSpec], out: str | Path | None = None,
             print(f"[{spec.protocol}] {spec.name}: sigma {spec.sigma:g} h {spec.h:g} "
                   f"sigma0f {spec.sigma0f:g} h0f {spec.h0f:g} delay {spec.delay:g} s, "
                   f"{spec.duration:g} s ...", flush=True)
-        a = run_case(spec, p, estimator_kwargs, zone_selector)
+        a = run_case(spec, p, estimator_kwargs, zone_selector, memory)
         m = case_entry(a, spec, outdir if plots else None)
         results.append(m)
         if progress:
@@ -651,7 +659,8 @@ def _run(name: str, args: argparse.Namespace | None, kw: dict[str, Any]) -> dict
         opts = {k: getattr(args, k, None) for k in _CASE_OPTIONS}
         sweep = bool(getattr(args, "sweep", False))
         extra = {"out": getattr(args, "out", None), "plots": bool(getattr(args, "plots", True)),
-                 "params": getattr(args, "parameters", None), "write_metrics": False}
+                 "params": getattr(args, "parameters", None), "write_metrics": False,
+                 "memory": getattr(args, "memory", DEFAULT_MEMORY)}
     else:
         opts = {k: kw.pop(k, None) for k in _CASE_OPTIONS}
         sweep = bool(kw.pop("sweep", False))

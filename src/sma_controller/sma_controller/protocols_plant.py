@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from sma_plant.model import Actuator, Parameters
+from sma_plant.model import DEFAULT_MEMORY, Actuator, Parameters
 
 DT = 0.005  # the plant's sample time [s] (MODEL.md section 2)
 
@@ -100,13 +100,19 @@ def add_arguments_p1(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--no-noise", action="store_true", help="no measurement noise")
 
 
+def _memory(args) -> str:
+    """The runner's ``--memory`` rule (MODEL.md 6); the default when called without it."""
+    return getattr(args, "memory", DEFAULT_MEMORY)
+
+
 def run_p1(args) -> dict[str, Any]:
     """P1 model cycle: a voltage step, then cooling; full austenite and back."""
     p: Parameters = args.parameters
     if args.duration < args.heat_time:
         raise SystemExit("--duration must be >= --heat-time")
     act = Actuator(p, sigma=args.sigma, h=args.h, coated=not args.naked,
-                   t_inf=p.T_inf, noise=not args.no_noise, noise_seed=args.seed)
+                   t_inf=p.T_inf, noise=not args.no_noise, noise_seed=args.seed,
+                   memory=_memory(args))
     rec = Recorder(act)
     n_heat, n = round(args.heat_time / DT), round(args.duration / DT)
     for k in range(n):
@@ -231,7 +237,7 @@ def add_arguments_p2(parser: argparse.ArgumentParser) -> None:
 
 def _p2_case(args, p: Parameters, h: float, coated: bool, seed: int) -> tuple[dict, dict]:
     act = Actuator(p, sigma=args.sigma, h=h, coated=coated, t_inf=p.T_inf,
-                   noise=not args.no_noise, noise_seed=seed)
+                   noise=not args.no_noise, noise_seed=seed, memory=_memory(args))
     rec = Recorder(act)
     target = p.A_F + args.sigma / p.C_A + args.margin
     eps_rest = act.state.strain

@@ -287,7 +287,7 @@ def _defaults(specs: list[Any]) -> dict[str, Any]:
 def make_plant(plant_params: dict[str, Any]):
     """The plant_node's Actuator for these parameters (its defaults filled in)."""
     from sma_plant.model import Actuator
-    from sma_plant.node_util import model_from_values
+    from sma_plant.node_util import memory_from_values, model_from_values
     from sma_plant.plant_node import PLANT_SPECS
 
     v = _defaults(PLANT_SPECS) | dict(plant_params)
@@ -296,7 +296,8 @@ def make_plant(plant_params: dict[str, Any]):
         model_from_values(v), sigma=float(v["sigma"]), h=float(v["h"]),
         coated=bool(v["coated"]), t_inf=float(v["t_inf"]), noise=v["noise_variance"] > 0.0,
         noise_seed=None if seed < 0 else seed, noise_variance=float(v["noise_variance"]),
-        noise_cutoff_hz=float(v["noise_cutoff_hz"]), internal_dt=float(v["internal_dt"]))
+        noise_cutoff_hz=float(v["noise_cutoff_hz"]), internal_dt=float(v["internal_dt"]),
+        memory=memory_from_values(v))
     return act, v
 
 

@@ -5,6 +5,11 @@ Prints the median (and mean, 90th percentile, per-zone medians) of the wall time
 cycle (rest, 1 V heating through zone a, cooling through zone b) of the plant at 200 MPa,
 h = 15. The measurements are recorded first, so only the estimator is timed. Target
 (issue 4): median < 100 us. Prints figures, asserts nothing.
+
+``--memory both`` (default) times the estimator on the return-point rule (MODEL.md 6, 8,
+the default) and on the thesis's zone-entry rule, runs interleaved, on the same recorded
+cycle (of the default plant), and prints the ratio of their medians (issue 12 target: at
+most 1.10).
 """
 
 from __future__ import annotations
@@ -13,7 +18,7 @@ import argparse
 import statistics
 import time
 
-from sma_plant.model import Actuator, Parameters
+from sma_plant.model import MEMORY_RULES, MEMORY_ZONE_ENTRY, Actuator, Parameters
 
 from sma_ekf.filter import EST_ZONE_NONE, StateEstimator
 
@@ -37,24 +42,41 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs (the best median counts)")
     ap.add_argument("--filterpy-update", action="store_true",
                     help="time filterpy's general update instead of the scalar one")
+    ap.add_argument("--memory", choices=(*MEMORY_RULES, "both"), default="both",
+                    help="memory rule (MODEL.md 6); both: each, interleaved, and the ratio")
     ns = ap.parse_args(argv)
     p = Parameters.thesis()
     data = record(ns.seconds, p)
-    best = None
+    rules = MEMORY_RULES if ns.memory == "both" else (ns.memory,)
+    bests: dict[str, tuple] = {}
     for _ in range(max(1, ns.repeat)):
-        est = StateEstimator(p, use_filterpy_update=ns.filterpy_update)
-        times = []
-        zones = []
-        clock = time.perf_counter
-        for v, y in data:
-            t0 = clock()
-            e = est.step(v, y)
-            times.append(clock() - t0)
-            zones.append(e.prediction_zone)
-        med = statistics.median(times)
-        if best is None or med < best[0]:
-            best = (med, times, zones)
-    med, times, zones = best
+        for rule in rules:
+            est = StateEstimator(p, use_filterpy_update=ns.filterpy_update, memory=rule)
+            times = []
+            zones = []
+            clock = time.perf_counter
+            for v, y in data:
+                t0 = clock()
+                e = est.step(v, y)
+                times.append(clock() - t0)
+                zones.append(e.prediction_zone)
+            med = statistics.median(times)
+            if rule not in bests or med < bests[rule][0]:
+                bests[rule] = (med, times, zones)
+    for rule in rules:
+        print(f"memory = {rule}:")
+        _report(ns, *bests[rule])
+    if len(rules) == 2:
+        other = next(r for r in rules if r != MEMORY_ZONE_ENTRY)
+        r_med = bests[other][0] / bests[MEMORY_ZONE_ENTRY][0]
+        r_mean = (statistics.mean(bests[other][1])
+                  / statistics.mean(bests[MEMORY_ZONE_ENTRY][1]))
+        print(f"{other} / {MEMORY_ZONE_ENTRY} step time: median {r_med:.3f}, mean "
+              f"{r_mean:.3f} (issue 12 target: <= 1.10; same run, best of {ns.repeat} each)")
+    return 0
+
+
+def _report(ns, med, times, zones) -> None:
     us = [t * 1e6 for t in times]
     q = statistics.quantiles(us, n=10)
     print(f"sma_ekf.bench: {len(us)} steps ({ns.seconds:g} s at 200 Hz), best of "
@@ -68,7 +90,6 @@ def main(argv: list[str] | None = None) -> int:
     for z in sorted(by_zone):
         print(f"  zone {names[z]:>4}: median {statistics.median(by_zone[z]):.1f} us "
               f"over {len(by_zone[z])} steps")
-    return 0
 
 
 if __name__ == "__main__":

@@ -36,6 +36,8 @@ from sma_plant.node_util import (
     ParamSpec,
     TickSync,
     clock_spec,
+    memory_from_values,
+    memory_param_spec,
     model_from_values,
     model_param_specs,
     sample_time_spec,
@@ -105,7 +107,7 @@ EKF_SPECS = [
               1_000_000),
     QOS_DEPTH_SPEC,
     EXECUTOR_SPEC,
-] + model_param_specs()
+] + model_param_specs() + [memory_param_spec()]
 
 
 class EkfNode(LoopNode):
@@ -141,7 +143,7 @@ class EkfNode(LoopNode):
                                             clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f"ekf: clock={v['clock']} sigma0={v['sigma0']} MPa h0={v['h0']} W/(m^2 K) "
-            f"discretisation={v['discretisation']}")
+            f"discretisation={v['discretisation']} memory={v['model.memory']}")
 
     # ---- set-up --------------------------------------------------------------------
     @staticmethod
@@ -153,7 +155,7 @@ class EkfNode(LoopNode):
             q=list(v["q"]) or None, r=float(v["r"]) or None, p0=list(v["p0"]) or None,
             noise_variance=float(v["noise_variance"]),
             noise_cutoff_hz=cutoff if cutoff > 0.0 else None,
-            discretisation=str(v["discretisation"]))
+            discretisation=str(v["discretisation"]), memory=memory_from_values(v))
 
     # ---- inputs -----------------------------------------------------------------------
     def _on_command(self, msg: VoltageCommand) -> None:

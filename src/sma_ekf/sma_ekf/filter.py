@@ -38,6 +38,25 @@ f_s(T1(k), sigma)], which equals the plant's algebraic fractions when the state 
 the law and keeps a Kalman correction when it does not. ``'euler'``: forward Euler for
 T1 and T2 at t_s (thesis A.9-A.10), same fraction increments.
 
+**Memory (MODEL.md 6, 8; issue 12).** ``memory="return_point"`` (default): the plant's
+rule on the estimate's own trajectory, with the plant's code (``LawMemory``,
+``forward_fractions``): on a change of the estimator zone the law of the new zone
+resumes its anchor and reach when no other law changed a fraction since its last active
+step (decided on the estimate), else renews them at the posterior; within a law the
+fractions move by the law's increment over the step evaluated at max(driver, reach), so
+forward only, with no latent heat while the driver lies behind its reach. The
+measurement update moves T1 and sigma (hence the drivers): every reach is moved with
+them (``LawMemory.shift``), so that a correction neither consumes nor postpones the
+law's progress and the next prediction goes on from the corrected fractions instead of
+snapping back onto the anchor's curve. Difference from the plant: the plant splits a
+step on which the driver passes its reach at the crossing (``Actuator._heun``); the
+estimator does not (its Jacobian would need the crossing time's derivative), which on
+such a step puts the latent heat of the whole step at the corrector's rate (about 2e-3
+of xi on a reheating after a pause in pure prediction, far less per tick under a dither;
+the measurement update corrects it, Q_T1 covers it). ``memory="zone_entry"``: the
+thesis rule (every anchor renewed at every zone change), bitwise the filter before
+issue 12.
+
 **Random walks.** sigma and h are random walks (thesis A.15-A.16 with process noise).
 
 **Jacobian.** Analytic (chain rule through ``strain_partials``, ``resistance_partials``,
@@ -144,15 +163,23 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from sma_plant.model import (
+    DEFAULT_MEMORY,
+    FRACTION_CHANGE_TOL,
+    MEMORY_RETURN_POINT,
+    REACH_TOL,
     ZONE_AUSTENITE,
     ZONE_NONE,
     ZONE_OVERLAP_COOLING_UNLOADING,
     ZONE_STRESS_MARTENSITE,
     ZONE_THERMAL_MARTENSITE,
+    LawMemory,
     Memory,
     Parameters,
+    check_memory,
+    forward_fractions,
     fractions,
     heat_flows,
+    law_drivers,
     plant_zone,
     resistance_partials,
     rest_fractions,
@@ -389,7 +416,10 @@ class StateEstimator:
     ``q`` applies in the transformation zones and for ``zone_noise_hold`` [s] after the
     last one, ``q_none`` (same forms) otherwise (see the tuning notes of the module);
     ``h_floor`` [W/(m^2 K)] the smallest h the estimate may take;
-    ``use_filterpy_update``: run filterpy's general update instead of the scalar one.
+    ``use_filterpy_update``: run filterpy's general update instead of the scalar one;
+    ``memory``: the memory rule of MODEL.md 6 on the estimate's own trajectory
+    (``"return_point"``, default, or the thesis's ``"zone_entry"``), see the module
+    docstring.
     """
 
     def __init__(self, params: Parameters | None = None, sigma0: float = 200.0,
@@ -398,9 +428,11 @@ class StateEstimator:
                  noise_variance: float = 5e-8, noise_cutoff_hz: float | None = 10.0,
                  discretisation: str = "heun", q_none: Any = None,
                  h_floor: float = 0.5, use_filterpy_update: bool = False,
-                 zone_noise_hold: float = 1.0) -> None:
+                 zone_noise_hold: float = 1.0, memory: str = DEFAULT_MEMORY) -> None:
         self.params = params or Parameters.thesis()
         p = self.params
+        self.memory_rule = check_memory(memory)
+        self._rp = memory == MEMORY_RETURN_POINT
         if p.t_coat <= 0.0:
             raise ValueError("StateEstimator models the coated wire (t_coat > 0)")
         sigma0 = _check_number("sigma0", sigma0)
@@ -487,6 +519,7 @@ class StateEstimator:
         x[I_S] = s0
         x[I_H] = self._h0
         self.memory = Memory.at(p, self.t_inf, s0, xs, xt, eps)
+        self.laws = LawMemory()
         self._kf.x = x
         self._kf.P = self._P0.copy()
         self.prediction_zone = EST_ZONE_NONE
@@ -508,11 +541,14 @@ class StateEstimator:
 
     # ---- model pieces ------------------------------------------------------------------
     def _rates(self, V: float, T1: float, T2: float, xs: float, xt: float, s: float,
-               h: float, kz: int, mem: Memory, fr: tuple | None):
+               h: float, kz: int, mem: Memory, kin: Memory, fr: tuple | None):
         """Continuous rates (dT1/dt, dT2/dt) [degC/s] of MODEL.md 3 with the exact latent
         heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h).
 
-        ``fr``: the fractions tuple at (T1, sigma) if already computed (zone != none).
+        ``mem``: the constitutive law's reference; ``kin``: the kinetics law's anchor (the
+        same Memory on the zone-entry rule); ``kz``: the law whose latent heat applies
+        (ZONE_NONE where none does). ``fr``: the fractions tuple at (T1, sigma) if already
+        computed (zone != none).
         """
         p = self.params
         eps, de_ds, de_dT, de_dxs, de_dxt = strain_partials(p, s, T1, xs, xt, mem)
@@ -532,18 +568,18 @@ class StateEstimator:
             gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0)
         else:
             if fr is None:
-                fr = fractions(p, kz, T1, s, mem)
+                fr = fractions(p, kz, T1, s, kin)
             m1lh = p.m1Lh
             C = p.m1c1 - m1lh * (fr[2] + fr[3])
             k = num / C
             # second derivatives of xi: central differences of the exact first ones
             hT = _D2_STEP_T
-            fp = fractions(p, kz, T1 + hT, s, mem)
-            fm = fractions(p, kz, T1 - hT, s, mem)
+            fp = fractions(p, kz, T1 + hT, s, kin)
+            fm = fractions(p, kz, T1 - hT, s, kin)
             da_dT = ((fp[2] + fp[3]) - (fm[2] + fm[3])) / (2.0 * hT)
             hS = _D2_STEP_S
-            fp = fractions(p, kz, T1, s + hS, mem)
-            fm = fractions(p, kz, T1, s - hS, mem)
+            fp = fractions(p, kz, T1, s + hS, kin)
+            fm = fractions(p, kz, T1, s - hS, kin)
             da_ds = ((fp[2] + fp[3]) - (fm[2] + fm[3])) / (2.0 * hS)
             inv = 1.0 / C
             # dC/dx = -m1 L_h da/dx ; dk/dx = (dnum/dx - k dC/dx) / C
@@ -557,11 +593,23 @@ class StateEstimator:
               -(T2 - self.t_inf) / (h * rt2) / m2c2)
         return k, dT2, gk, gl, num
 
-    def transition(self, x: Sequence[float], voltage: float, zone: int,
-                   mem: Memory) -> tuple[np.ndarray, np.ndarray]:
+    def transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
+                   anchor: Memory | None = None, reach: tuple[float, float] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray]:
         """The discrete model f: state at tick k from the state ``x`` at k-1, the voltage
         [V] held over the step and the estimator ``zone`` (0..3) with its memory; returns
-        (x_next, F = df/dx) (analytic Jacobian). No process noise, no clamping."""
+        (x_next, F = df/dx) (analytic Jacobian). No process noise, no clamping.
+
+        ``mem`` is the constitutive law's reference (and, on the zone-entry rule, the
+        law's anchor). On the return-point rule (MODEL.md 6, 8) ``anchor`` is the law's
+        own anchor and ``reach`` its reach (:func:`sma_plant.model.forward_fractions`):
+        the law moves the fractions by its increment over the step, forward only."""
+        return self._transition(x, voltage, zone, mem, anchor, reach)[:2]
+
+    def _transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
+                    anchor: Memory | None, reach: tuple[float, float] | None):
+        """:meth:`transition`, plus the law's new reach and whether it changed a fraction
+        (by more than FRACTION_CHANGE_TOL)."""
         p = self.params
         dt = self.dt
         kz = KINETICS[zone]
@@ -569,11 +617,23 @@ class StateEstimator:
         T1, T2, xs, xt, s, h = xn[:6].tolist()
         V = float(voltage)
         F = self._I.copy()
+        rp = reach is not None and kz != ZONE_NONE
+        kin = anchor if rp else mem
+        # kz_k: the law whose latent heat enters a rate (none where forward-only holds it)
+        kz1 = kz
         if kz == ZONE_NONE:
             fr0 = None
+        elif rp:
+            # the law at max(driver, reach): its value and (gated) derivatives at the start
+            x0 = law_drivers(p, kz, T1, s)[0]
+            r0 = max(reach[0], x0)
+            fr0 = forward_fractions(p, kz, T1, s, kin, reach)[0]
+            if x0 < reach[0] - REACH_TOL:
+                kz1 = ZONE_NONE
+            reach0 = (r0, reach[1])
         else:
             fr0 = fractions(p, kz, T1, s, mem)
-        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz, mem, fr0)
+        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0)
         if self.discretisation == "euler":
             T1n = T1 + dt * k1
             T2n = T2 + dt * l1
@@ -589,15 +649,25 @@ class StateEstimator:
             dT1p[0] += 1.0
             dT2p = [dt * g for g in gl1]
             dT2p[1] += 1.0
+            kz2 = kz
             if kz == ZONE_NONE:
+                frp = None
+            elif rp:
+                frp, _, ahead = forward_fractions(p, kz, T1p, s, kin, reach0)
+                if frp[2] == 0.0 and frp[3] == 0.0 and frp[4] == 0.0 and frp[5] == 0.0:
+                    kz2 = ZONE_NONE
+                if not ahead:
+                    frp = fr0  # behind its reach: no increment
+            else:
+                frp = fractions(p, kz, T1p, s, mem)
+            if frp is None or frp is fr0:
                 xs_p, xt_p = xs, xt
                 dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
                 dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
-                frp = None
             else:
-                frp = fractions(p, kz, T1p, s, mem)
                 xs_p, xt_p, dxsp, dxtp = _fractions_moved(xs, xt, fr0, frp, dT1p)
-            k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz, mem, frp)
+            k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz2, mem, kin,
+                                              frp)
             half = 0.5 * dt
             T1n = T1 + half * (k1 + k2)
             T2n = T2 + half * (l1 + l2)
@@ -623,15 +693,22 @@ class StateEstimator:
         xn[I_T2] = T2n
         F[I_T1, :6] = dT1n
         F[I_T2, :6] = dT2n
+        changed = False
+        reach_n = reach
         if kz != ZONE_NONE:
-            frn = fractions(p, kz, T1n, s, mem)
-            xn[I_XS], xn[I_XT], rs, rt = _fractions_moved(xs, xt, fr0, frn, dT1n)
-            F[I_XS, :6] = rs
-            F[I_XT, :6] = rt
+            if rp:
+                frn, reach_n, ahead = forward_fractions(p, kz, T1n, s, kin, reach0)
+            else:
+                frn, ahead = fractions(p, kz, T1n, s, mem), True
+            if ahead:
+                xn[I_XS], xn[I_XT], rs, rt = _fractions_moved(xs, xt, fr0, frn, dT1n)
+                F[I_XS, :6] = rs
+                F[I_XT, :6] = rt
+                changed = abs(xn[I_XS] - xs) + abs(xn[I_XT] - xt) > FRACTION_CHANGE_TOL
         if self.coloured:
             xn[I_N] = self.noise_pole * x[I_N]
             F[I_N, I_N] = self.noise_pole
-        return xn, F
+        return xn, F, reach_n, changed
 
     def measurement(self, x: Sequence[float], mem: Memory) -> tuple[float, np.ndarray]:
         """Predicted measurement y = eps(x) (+ the noise state) and its Jacobian H (1 x N)."""
@@ -713,13 +790,24 @@ class StateEstimator:
         if zone is None:
             # the posterior's own zone was computed with the last voltage: reuse it
             zone = self.estimate.zone if V == self.last_voltage else self.own_zone(x, V)
+        laws = self.laws
         if zone != self.prediction_zone:
-            # zone change: memory from the last state before the change (MODEL.md 6)
+            # zone change: memory from the last state before the change (MODEL.md 6); on
+            # the return-point rule the constitutive reference only, and the law resumes
+            # or renews its own anchor from the estimate (MODEL.md 8)
             T1, xs, xt, s = float(x[I_T1]), float(x[I_XS]), float(x[I_XT]), float(x[I_S])
             eps = strain_partials(p, s, T1, xs, xt, self.memory)[0]
             self.memory = Memory.at(p, T1, s, xs, xt, eps)
             self.prediction_zone = zone
-        xn, F = self.transition(x, V, zone, self.memory)
+            if self._rp:
+                laws.activate(p, KINETICS[zone], self.memory)
+        if self._rp and zone != EST_ZONE_NONE:
+            xn, F, laws.reach, changed = self._transition(x, V, zone, self.memory,
+                                                          laws.anchor, laws.reach)
+            if changed:
+                laws.changed()
+        else:
+            xn, F = self.transition(x, V, zone, self.memory)
         kf.F = F
         kf.x = xn
         if zone != EST_ZONE_NONE:
@@ -840,12 +928,13 @@ class StateEstimator:
     def _snapshot(self):
         kf = self._kf
         return (kf.x.copy(), kf.P.copy(), self.memory.copy(), self.prediction_zone,
-                self.last_voltage, self.tick, self.estimate, self._last_transforming_tick)
+                self.last_voltage, self.tick, self.estimate, self._last_transforming_tick,
+                self.laws.copy())
 
     def _restore(self, snap) -> None:
         kf = self._kf
         (kf.x, kf.P, self.memory, self.prediction_zone, self.last_voltage, self.tick,
-         self.estimate, self._last_transforming_tick) = snap
+         self.estimate, self._last_transforming_tick, self.laws) = snap
 
     def step(self, voltage: float, strain_measured: float, zone: int | None = None) -> Estimate:
         """One tick: predict with ``voltage`` [V] (held over the last step; clamped to
@@ -900,10 +989,16 @@ class StateEstimator:
         try:
             self._predict(V, z)
             if y is not None:
+                x_prior = self._kf.x.copy()
                 innov, S = self._update(y)
                 if self._last_transforming_tick is None:
                     self._project_rest()
             self._guard()
+            if y is not None and self._rp and self.laws.anchors:
+                # the correction moves the laws' reaches with the state (MODEL.md 8)
+                x = self._kf.x
+                self.laws.shift(self.params, float(x_prior[I_T1]), float(x_prior[I_S]),
+                                float(x[I_T1]), float(x[I_S]))
             self.tick += 1
             if y is None:
                 est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)

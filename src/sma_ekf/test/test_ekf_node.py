@@ -144,3 +144,16 @@ def test_invalid_parameters(ctx):
     res = node.set_parameters([Parameter("sigma0", value=100.0)])[0]
     assert not res.successful and "read-only" in res.reason
     node.destroy_node()
+
+
+def test_memory_rule_parameter(ctx):
+    """model.memory (MODEL.md 6, 8): the estimator's rule, the plant's parameter name."""
+    with pytest.raises(ParameterError, match="return_point, zone_entry"):
+        EkfNode(context=ctx, parameter_overrides=[Parameter("model.memory", value="x")])
+    node = EkfNode(context=ctx)
+    assert node.estimator.memory_rule == "return_point"
+    node.destroy_node()
+    node = EkfNode(context=ctx, parameter_overrides=[Parameter("model.memory",
+                                                               value="zone_entry")])
+    assert node.estimator.memory_rule == "zone_entry"
+    node.destroy_node()

@@ -347,3 +347,117 @@ def test_bounds_are_enforced_by_projection_with_the_covariance():
     var_h = kf.P[5, 5]
     est._guard()
     assert kf.x[5] == est.h_floor and kf.P[5, 5] == pytest.approx(var_h)
+
+
+# ---- return-point memory (MODEL.md 6, 8; issue 12) -------------------------------------------
+
+_LAW = {EST_ZONE_A: ZONE_AUSTENITE, EST_ZONE_B: ZONE_STRESS_MARTENSITE,
+        EST_ZONE_C: ZONE_THERMAL_MARTENSITE}
+
+
+def _fd_jacobian(est, x, V, zone, mem, anchor, reach):
+    Fn = np.zeros((len(x), len(x)))
+    for j in range(len(x)):
+        d = np.zeros(len(x))
+        d[j] = FD_STEP[j]
+        Fn[:, j] = (est.transition(x + d, V, zone, mem, anchor, reach)[0]
+                    - est.transition(x - d, V, zone, mem, anchor, reach)[0]) / (2.0 * FD_STEP[j])
+    return Fn
+
+
+@pytest.mark.parametrize("disc", ["heun", "euler"])
+@pytest.mark.parametrize("advancing", [True, False])
+@pytest.mark.parametrize("name", ["a", "b", "c"])
+def test_return_point_jacobian_matches_central_differences(name, advancing, disc):
+    """The analytic Jacobian of the return-point transition (the law at max(driver, reach),
+    applied as an increment, forward only) equals central differences in every zone, on an
+    advancing step (the driver 0.5 K / 3.35 MPa past the law's reach) and on a step that
+    does not advance (as far behind it: the fractions are held, no latent heat)."""
+    from sma_plant.model import law_drivers
+
+    zone, V, x, m = ZONE_CASES[name]
+    est = StateEstimator(P, discretisation=disc)
+    mem = _memory(*m)
+    x = np.array(x)
+    law = _LAW[zone]
+    drv = law_drivers(P, law, x[0], x[4])[0]
+    margin = 0.5 * (P.C_M if law == ZONE_STRESS_MARTENSITE else 1.0)
+    reach = (drv - margin if advancing else drv + margin, -math.inf)
+    xn, F = est.transition(x, V, zone, mem, mem, reach)
+    Fn = _fd_jacobian(est, x, V, zone, mem, mem, reach)
+    atol = 1e-6 * np.outer(SCALE, 1.0 / SCALE)
+    assert np.allclose(F, Fn, rtol=1e-3, atol=atol), np.max(np.abs(F - Fn) / (atol + np.abs(Fn)))
+    if advancing:
+        # the same step as the zone-entry law's increment from the state
+        xz, Fz = est.transition(x, V, zone, mem)
+        assert np.allclose(xn, xz, rtol=0, atol=1e-12) and np.allclose(F, Fz, atol=1e-12)
+        assert abs(F[2, 0]) + abs(F[3, 0]) > 1e-6
+    else:
+        assert xn[2] == x[2] and xn[3] == x[3]
+        assert np.array_equal(F[2:4, :], np.eye(len(x))[2:4, :])
+        # no latent heat: the temperature step is that of zone none
+        xnone, _ = est.transition(x, V, EST_ZONE_NONE, mem)
+        assert xn[0] == pytest.approx(xnone[0], abs=1e-12)
+
+
+def test_return_point_estimator_resumes_its_own_anchor():
+    """The estimator keeps the plant's rule on its own trajectory: an interrupted heating
+    (0.5 s at 0 V inside the austenite window) resumes the law (one anchor). Its
+    prediction from the true state is the plant's until the pause; the step on which the
+    reheating wire passes the law's reach again is not split by the estimator (the plant
+    splits it where the latent heat starts), which leaves a difference of about 2e-3 in xi
+    in pure prediction (no measurement); the measurement update removes it."""
+    plant = Actuator(P, sigma=200.0, h=15.0, noise=False)
+    est = StateEstimator(P, sigma0=200.0, h0=15.0)
+    assert est.memory_rule == "return_point"
+    v_prev = 0.0
+    anchors = []
+    t_pause = None
+    worst = 0.0
+    for k in range(int(40.0 / P.t_s)):
+        t = k * P.t_s
+        e = est.predict_only(v_prev)
+        st = plant.state
+        if t_pause is None or t < t_pause + 0.5:
+            assert e.xi == pytest.approx(st.xi, abs=1e-9)
+            assert e.strain == pytest.approx(st.strain, abs=1e-11)
+        else:
+            worst = max(worst, abs(e.xi - st.xi))
+        if est.laws.law == ZONE_AUSTENITE:
+            anchors.append(est.laws.anchor)
+        if t_pause is None and st.xi < 0.6:
+            t_pause = t
+        v_prev = 0.0 if t_pause is not None and t_pause <= t < t_pause + 0.5 else 0.8
+        plant.step(v_prev)
+    assert t_pause is not None
+    assert len({id(a) for a in anchors}) == 1  # one anchor: resumed after the pause
+    assert worst < 5e-3, worst
+
+
+
+
+@pytest.mark.parametrize("memory", ["return_point", "zone_entry"])
+def test_estimator_under_dither_follows_the_plant(memory):
+    """A +-50 % tick-by-tick dither of V^2 in the austenite window, 30 s, the filter with
+    measurements: the estimated strain and xi stay on the plant's on both rules (the
+    return-point estimator does not split a step at the law's reach as the plant does:
+    the small energy difference of those steps is what its Q_T1 covers)."""
+    plant = Actuator(P, sigma=200.0, h=15.0, noise=True, noise_seed=9, memory=memory)
+    est = StateEstimator(P, sigma0=200.0, h0=15.0, memory=memory,
+                         p0={"sigma": 0.01, "h": 0.01})
+    v_prev = 0.0
+    errs = []
+    for k in range(int(60.0 / P.t_s)):
+        st = plant.state
+        e = est.step(v_prev, st.strain_measured)
+        if k * P.t_s > 30.0:
+            errs.append((e.xi - st.xi, e.T1 - st.T1, e.sigma - 200.0))
+        if st.xi > 0.95:
+            v_prev = 0.8
+        else:
+            v_prev = math.sqrt(0.17 * (1.5 if k % 2 else 0.5))
+        plant.step(v_prev)
+    errs = np.array(errs)
+    assert np.max(np.abs(errs[:, 0])) < 0.02, np.max(np.abs(errs[:, 0]))
+    assert np.max(np.abs(errs[:, 1])) < 0.5, np.max(np.abs(errs[:, 1]))
+    assert np.max(np.abs(errs[:, 2])) < 0.5, np.max(np.abs(errs[:, 2]))

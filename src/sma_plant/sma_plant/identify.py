@@ -11,7 +11,13 @@ load matched measured ones (thesis 5.4.2, figure 32, Table 4). This module autom
   the zone-entry memory as in ``Actuator._substep`` (MODEL.md section 6), the fractions
   from :func:`sma_plant.model.fractions` and the strain from :func:`sma_plant.model.strain`.
   No equation is copied here; the thermal model plays no part (quasi-static = infinitely
-  slow heating, so T1 is the measured temperature).
+  slow heating, so T1 is the measured temperature). Memory rule (MODEL.md 6, issue 12):
+  the stepper renews the anchor at every zone change (the zone-entry rule). On the paths
+  the identification simulates (monotone branches, each zone entered once per branch and
+  re-entered only after another law has transformed: a heating after a cooling) the
+  return-point rule renews every anchor at the same steps and every law only advances,
+  so both rules give the same strains (``test_identify`` checks the stepper against a slow
+  ``Actuator`` cycle on both rules); the identification therefore has no memory option.
 * :func:`simulate_curve` simulates a curve's heating and cooling branches at its stress,
   :func:`synthesize_curves` generates noisy curves from known parameters (for tests).
 * :func:`fit` identifies A_S, A_F, M_S, M_F, C_A, C_M, eps_L, D_A, D_M, sigma_S_cr,

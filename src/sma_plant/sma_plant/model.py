@@ -7,6 +7,7 @@ This module is the single place where the physics is written (``MODEL.md`` secti
 * :func:`resistance`, :func:`resistance_partials`: the electrical resistance (thesis eq. 5.31),
 * :func:`plant_zone`: the transformation zones 0-5 with the corrected conditions (MODEL.md 5),
 * :func:`fractions`: the continuous kinetics of every zone with their exact derivatives,
+* :class:`LawMemory`, :func:`forward_fractions`: the return-point memory (MODEL.md 6),
 * :func:`thermal_rates`: the two-node thermal model with exact latent heat (eqs. 5.29-5.35),
 * :class:`Actuator`: the simulated plant that integrates all of the above at 200 Hz.
 
@@ -348,7 +349,8 @@ class Parameters:
 
 
 class Memory:
-    """Values stored at the last zone change (thesis 5.3.4): the subscript-i variables.
+    """Values stored at a zone change (thesis 5.3.4): the subscript-i variables (a law's
+    anchor, MODEL.md 6; which zone change a law takes them from is the memory rule).
 
     ``T1`` [degC], ``T_aust`` [degC], ``sigma`` [MPa], ``sigma_mart`` [MPa],
     ``xi_s``, ``xi_t`` [fraction], ``eps`` [fraction].
@@ -632,6 +634,206 @@ def _project(xs: float, xt: float, dxs_dT: float, dxt_dT: float, dxs_ds: float,
 
 
 # --------------------------------------------------------------------------------------
+# Memory rules (MODEL.md section 6, revised): return-point memory (default) and the
+# thesis's zone-entry rule
+
+#: MODEL.md 6 (default): each law resumes its anchor unless another law transformed
+#: meanwhile, and moves its fraction forward only
+MEMORY_RETURN_POINT = "return_point"
+#: thesis 5.3.4: every anchor renewed at every zone change (kept for thesis parity)
+MEMORY_ZONE_ENTRY = "zone_entry"
+MEMORY_RULES = (MEMORY_RETURN_POINT, MEMORY_ZONE_ENTRY)
+DEFAULT_MEMORY = MEMORY_RETURN_POINT
+
+#: a law "changed a fraction" when |delta xi_s| + |delta xi_t| exceeds this (MODEL.md 6)
+FRACTION_CHANGE_TOL = 1e-12
+#: a driving variable this close behind the law's reach [degC or MPa] still counts as
+#: advancing for the latent heat (rounding of T_aust / sigma_mart between two steps)
+REACH_TOL = 1e-9
+
+#: the kinetics law of each plant zone: 3 and 5''' are the same law (one anchor)
+LAW_OF_ZONE = {
+    ZONE_AUSTENITE: ZONE_AUSTENITE,
+    ZONE_STRESS_MARTENSITE: ZONE_STRESS_MARTENSITE,
+    ZONE_THERMAL_MARTENSITE: ZONE_THERMAL_MARTENSITE,
+    ZONE_OVERLAP_COOLING_UNLOADING: ZONE_THERMAL_MARTENSITE,
+    ZONE_CONSTANT_STRESS_MARTENSITE: ZONE_CONSTANT_STRESS_MARTENSITE,
+    ZONE_OVERLAP_COOLING_LOADING: ZONE_OVERLAP_COOLING_LOADING,
+    ZONE_OVERLAP_HEATING_LOADING: ZONE_OVERLAP_HEATING_LOADING,
+}
+
+_NO_REACH = -math.inf
+
+
+def check_memory(value: Any) -> str:
+    """The memory rule name ``value`` if it is one of :data:`MEMORY_RULES`, else
+    ValueError naming the allowed values."""
+    if not isinstance(value, str) or value not in MEMORY_RULES:
+        raise ValueError(
+            f"memory: expected one of {', '.join(MEMORY_RULES)}, got {value!r}")
+    return value
+
+
+def law_drivers(p: Parameters, zone: int, T1: float, sigma: float) -> tuple[float, float]:
+    """The driving variable(s) of a zone's law, signed so that the law advances as they
+    grow (MODEL.md 6, forward only): zone 1 T_aust [degC]; zone 2 sigma_mart [MPa];
+    zones 3 / 5''' -T1 [degC]; zones 4 / 5'' sigma [MPa]; zone 5' (sigma, -T1): its
+    detwinning and its thermal law each on their own variable. The second entry is -inf
+    for the single-driver laws."""
+    if zone == ZONE_AUSTENITE:
+        return T1 - sigma / p.C_A, _NO_REACH
+    if zone == ZONE_STRESS_MARTENSITE:
+        return sigma - p.C_M * (T1 - p.M_S), _NO_REACH
+    if zone == ZONE_THERMAL_MARTENSITE or zone == ZONE_OVERLAP_COOLING_UNLOADING:
+        return -T1, _NO_REACH
+    if zone == ZONE_OVERLAP_COOLING_LOADING:
+        return sigma, -T1
+    if zone == ZONE_NONE:
+        return _NO_REACH, _NO_REACH
+    return sigma, _NO_REACH
+
+
+def forward_fractions(p: Parameters, zone: int, T1: float, sigma: float, mem: Memory,
+                      reach: tuple[float, float], tol: float = REACH_TOL
+                      ) -> tuple[tuple[float, float, float, float, float, float],
+                                 tuple[float, float], bool]:
+    """The law of ``zone`` from its anchor ``mem``, forward only (MODEL.md 6).
+
+    ``reach``: the furthest values of the law's driving variables (:func:`law_drivers`)
+    since its anchor. The law is evaluated at max(driver, reach), i.e. zone 1 never
+    raises xi, zones 2 and 4 never lower xi_s, zone 3 never lowers xi_T', and zone 5's
+    laws each hold their own fraction; where a driver lies behind its reach (by more
+    than ``tol``) the derivatives on that variable are zero (no latent heat).
+    Returns (the :func:`fractions` tuple, the new reach, ahead): ``ahead`` is True when a
+    driver moved strictly past its reach, i.e. when the law may change a fraction.
+    """
+    a, b = reach
+    if zone == ZONE_AUSTENITE:
+        x = T1 - sigma / p.C_A
+        if x > a:
+            return fractions(p, zone, T1, sigma, mem), (x, b), True
+        fr = fractions(p, zone, a + sigma / p.C_A, sigma, mem)
+    elif zone == ZONE_STRESS_MARTENSITE:
+        x = sigma - p.C_M * (T1 - p.M_S)
+        if x > a:
+            return fractions(p, zone, T1, sigma, mem), (x, b), True
+        fr = fractions(p, zone, p.M_S + (sigma - a) / p.C_M, sigma, mem)
+    elif zone == ZONE_THERMAL_MARTENSITE or zone == ZONE_OVERLAP_COOLING_UNLOADING:
+        x = -T1
+        if x > a:
+            return fractions(p, zone, T1, sigma, mem), (x, b), True
+        fr = fractions(p, zone, -a, sigma, mem)
+    elif zone == ZONE_OVERLAP_COOLING_LOADING:
+        s_ahead = sigma > a
+        t_ahead = -T1 > b
+        fr = fractions(p, zone, T1 if t_ahead else -b, sigma if s_ahead else a, mem)
+        if s_ahead and t_ahead:
+            return fr, (sigma, -T1), True
+        dT = t_ahead or -T1 >= b - tol
+        ds = s_ahead or sigma >= a - tol
+        fr = (fr[0], fr[1], fr[2] if dT else 0.0, fr[3] if dT else 0.0,
+              fr[4] if ds else 0.0, fr[5] if ds else 0.0)
+        return fr, (max(sigma, a), max(-T1, b)), s_ahead or t_ahead
+    elif zone == ZONE_NONE:
+        return fractions(p, zone, T1, sigma, mem), reach, False
+    else:
+        x = sigma
+        if x > a:
+            return fractions(p, zone, T1, sigma, mem), (x, b), True
+        fr = fractions(p, zone, T1, a, mem)
+    if x >= a - tol:
+        return fr, reach, False  # on its reach: the derivatives of an advancing step
+    return (fr[0], fr[1], 0.0, 0.0, 0.0, 0.0), reach, False
+
+
+class LawMemory:
+    """The per-law anchors of the return-point rule (MODEL.md 6) and its resume rule.
+
+    ``anchors[law] = (Memory, reach)`` for every law that has been active (law = the
+    :data:`LAW_OF_ZONE` code); ``seq`` counts the steps on which a law changed a fraction
+    (by more than :data:`FRACTION_CHANGE_TOL`); ``stamps[law]`` is ``seq`` at the law's
+    last active step. A law becoming active again resumes its anchor and reach iff
+    ``stamps[law] == seq`` (no other law changed a fraction since), else (and on its
+    first activation) it renews both at the current state. Used by the plant
+    (:class:`Actuator`) and the estimator (``sma_ekf.filter``) on their own trajectories.
+    """
+
+    __slots__ = ("anchors", "stamps", "seq", "law", "anchor", "reach")
+
+    def __init__(self) -> None:
+        self.anchors: dict[int, tuple[Memory, tuple[float, float]]] = {}
+        self.stamps: dict[int, int] = {}
+        self.seq = 0
+        self.law: int | None = None  # the active law (None in zone 0)
+        self.anchor: Memory | None = None
+        self.reach: tuple[float, float] = (_NO_REACH, _NO_REACH)
+
+    def copy(self) -> LawMemory:
+        m = LawMemory()
+        m.anchors = dict(self.anchors)
+        m.stamps = dict(self.stamps)
+        m.seq, m.law, m.anchor, m.reach = self.seq, self.law, self.anchor, self.reach
+        return m
+
+    def candidate(self, p: Parameters, zone: int, entry: Memory
+                  ) -> tuple[Memory, tuple[float, float]]:
+        """(anchor, reach) that :meth:`activate` would give ``zone`` at the state
+        ``entry`` (a Memory of the current state), without changing anything."""
+        law = LAW_OF_ZONE.get(zone)
+        if law is not None and law == self.law:
+            return self.anchor, self.reach
+        got = self.anchors.get(law)
+        if got is not None and self.stamps.get(law) == self.seq:
+            return got
+        return entry, law_drivers(p, zone, entry.T1, entry.sigma)
+
+    def activate(self, p: Parameters, zone: int, entry: Memory) -> None:
+        """Zone change to ``zone`` at the state ``entry``: the old law is stored (its
+        stamp is the current ``seq``), the new one resumes or renews (class docstring)."""
+        law = LAW_OF_ZONE.get(zone)
+        if law == self.law:
+            return  # 3 <-> 5''': the same law goes on
+        old = self.law
+        if old is not None:
+            self.anchors[old] = (self.anchor, self.reach)
+            self.stamps[old] = self.seq
+        if law is None:
+            self.law, self.anchor = None, None
+            return
+        got = self.anchors.get(law)
+        if got is None or self.stamps.get(law) != self.seq:
+            got = (entry, law_drivers(p, zone, entry.T1, entry.sigma))
+            self.anchors[law] = got
+        self.law = law
+        self.anchor, self.reach = got
+
+    def changed(self) -> None:
+        """The active law changed a fraction on this step."""
+        self.seq += 1
+
+    def shift(self, p: Parameters, T1a: float, sigma_a: float, T1b: float,
+              sigma_b: float) -> None:
+        """Move every law's reach by the change of its driving variables when the state
+        is moved from (T1a, sigma_a) to (T1b, sigma_b) by something other than the
+        kinetics: the estimator's measurement update (MODEL.md 8). The distance between
+        a driver and its reach is kept, so that a correction neither consumes nor
+        postpones a law's progress (the next prediction applies the law's increment from
+        the corrected state, forward only), and a dither is treated as on the plant."""
+        def moved(law: int, reach: tuple[float, float]) -> tuple[float, float]:
+            xa = law_drivers(p, law, T1a, sigma_a)
+            xb = law_drivers(p, law, T1b, sigma_b)
+            if law == ZONE_OVERLAP_COOLING_LOADING:
+                return reach[0] + (xb[0] - xa[0]), reach[1] + (xb[1] - xa[1])
+            return reach[0] + (xb[0] - xa[0]), reach[1]
+
+        for law, (anchor, reach) in self.anchors.items():
+            if law != self.law:
+                self.anchors[law] = (anchor, moved(law, reach))
+        if self.law is not None:
+            self.reach = moved(self.law, self.reach)
+
+
+# --------------------------------------------------------------------------------------
 # Thermal model (MODEL.md section 3, thesis eqs. 5.29-5.35)
 
 
@@ -741,6 +943,27 @@ class _Noise:
         return self.value
 
 
+# modes of Actuator._heun
+_ZONE_ENTRY = 0
+_RP_NORMAL = 1
+_RP_HOLD = 2
+_RP_ACTIVE = 3
+_SPLIT_DEPTH = 3
+
+
+def _crossing(p: Parameters, zone: int, T1a: float, sig_a: float, T1b: float, sig_b: float,
+              reach: tuple[float, float]) -> float:
+    """Fraction of a straight step from (T1a, sig_a) to (T1b, sig_b) at which the law's
+    driving variable(s) first reach ``reach`` (:func:`law_drivers`), in (0, 1) or -1."""
+    xa = law_drivers(p, zone, T1a, sig_a)
+    xb = law_drivers(p, zone, T1b, sig_b)
+    theta = 2.0
+    for x0, x1, r in ((xa[0], xb[0], reach[0]), (xa[1], xb[1], reach[1])):
+        if x0 < r < x1:
+            theta = min(theta, (r - x0) / (x1 - x0))
+    return theta if theta < 1.0 else -1.0
+
+
 class Actuator:
     """The simulated SMA actuator: wire + coating, dead load, voltage input (MODEL.md 3-7).
 
@@ -751,6 +974,14 @@ class Actuator:
     decided at the start of each internal step from the sign of the thermal numerator
     (MODEL.md section 3) and held during it; on a zone change the
     memory takes the state at the end of the previous step (MODEL.md section 6).
+    ``memory`` names the memory rule of MODEL.md 6: ``"return_point"`` (default: each
+    law resumes its own anchor unless another law changed a fraction meanwhile, and moves
+    its fraction forward only, with no latent heat on a step that does not advance it;
+    :class:`LawMemory`, :func:`forward_fractions`) or ``"zone_entry"`` (the thesis rule:
+    every anchor renewed at every zone change; bitwise the model before issue 12). On
+    both rules ``memory`` (the attribute) is the constitutive law's reference, renewed at
+    every zone change (its expression is conserved, so the strain does not depend on it);
+    ``kinetics_memory`` is the anchor the active law runs from.
     Voltages outside [0, V_SAT] or non-finite are refused with ValueError: clamping is
     the caller's (node's) job, so that it can report it.
     """
@@ -759,9 +990,12 @@ class Actuator:
                  h: float = 15.0, coated: bool = True, t_inf: float | None = 25.0,
                  noise: bool = True, noise_seed: int | None = None,
                  noise_variance: float = 5e-8, noise_cutoff_hz: float = 10.0,
-                 internal_dt: float = 0.005, load_substep: float = 0.5) -> None:
+                 internal_dt: float = 0.005, load_substep: float = 0.5,
+                 memory: str = DEFAULT_MEMORY) -> None:
         self.params = params or Parameters.thesis()
         p = self.params
+        self.memory_rule = check_memory(memory)
+        self._rp = memory == MEMORY_RETURN_POINT
         _check_finite("sigma", sigma)
         _check_positive("h", h)
         if t_inf is None:
@@ -788,6 +1022,7 @@ class Actuator:
         self.xi_s, self.xi_t = rest_fractions(p, self._sigma)
         eps = rest_strain(p, self._sigma, self.xi_s, self.xi_t)
         self.memory = Memory.at(p, self.T1, self._sigma, self.xi_s, self.xi_t, eps)
+        self.laws = LawMemory()
         self.zone = ZONE_NONE
         self._sigma_prev = self._sigma
         self._state = self._make_state(0.0, 0.0, eps)
@@ -817,6 +1052,14 @@ class Actuator:
     def state(self) -> ActuatorState:
         """The latest sample."""
         return self._state
+
+    @property
+    def kinetics_memory(self) -> Memory:
+        """The anchor the active law runs from: ``memory`` (the last zone change) on the
+        zone-entry rule, the law's own anchor on the return-point rule (MODEL.md 6)."""
+        if self._rp and self.laws.anchor is not None:
+            return self.laws.anchor
+        return self.memory
 
     # ---- integration -------------------------------------------------------------
     def step(self, voltage: float, dt: float = 0.005) -> ActuatorState:
@@ -857,28 +1100,105 @@ class Actuator:
         num = p_in - q12
         # 1. zone from the sign of the thermal numerator (exact latent form, MODEL.md 3)
         zone = plant_zone(p, T1, sig_a, num / p.m1c1, dsdt, xs, xt)
+        rp = self._rp
+        laws = self.laws
         if zone != ZONE_NONE and dsdt != 0.0:
             # with a moving load the magnitude of dT1 matters: refine once with the latent term
-            cand = mem if zone == self.zone else Memory.at(p, T1, sig_a, xs, xt, eps)
-            _, _, a, b, c, d = fractions(p, zone, T1, sig_a, cand)
+            if zone == self.zone:
+                cand = mem
+            else:
+                cand = Memory.at(p, T1, sig_a, xs, xt, eps)
+            if rp:
+                anc, reach = laws.candidate(p, zone, cand)
+                _, _, a, b, c, d = forward_fractions(p, zone, T1, sig_a, anc, reach)[0]
+            else:
+                _, _, a, b, c, d = fractions(p, zone, T1, sig_a, cand)
             dT1 = (num + p.m1Lh * (c + d) * dsdt) / (p.m1c1 - p.m1Lh * (a + b))
             zone = plant_zone(p, T1, sig_a, dT1, dsdt, xs, xt)
         if zone != self.zone:
-            # 2. zone change: memory from the last state before the change (MODEL.md 6)
+            # 2. zone change: memory from the last state before the change (MODEL.md 6);
+            # on the return-point rule it is the constitutive law's reference only (a
+            # conserved quantity), and the law resumes or renews its own anchor
             mem = self.memory = Memory.at(p, T1, sig_a, xs, xt, eps)
             self.zone = zone
-        # 3. Heun: predictor with the derivative at the start ...
-        m1lh = p.m1Lh
-        if zone == ZONE_NONE:
-            k1 = num / p.m1c1
+            if rp:
+                laws.activate(p, zone, mem)
+        if rp and zone != ZONE_NONE:
+            self._heun(V, sig_a, sig_b, dsdt, hs, zone, mem, laws.anchor, _RP_NORMAL,
+                       (p_in, q12, q_amb))
         else:
-            _, _, a, b, c, d = fractions(p, zone, T1, sig_a, mem)
+            self._heun(V, sig_a, sig_b, dsdt, hs, zone, mem, mem, _ZONE_ENTRY,
+                       (p_in, q12, q_amb))
+
+    def _heun(self, V: float, sig_a: float, sig_b: float, dsdt: float, hs: float, zone: int,
+              mem: Memory, kin: Memory, mode: int, flows: tuple | None = None,
+              depth: int = 0) -> None:
+        """Heun step of T1, T2 over ``hs`` [s] in ``zone`` with the law's anchor ``kin``,
+        then the fractions at the new state (MODEL.md 3, 5, 6).
+
+        ``mode``: ``_ZONE_ENTRY`` (the law plainly, :func:`fractions`; also zone 0 on
+        both rules), ``_RP_NORMAL`` (return point: :func:`forward_fractions` with the
+        law's reach), ``_RP_HOLD`` (return point, the part of a step before the driver
+        reaches the reach: no latent heat, fractions held) or ``_RP_ACTIVE`` (the part
+        after it: the latent heat of the law at its reach from the start). A
+        return-point step whose start lies behind the reach and whose predictor passes
+        it is split at the crossing into a held and an active part, so that the latent
+        heat starts where the transformation starts (else a tick-by-tick dither that
+        crosses the reach on every tick would lose the corrector's latent heat of every
+        crossing: an energy error of the order of the step, MODEL.md 6 (a)). The held
+        part's end misses the crossing by the curvature of the step (about 1e-2 of the
+        gap); the rest is split again (at most ``_SPLIT_DEPTH`` times) until the start
+        lies within ``REACH_TOL`` of the reach.
+        ``flows``: (P_in, Q_12, Q_amb) at the start if already computed.
+        """
+        p = self.params
+        T1, T2, xs, xt = self.T1, self.T2, self.xi_s, self.xi_t
+        if flows is None:
+            eps = strain(p, sig_a, T1, xs, xt, mem)
+            r_el = resistance(p, eps, xs + xt)
+            flows = heat_flows(p, V, T1, T2, r_el, self._h, self.t_inf, self.coated)
+        p_in, q12, q_amb = flows
+        num = p_in - q12
+        # Heun: predictor with the derivative at the start ...
+        m1lh = p.m1Lh
+        if mode == _ZONE_ENTRY:
+            if zone == ZONE_NONE:
+                k1 = num / p.m1c1
+            else:
+                _, _, a, b, c, d = fractions(p, zone, T1, sig_a, kin)
+                k1 = (num + m1lh * (c + d) * dsdt) / (p.m1c1 - m1lh * (a + b))
+        else:
+            reach = self.laws.reach
+            if mode == _RP_HOLD:
+                a = b = c = d = 0.0
+            else:
+                _, _, a, b, c, d = forward_fractions(
+                    p, zone, T1, sig_a, kin, reach,
+                    math.inf if mode == _RP_ACTIVE else REACH_TOL)[0]
             k1 = (num + m1lh * (c + d) * dsdt) / (p.m1c1 - m1lh * (a + b))
         l1 = (q12 - q_amb) / p.m2c2 if self.coated else 0.0
         T1p = T1 + hs * k1
         T2p = T2 + hs * l1
         # ... corrector with the derivative at the predicted state (same zone and memory)
-        xs_p, xt_p, a, b, c, d = fractions(p, zone, T1p, sig_b, mem)
+        if mode == _ZONE_ENTRY:
+            xs_p, xt_p, a, b, c, d = fractions(p, zone, T1p, sig_b, kin)
+        elif mode == _RP_HOLD:
+            xs_p, xt_p = xs, xt
+        else:
+            fr, _, ahead = forward_fractions(p, zone, T1p, sig_b, kin, reach)
+            if (ahead and mode == _RP_NORMAL and a == 0.0 and b == 0.0 and c == 0.0
+                    and d == 0.0 and (fr[2] != 0.0 or fr[3] != 0.0 or fr[4] != 0.0
+                                      or fr[5] != 0.0)):
+                theta = _crossing(p, zone, T1, sig_a, T1p, sig_b, reach)
+                if 0.0 < theta < 1.0:
+                    sig_m = sig_a + theta * (sig_b - sig_a)
+                    self._heun(V, sig_a, sig_m, dsdt, theta * hs, zone, mem, kin, _RP_HOLD,
+                               flows)
+                    self._heun(V, sig_m, sig_b, dsdt, (1.0 - theta) * hs, zone, mem, kin,
+                               _RP_NORMAL if depth < _SPLIT_DEPTH else _RP_ACTIVE,
+                               None, depth + 1)
+                    return
+            xs_p, xt_p, a, b, c, d = fr if ahead else (xs, xt, *fr[2:])
         eps_p = strain(p, sig_b, T1p, xs_p, xt_p, mem)
         r_p = resistance(p, eps_p, xs_p + xt_p)
         p_in2, q12b, q_amb2 = heat_flows(p, V, T1p, T2p, r_p, self._h, self.t_inf, self.coated)
@@ -887,8 +1207,21 @@ class Actuator:
         T1n = T1 + 0.5 * hs * (k1 + k2)
         self.T1 = T1n
         self.T2 = T2 + 0.5 * hs * (l1 + l2)
-        # 4. algebraic fractions at the new state
-        xs_n, xt_n = fractions(p, zone, T1n, sig_b, mem)[:2]
+        # algebraic fractions at the new state
+        if mode == _ZONE_ENTRY:
+            xs_n, xt_n = fractions(p, zone, T1n, sig_b, kin)[:2]
+        elif mode == _RP_HOLD:
+            xs_n, xt_n = xs, xt
+        else:
+            # forward only (MODEL.md 6): a law value behind the fractions changes nothing
+            laws = self.laws
+            fr, laws.reach, ahead = forward_fractions(p, zone, T1n, sig_b, kin, reach)
+            if ahead:
+                xs_n, xt_n = fr[0], fr[1]
+                if abs(xs_n - xs) + abs(xt_n - xt) > FRACTION_CHANGE_TOL:
+                    laws.changed()
+            else:
+                xs_n, xt_n = xs, xt
         self.xi_s, self.xi_t = xs_n, xt_n
         led = self.energy
         led.electrical += 0.5 * hs * (p_in + p_in2)

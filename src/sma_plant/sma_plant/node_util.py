@@ -288,6 +288,24 @@ def model_param_specs(prefix: str = "model.") -> list[ParamSpec]:
     return specs
 
 
+def memory_param_spec(prefix: str = "model.") -> ParamSpec:
+    """``model.memory``: the transformation memory rule of MODEL.md 6 (issue 12), one of
+    :data:`sma_plant.model.MEMORY_RULES`; the same name on the plant and the estimator."""
+    from sma_plant.model import DEFAULT_MEMORY, MEMORY_RULES
+
+    return ParamSpec(f"{prefix}memory", DEFAULT_MEMORY,
+                     "transformation memory (MODEL.md 6): return_point (resume a law's "
+                     "anchor, forward only; default) or zone_entry (the thesis: renew every "
+                     "anchor at every zone change)", choices=MEMORY_RULES, read_only=True)
+
+
+def memory_from_values(values: dict[str, Any], prefix: str = "model.") -> str:
+    """The memory rule of a ParameterSet's values (the default when absent)."""
+    from sma_plant.model import DEFAULT_MEMORY, check_memory
+
+    return check_memory(values.get(f"{prefix}memory", DEFAULT_MEMORY))
+
+
 def model_from_values(values: dict[str, Any], prefix: str = "model.",
                       defaults_of_set: bool = True):
     """Build :class:`Parameters` from a ParameterSet's values (raises ParameterError of the

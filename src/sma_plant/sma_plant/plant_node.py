@@ -37,6 +37,8 @@ from sma_plant.node_util import (
     ParamSpec,
     clock_qos,
     clock_spec,
+    memory_from_values,
+    memory_param_spec,
     model_from_values,
     model_param_specs,
     sanitize_voltage,
@@ -115,7 +117,7 @@ PLANT_SPECS = [
     ParamSpec(s.name, s.default, s.description, s.unit, s.low, s.high, s.choices, s.read_only,
               _profile_check(s.name)) if s.name in ("load_profile", "h_profile") else s
     for s in PLANT_SPECS
-] + model_param_specs()
+] + model_param_specs() + [memory_param_spec()]
 
 
 class PlantNode(LoopNode):
@@ -131,7 +133,8 @@ class PlantNode(LoopNode):
             model, sigma=float(v["sigma"]), h=float(v["h"]), coated=bool(v["coated"]),
             t_inf=float(v["t_inf"]), noise=v["noise_variance"] > 0.0,
             noise_seed=None if seed < 0 else seed, noise_variance=float(v["noise_variance"]),
-            noise_cutoff_hz=float(v["noise_cutoff_hz"]), internal_dt=float(v["internal_dt"]))
+            noise_cutoff_hz=float(v["noise_cutoff_hz"]), internal_dt=float(v["internal_dt"]),
+            memory=memory_from_values(v))
         self.lockstep = v["clock"] == "lockstep"
         self._lock = threading.Lock()
         self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
@@ -169,7 +172,7 @@ class PlantNode(LoopNode):
             self._begin()
         self.get_logger().info(
             f"plant: clock={v['clock']} t_s={self.dt} s sigma={v['sigma']} MPa h={v['h']} "
-            f"W/(m^2 K) coated={v['coated']}")
+            f"W/(m^2 K) coated={v['coated']} memory={v['model.memory']}")
 
     def _start_when_matched(self) -> None:
         n = int(self.params["start_after_subscribers"])

@@ -85,12 +85,15 @@ def test_read_rejects_percent_strain_and_missing_columns(tmp_path):
 # Quasi-static kinetics
 
 
+@pytest.mark.parametrize("memory", ["return_point", "zone_entry"])
 @pytest.mark.parametrize("sigma", [100.0, 200.0])
-def test_quasi_static_matches_slow_actuator(sigma):
+def test_quasi_static_matches_slow_actuator(sigma, memory):
     """The stepper reproduces the plant (Actuator, model.py) along the plant's own T1 path:
-    only the zone-entry point differs (one 5 ms step in the plant, exact here)."""
+    only the zone-entry point differs (one 5 ms step in the plant, exact here). On both
+    memory rules of MODEL.md 6: on a monotone cycle they are the same model, which is why
+    the identification has no memory option."""
     p = Parameters.thesis()
-    a = Actuator(p, sigma=sigma, h=15.0, noise=False)
+    a = Actuator(p, sigma=sigma, h=15.0, noise=False, memory=memory)
     T, E = [], []
     for k in range(int(280 / 0.01)):
         s = a.step(0.8 if k * 0.01 < 100.0 else 0.0, 0.01)

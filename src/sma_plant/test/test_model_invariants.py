@@ -11,12 +11,16 @@
 * the strain changes by no more than the constitutive law explains.
 
 Runs use internal_dt = dt so that every step is one integration step with one zone.
+Every test runs on both memory rules of MODEL.md 6 (``return_point``, the default, and
+the thesis's ``zone_entry``); the Lipschitz bound uses the anchor the active law runs from
+(``Actuator.kinetics_memory``: a resumed anchor on the return-point rule).
 """
 
 from __future__ import annotations
 
 import math
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -29,6 +33,8 @@ from sma_plant.model import (
     ZONE_OVERLAP_HEATING_LOADING,
     ZONE_STRESS_MARTENSITE,
     ZONE_THERMAL_MARTENSITE,
+    MEMORY_RULES,
+    MEMORY_ZONE_ENTRY,
     Actuator,
     Parameters,
     fractions,
@@ -37,6 +43,8 @@ from sma_plant.model import (
 
 P = Parameters.thesis()
 DT = 0.005
+
+pytestmark = pytest.mark.parametrize("memory", MEMORY_RULES)
 
 
 def _lip(amplitude: float, span: float) -> float:
@@ -92,14 +100,16 @@ class Checker:
         act, prev = self.act, self.prev
         s = act.step(voltage, DT)
         self._check_state(s)
-        m = act.memory
+        m = act.memory  # the constitutive law's reference: renewed at every zone change
         if s.zone != prev.zone and s.sigma != prev.sigma:
             # a load change is integrated on sub-steps of <= 0.5 MPa: the zone may change
             # on one of them, so the memory is a state inside this step
             lo, hi = sorted((prev.sigma, s.sigma))
             assert lo - 1e-9 <= m.sigma <= hi + 1e-9, (m, prev, s)
-            # (T1 need not be monotone inside such a step: latent heat of the sub-steps)
-            assert abs(m.T1 - prev.T1) <= abs(s.T1 - prev.T1) + 0.05, (m, prev, s)
+            # (T1 need not be monotone inside such a step: latent heat of the sub-steps,
+            # then up to one step of Joule heating after the change: P dt / (m1 c1))
+            slack = 0.05 + s.power * DT / P.m1c1
+            assert abs(m.T1 - prev.T1) <= abs(s.T1 - prev.T1) + slack, (m, prev, s)
         elif s.zone != prev.zone:
             # memory = the state before the change; the new law starts there
             assert (m.T1, m.sigma, m.xi_s, m.xi_t) == (prev.T1, prev.sigma, prev.xi_s,
@@ -109,13 +119,15 @@ class Checker:
             assert abs(xs0 - prev.xi_s) <= 1e-12 and abs(xt0 - prev.xi_t) <= 1e-12
             e0 = strain(P, prev.sigma, prev.T1, prev.xi_s, prev.xi_t, m)
             assert abs(e0 - prev.strain) <= 1e-12
+            if act.memory_rule == MEMORY_ZONE_ENTRY:
+                assert act.kinetics_memory is m
         dT1, ds = s.T1 - prev.T1, s.sigma - prev.sigma
         dxs, dxt = abs(s.xi_s - prev.xi_s), abs(s.xi_t - prev.xi_t)
         if abs(ds) <= act.load_substep:
             # one law and one memory over the whole step: its Lipschitz bound applies
             # (a larger load jump runs on sub-steps, possibly through several zones and
             # memories; test_model_physics checks those against a fine-step reference)
-            lim_s, lim_t = allowed_change(P, s.zone, m, dT1, ds)
+            lim_s, lim_t = allowed_change(P, s.zone, act.kinetics_memory, dT1, ds)
             assert dxs <= lim_s * (1 + 1e-9) + 1e-12, ("xi_s jump", prev, s, m, lim_s)
             assert dxt <= lim_t * (1 + 1e-9) + 1e-12, ("xi_t jump", prev, s, m, lim_t)
         # strain: eq. 2.9 with D >= D_M bounds every partial derivative
@@ -132,8 +144,19 @@ class Checker:
         return s
 
 
+_MEMORY = [MEMORY_RULES[0]]
+
+
+@pytest.fixture(autouse=True)
+def _memory_rule(memory):
+    """new_actuator() builds the plant on the test's memory rule."""
+    _MEMORY[0] = memory
+    yield
+
+
 def new_actuator(**kw) -> Actuator:
     kw.setdefault("noise", False)
+    kw.setdefault("memory", _MEMORY[0])
     return Actuator(P, internal_dt=DT, **kw)
 
 
@@ -158,10 +181,10 @@ COOL = st.tuples(st.integers(0, 12000), st.one_of(st.just(0.0), st.floats(-40.0,
           suppress_health_check=[HealthCheck.too_slow])
 @given(sigma0=st.floats(0.0, 300.0), h0=st.floats(5.0, 35.0), coated=st.booleans(),
        pre=PRE, heat=HEAT, segments=st.lists(SEGMENT, min_size=0, max_size=5), cool=COOL)
-def test_invariants_random_sequences(sigma0, h0, coated, pre, heat, segments, cool):
+def test_invariants_random_sequences(memory, sigma0, h0, coated, pre, heat, segments, cool):
     """A load ramp at rest, heating, random piecewise-constant voltages with load jumps /
     ramps and h changes, then cooling (with a load ramp): every step is checked."""
-    chk = Checker(new_actuator(sigma=sigma0, h=h0, coated=coated))
+    chk = Checker(new_actuator(sigma=sigma0, h=h0, coated=coated, memory=memory))
     act = chk.act
     segments = [(0.0, pre[0], None, pre[1], None), (heat[0], heat[1], None, heat[2], None),
                 *segments, (0.0, cool[0], None, cool[1], None)]
@@ -174,10 +197,10 @@ def test_invariants_random_sequences(sigma0, h0, coated, pre, heat, segments, co
             if ramp:
                 act.sigma = min(300.0, max(0.0, act.sigma + ramp * DT))
             chk.step(voltage)
-    ZONES_SEEN.update(chk.zones)
+    ZONES_SEEN.setdefault(memory, set()).update(chk.zones)
 
 
-ZONES_SEEN: set[int] = set()
+ZONES_SEEN: dict[str, set[int]] = {}
 
 
 def _heat_cool(chk, n_heat=3000, v=1.0, t_end=P.M_F - 0.5, max_cool=40000):
@@ -313,10 +336,12 @@ def test_cooling_stopped_mid_zone2_then_reheated():
 
 
 
-def test_random_sequences_visited_every_zone():
-    """Coverage of the hypothesis run above (same module, runs after it)."""
-    if not ZONES_SEEN:  # run alone (-k): nothing to say
+def test_random_sequences_visited_every_zone(memory):
+    """Coverage of the hypothesis runs above (same module, run before it; the examples
+    of the two rules' runs together)."""
+    if memory not in ZONES_SEEN:  # run alone (-k): nothing to say
         return
+    seen = set().union(*ZONES_SEEN.values())
     assert {ZONE_AUSTENITE, ZONE_STRESS_MARTENSITE, ZONE_THERMAL_MARTENSITE,
-            ZONE_CONSTANT_STRESS_MARTENSITE, ZONE_OVERLAP_COOLING_UNLOADING} <= ZONES_SEEN
-    assert {ZONE_OVERLAP_COOLING_LOADING, ZONE_OVERLAP_HEATING_LOADING} & ZONES_SEEN
+            ZONE_CONSTANT_STRESS_MARTENSITE, ZONE_OVERLAP_COOLING_UNLOADING} <= seen
+    assert {ZONE_OVERLAP_COOLING_LOADING, ZONE_OVERLAP_HEATING_LOADING} & seen

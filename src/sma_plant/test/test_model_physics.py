@@ -13,6 +13,8 @@ import numpy as np
 import pytest
 
 from sma_plant.model import (
+    DEFAULT_MEMORY,
+    MEMORY_RULES,
     ZONE_NONE,
     ZONE_OVERLAP_COOLING_UNLOADING,
     ZONE_STRESS_MARTENSITE,
@@ -41,8 +43,10 @@ def r_w(h):
     return 1.0 / (2 * math.pi * A1 * h * L0)
 
 
-def p1_run(internal_dt=0.005, heat=100.0, cool=200.0, sigma=200.0, h=15.0, coated=True):
-    act = Actuator(P, sigma=sigma, h=h, coated=coated, noise=False, internal_dt=internal_dt)
+def p1_run(internal_dt=0.005, heat=100.0, cool=200.0, sigma=200.0, h=15.0, coated=True,
+           memory=DEFAULT_MEMORY):
+    act = Actuator(P, sigma=sigma, h=h, coated=coated, noise=False, internal_dt=internal_dt,
+                   memory=memory)
     n_heat, n = round(heat / 0.005), round((heat + cool) / 0.005)
     states = [act.state]
     for k in range(n):
@@ -50,9 +54,10 @@ def p1_run(internal_dt=0.005, heat=100.0, cool=200.0, sigma=200.0, h=15.0, coate
     return act, states
 
 
-@pytest.fixture(scope="module")
-def p1():
-    return p1_run()
+@pytest.fixture(scope="module", params=MEMORY_RULES)
+def p1(request):
+    """The P1 run on each memory rule of MODEL.md 6 (tests using it run on both)."""
+    return p1_run(memory=request.param)
 
 
 # ---- energy -----------------------------------------------------------------------------
@@ -218,8 +223,8 @@ def test_cooling_at_20MPa_thermal_martensite_with_two_way_effect():
 
 
 def test_halving_the_internal_step_changes_strain_by_less_than_1e_4(p1):
-    _, a = p1
-    _, b = p1_run(internal_dt=0.0025)
+    act, a = p1
+    _, b = p1_run(internal_dt=0.0025, memory=act.memory_rule)
     ea = np.array([s.strain for s in a])
     eb = np.array([s.strain for s in b])
     assert np.max(np.abs(ea - eb)) < 1e-4

@@ -155,3 +155,26 @@ def test_integer_start_values_of_float_parameters_are_taken(ctx):
         plant.destroy_node()
     with pytest.raises(ParameterError, match="h"):
         PlantNode(context=ctx, parameter_overrides=params(h=-3, clock="lockstep"))
+
+
+def test_memory_rule_parameter(ctx):
+    """model.memory (MODEL.md 6): return_point by default, zone_entry on request, anything
+    else refused with the allowed values; read-only while running."""
+    with pytest.raises(ParameterError, match="return_point, zone_entry"):
+        PlantNode(context=ctx, parameter_overrides=params(**{"model.memory": "thesis"},
+                                                           clock="lockstep"))
+    plant = PlantNode(context=ctx, parameter_overrides=params(clock="lockstep"))
+    try:
+        assert plant.actuator.memory_rule == "return_point"
+        res = plant.set_parameters([Parameter("model.memory", value="zone_entry")])[0]
+        assert not res.successful and "read-only" in res.reason
+    finally:
+        plant.close()
+        plant.destroy_node()
+    plant = PlantNode(context=ctx, parameter_overrides=params(
+        **{"model.memory": "zone_entry"}, clock="lockstep"))
+    try:
+        assert plant.actuator.memory_rule == "zone_entry"
+    finally:
+        plant.close()
+        plant.destroy_node()

@@ -24,6 +24,7 @@ common:
   sample_time: 0.005      # [s]
   model:
     parameter_set: thesis # thesis (Table 4) | dsc (Table 1); every node must agree
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:
   sigma: 220.0            # [MPa] load before the first step of load_profile
   load_profile: [150.0, 240.0]     # [s, MPa, ...] 240 MPa from t = 150 s

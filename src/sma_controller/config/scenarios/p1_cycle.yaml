@@ -13,6 +13,8 @@ scenario:
   graph: [plant, estimator, open_loop]
 common:
   sample_time: 0.005
+  model:
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:
   sigma: 200.0            # [MPa]
   h: 15.0                 # [W/(m^2 K)]

@@ -18,6 +18,8 @@ scenario:
     level: 1.0            # [V]
 common:
   sample_time: 0.005
+  model:
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:
   sigma: 200.0
   h: 20.0

@@ -19,6 +19,8 @@ scenario:
     transient: 0.0        # [s] statistics over the whole run (thesis 8.1)
 common:
   sample_time: 0.005
+  model:
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:
   sigma: 200.0
   h: 15.0

@@ -19,6 +19,8 @@ scenario:
   #                              # offline runner: 140 s + (reference delay - 120 s)
 common:                   # given to every node
   sample_time: 0.005      # [s] t_s
+  model:
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:                    # sma_plant/config/plant.yaml
   sigma: 200.0            # [MPa] dead load sigma0
   h: 15.0                 # [W/(m^2 K)] h0

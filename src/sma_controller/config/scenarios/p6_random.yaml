@@ -12,6 +12,8 @@ scenario:
   controller: variable
 common:
   sample_time: 0.005
+  model:
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:
   sigma: 200.0
   h: 20.0

@@ -18,6 +18,8 @@ scenario:
   controller: variable
 common:
   sample_time: 0.005      # [s] t_s
+  model:
+    memory: return_point  # MODEL.md 6: return_point (default) | zone_entry (thesis); plant and estimator
 plant:
   sigma: 200.0            # [MPa]
   h: 35.0                 # [W/(m^2 K)]

@@ -53,6 +53,7 @@ PROTOCOLS: dict[str, str] = {
     "p4": "sma_controller.protocols_ekf",
     "p5": "sma_controller.protocols_ekf",
     "p6": "sma_controller.protocols_control",
+    "memory": "sma_controller.protocols_memory",
 }
 
 #: one-line descriptions shown by --list (MODEL.md section 10)
@@ -63,6 +64,7 @@ DESCRIPTIONS: dict[str, str] = {
     "p4": "closed-loop estimator: fixed PID on random steps in 1..3 % strain",
     "p5": "estimator with wrong initial values of h and sigma; delay study",
     "p6": "controllers: variable vs fixed PID",
+    "memory": "dither table and minor-loop closure of both memory rules (MODEL.md 6)",
 }
 
 

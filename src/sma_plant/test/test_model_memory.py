@@ -72,6 +72,7 @@ def test_memory_rules_and_default():
             check_memory(bad)
 
 
+@pytest.mark.timeout(900)  # 4 x 60000 steps: 5-10 s here, minutes on a loaded machine
 @pytest.mark.parametrize("memory", MEMORY_RULES)
 @pytest.mark.parametrize("window", ["austenite", "martensite"])
 @pytest.mark.parametrize("sigma", [150.0, 200.0, 250.0])

@@ -44,6 +44,7 @@ setup(
             "recorder_node = sma_controller.recorder:main",
             "open_loop_node = sma_controller.open_loop_node:main",
             "bringup = sma_controller.bringup:main",
+            "composed_graph = sma_controller.composed_graph:main",
         ],
     },
 )

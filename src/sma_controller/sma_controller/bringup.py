@@ -1,7 +1,8 @@
-"""bringup: start the SMA node graph for one scenario, as separate processes.
+"""bringup: start the SMA node graph for one scenario, as separate processes (or composed
+in one process with ``--compose``).
 
     python -m sma_controller.bringup [SCENARIO] [--clock lockstep|realtime]
-        [--controller variable|fixed] [--duration S] [--record DIR]
+        [--controller variable|fixed] [--duration S] [--record DIR] [--compose]
         [--plant sim | --plant serial --port PATH] [--domain-id N|auto]
         [--namespace NS] [--param ROLE.NAME=VALUE ...] [--dry-run]
     ros2 run sma_controller bringup ...          (the installed executable)
@@ -31,6 +32,11 @@ share/sma_controller, e.g. ``p6_square``) or the path of a scenario YAML (format
    ticks, missed commands, strain-to-voltage latency p50/p99 (measured in the plant);
    CPU per node over the run (``/proc/<pid>/stat`` utime + stime) and the bag's message
    counts. With ``--record DIR`` they are also written to ``DIR/run.json``.
+
+With ``--compose`` the nodes of steps 1-3 run in ONE process with one executor
+(:mod:`sma_controller.composed_graph`, the executable ``composed_graph``, given the same
+per-node params files): same node names, parameters, topics and QoS; the recorder stays
+its own process. Its figures are those of the one process (role ``graph``).
 
 Exit status: 0 done, 1 a node died or did not stop cleanly (the message names it and
 shows the end of its log), 2 bad arguments / scenario / missing executable, 130
@@ -520,6 +526,14 @@ class Child:
     returncode: int | None = None
     signals: list[str] = field(default_factory=list)
     started: float = 0.0
+    #: the command line after the executable (None: the params file and namespace)
+    args: list[str] | None = None
+
+    def command(self, namespace: str) -> list[str]:
+        if self.args is not None:
+            return [self.path, *self.args]
+        return [self.path, "--ros-args", "--params-file", str(self.params_file),
+                "-r", f"__ns:={namespace}"]
 
     @property
     def label(self) -> str:
@@ -530,8 +544,7 @@ class Child:
               priority: tuple[str, int] | None = None) -> None:
         self.log_file.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_file, "wb")  # noqa: SIM115 - owned by the child
-        cmd = [self.path, "--ros-args", "--params-file", str(self.params_file),
-               "-r", f"__ns:={namespace}"]
+        cmd = self.command(namespace)
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True,
@@ -737,6 +750,12 @@ class RunOptions:
     settle: float = 0.0
     priority: tuple[str, int] | None = None
     quiet: bool = False
+    compose: bool = False
+    executor: str = "events"
+
+
+#: the role of the one process of a composed graph
+COMPOSED_ROLE = "graph"
 
 
 class Bringup:
@@ -813,8 +832,31 @@ class Bringup:
         self.params_dir.mkdir(parents=True, exist_ok=True)
         (self.params_dir / "scenario.yaml").write_text(self.resolved_scenario_text(),
                                                        encoding="utf-8")
+        if self.o.compose:
+            children = self._composed(children)
         self.children = children
         return children
+
+    def _composed(self, children: list[Child]) -> list[Child]:
+        """The node children replaced by one ``composed_graph`` process given their
+        params files (the recorder stays a process of its own)."""
+        rec = [c for c in children if c.role == "recorder"]
+        nodes = [c for c in children if c.role != "recorder"]
+        args = [f"{c.role}={c.params_file}" for c in nodes]
+        args += ["--namespace", self.o.namespace, "--plant", self.o.plant,
+                 "--executor", self.o.executor]
+        if rec:
+            # the recorder must have matched every loop output before the first tick
+            args += ["--wait-matched", f"{self.o.start_timeout:g}"]
+        path = resolve_executable("sma_controller", "composed_graph")
+        graph = Child(COMPOSED_ROLE, "sma_controller", "composed_graph", path,
+                      self.params_dir, self.log_dir / f"{COMPOSED_ROLE}.log", args=args)
+        return rec + [graph]
+
+    @property
+    def plant_role(self) -> str:
+        """The role of the process that holds the plant."""
+        return COMPOSED_ROLE if self.o.compose else "plant"
 
     def resolved_scenario_text(self) -> str:
         """The scenario as run (stored in the bag): the file, plus the run's choices."""
@@ -878,7 +920,8 @@ class Bringup:
         try:
             try:
                 by_role = {c.role: c for c in self.children}
-                downstream = [c for c in self.children if c.role not in ("plant", "recorder")]
+                downstream = [c for c in self.children
+                              if c.role not in (self.plant_role, "recorder")]
                 rec = by_role.get("recorder")
                 self.say(f"scenario {o.scenario.name}: clock {o.clock}, controller "
                          f"{o.controller}, duration {o.duration:g} s, domain {o.domain_id}, "
@@ -894,6 +937,8 @@ class Bringup:
                 for c in downstream:
                     c.start(o.namespace, env, o.priority)
                 need = len(downstream) + (1 if rec is not None else 0)
+                if o.compose:
+                    need = 0  # composed_graph orders its own start (its docstring)
                 stable = {"n": -1, "since": 0.0}
 
                 def ready() -> bool:
@@ -905,7 +950,7 @@ class Bringup:
                 self._wait(monitor, ready, o.start_timeout,
                            f"{need} subscriptions of strain ("
                            + ", ".join(c.role for c in downstream) + ")")
-                if rec is not None:
+                if rec is not None and not o.compose:
                     topics = self._recorded_outputs(o.namespace)
                     self._wait(monitor, lambda: all(
                         recorder_matches(rec.log_file).get(t, 0) >= 1 for t in topics),
@@ -913,7 +958,7 @@ class Bringup:
                         + ", ".join(topics))
                 if o.settle > 0:
                     monitor.spin(o.settle)
-                plant = by_role["plant"]
+                plant = by_role[self.plant_role]
                 plant.start(o.namespace, env, o.priority)
                 t_plant = time.monotonic()
                 self.say(f"graph up: {', '.join(c.role for c in self.children)}")
@@ -1004,7 +1049,7 @@ class Bringup:
                 if rc == 0 and o.duration > 0:
                     return None, EXIT_OK
                 raise _NodeDied(plant)
-            dead = self._died(exclude=("plant",))
+            dead = self._died(exclude=(self.plant_role,))
             if dead is not None:
                 raise _NodeDied(dead)
             now = time.monotonic()
@@ -1058,6 +1103,7 @@ class Bringup:
             "clock": o.clock, "controller": o.controller, "duration_s": o.duration,
             "plant": o.plant, "namespace": o.namespace, "domain_id": o.domain_id,
             "scheduling": priority_text(o.priority), "exit_code": code,
+            "mode": "composed" if o.compose else "processes",
             "failure": failure, "run_dir": str(self.run_dir),
             "bag": str(self.bag_dir) if self.bag_dir else None,
             "nodes": {},
@@ -1079,7 +1125,7 @@ class Bringup:
                     total += run_cpu
             res["nodes"][c.role] = entry
         res["graph_cpu_percent"] = 100.0 * total / wall if wall > 0 else math.nan
-        plant = next((c for c in self.children if c.role == "plant"), None)
+        plant = next((c for c in self.children if c.role == self.plant_role), None)
         if plant is not None:
             try:
                 info = parse_plant_log(plant.log_file.read_text(errors="replace"))
@@ -1197,6 +1243,12 @@ def build_parser() -> argparse.ArgumentParser:
                          f"{AUTO_RT_PRIORITY} where permitted, else normal), normal, nice:N "
                          "(-20..19) or rt:N (SCHED_FIFO priority 1..99, needs CAP_SYS_NICE "
                          "or an rtprio limit)")
+    ap.add_argument("--compose", action="store_true",
+                    help="run the nodes in one process with one executor (composed_graph), "
+                         "as a component container does: same names, parameters, topics "
+                         "and QoS")
+    ap.add_argument("--executor", choices=("events", "single"), default="events",
+                    help="--compose: the executor of the one process (default events)")
     ap.add_argument("--dry-run", action="store_true",
                     help="resolve executables, write the params files, print the commands")
     ap.add_argument("--quiet", action="store_true", help="no progress and summary")
@@ -1236,7 +1288,8 @@ def options_from_args(ns: argparse.Namespace) -> RunOptions:
         record_clock=ns.record_clock, progress_every=ns.progress, quiet=ns.quiet,
         settle=(ns.settle if ns.settle is not None
                 else 1.0 if clock == "realtime" else 0.0),
-        priority=parse_priority(ns.priority, clock))
+        priority=parse_priority(ns.priority, clock), compose=ns.compose,
+        executor=ns.executor)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -1250,8 +1303,8 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     if ns.dry_run:
         for c in children:
-            print(f"{c.role}: ROS_DOMAIN_ID={opts.domain_id} {c.path} --ros-args "
-                  f"--params-file {c.params_file} -r __ns:={opts.namespace}")
+            print(f"{c.role}: ROS_DOMAIN_ID={opts.domain_id} "
+                  + " ".join(c.command(opts.namespace)))
         return EXIT_OK
     return b.run()
 

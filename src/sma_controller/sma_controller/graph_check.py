@@ -14,6 +14,7 @@ otherwise. The full-length P5 case 3 and P6 runs:
     python -m sma_controller.graph_check p5_case3
     python -m sma_controller.graph_check p6_square --controller fixed
     python -m sma_controller.graph_check p6_square --controller variable
+    python -m sma_controller.graph_check p5_case3 --compose     # the composed graph
 """
 
 from __future__ import annotations
@@ -157,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--bag", type=Path, default=None, help="check an existing run")
     ap.add_argument("--domain-id", default="auto")
     ap.add_argument("--priority", default="", help="passed to the bring-up")
+    ap.add_argument("--compose", action="store_true",
+                    help="the nodes in one process (bring-up --compose)")
     ns = ap.parse_args(argv)
     summary: dict[str, Any] = {}
     if ns.bag is None:
@@ -173,6 +176,8 @@ def main(argv: list[str] | None = None) -> int:
             args += ["-p", p]
         if ns.priority:
             args += ["--priority", ns.priority]
+        if ns.compose:
+            args.append("--compose")
         code = bringup.main(args)
         if code != 0:
             print(f"graph_check: the bring-up failed (exit {code})", file=sys.stderr)

@@ -143,7 +143,7 @@ def test_launch_starts_the_bringup_graph(monkeypatch, ros2run, tmp_path, scenari
                                               "controller": controller,
                                               "duration": duration, "record": ""})
     assert set(defaults) == {"scenario", "clock", "controller", "duration", "namespace",
-                             "record", "plant", "port", "rt_priority"}
+                             "record", "plant", "port", "rt_priority", "compose"}
     nodes = [a for a in actions if type(a).__name__ == "Node"]
     sc = Scenario.load(scenario)
     plan = Bringup(RunOptions(scenario=sc, clock=clock or sc.clock,
@@ -215,3 +215,41 @@ def test_launch_real_time_priority(monkeypatch):
     assert all("prefix" not in a.kwargs for a in actions if type(a).__name__ == "Node")
     with pytest.raises(RuntimeError, match="rt_priority"):
         _launch(monkeypatch, {"scenario": "p6_square", "rt_priority": "120"})
+
+
+@pytest.mark.parametrize("record", [False, True])
+def test_launch_composed(monkeypatch, ros2run, tmp_path, record):
+    """compose:=true: one composed_graph process (resolved like ros2 run) given each node's
+    own params file with the bring-up's parameters (the recorder its own process); the
+    launch ends when that process exits."""
+    import yaml
+
+    run = tmp_path / "run"
+    _d, actions = _launch(monkeypatch, {"scenario": "p5_case3", "clock": "lockstep",
+                                        "compose": "true",
+                                        "record": str(run) if record else ""})
+    nodes = {a.kwargs["executable"]: a.kwargs for a in actions if type(a).__name__ == "Node"}
+    assert set(nodes) == ({"composed_graph", "recorder_node"} if record
+                          else {"composed_graph"})
+    kw = nodes["composed_graph"]
+    assert ros2run.resolve(kw["package"], kw["executable"])
+    from sma_controller.composed_graph import parse_args
+
+    opts, ros = parse_args(list(kw["arguments"]))
+    assert ros == [] and opts.namespace == "/sma" and opts.plant == "sim"
+    assert (opts.wait_matched > 0) == record
+    sc = Scenario.load("p5_case3")
+    plan = Bringup(RunOptions(scenario=sc, clock="lockstep", controller=sc.controller,
+                              duration=sc.duration, log_dir=tmp_path / "plan",
+                              record=(tmp_path / "plan_run") if record else None))
+    plan.plan()
+    files = dict(opts.nodes)
+    assert set(files) == set(plan.node_params) - {"recorder"}
+    for role, path in files.items():
+        doc = yaml.safe_load(Path(path).read_text())["/**"]["ros__parameters"]
+        want = yaml.safe_load(Path(plan.params_dir / f"{role}.yaml").read_text())[
+            "/**"]["ros__parameters"]
+        assert doc == want, role
+    handlers = [a for a in actions if type(a).__name__ == "RegisterEventHandler"]
+    assert [h.args[0].kwargs["target_action"].kwargs["executable"] for h in handlers] == [
+        "composed_graph"]

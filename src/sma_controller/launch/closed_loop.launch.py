@@ -5,6 +5,7 @@
 #   ros2 launch sma_controller closed_loop.launch.py scenario:=p5_case3 clock:=lockstep \
 #       controller:=fixed duration:=600.0 record:=/tmp/p5c3
 #   ros2 launch sma_controller closed_loop.launch.py plant:=serial port:=/dev/ttyACM0
+#   ros2 launch sma_controller closed_loop.launch.py compose:=true   # one process
 #
 # Arguments: scenario (an installed scenario name or a YAML file), clock (lockstep |
 # realtime), controller (variable | fixed), duration [s] (empty: the scenario's; 0: run
@@ -12,7 +13,12 @@
 # recorder_node; empty: no recording), plant (sim: plant_node | serial: serial_driver_node
 # on the board at port; serial runs in real time only), rt_priority (SCHED_FIFO priority
 # 1..99 of every node but the recorder, through `chrt -f N`, as the bring-up's
-# --priority rt:N; empty: normal scheduling; needs CAP_SYS_NICE or an rtprio limit).
+# --priority rt:N; empty: normal scheduling; needs CAP_SYS_NICE or an rtprio limit),
+# compose (true: the nodes in ONE process with one executor, the executable
+# composed_graph given each node's own params file, as `bringup --compose`: the same node
+# names, parameters, topics and QoS; rclpy nodes cannot be loaded into Jazzy's C++
+# component container, so composed_graph stands for the container; the recorder stays
+# its own process).
 # The node parameters are computed by sma_controller.bringup.node_parameters from the
 # scenario, exactly as the bring-up script does; the plant holds its first tick until
 # every subscriber of `strain` is matched (start_after_subscribers), and the launch shuts
@@ -62,10 +68,12 @@ def _graph(context, *args, **kwargs):
     if rt and not (rt.isdigit() and 1 <= int(rt) <= 99):
         raise RuntimeError(f"rt_priority:={rt}: expected 1..99 (or empty)")
 
+    compose = arg("compose").strip().lower() in ("true", "1", "yes")
     roles = [r for r in sc.graph if r != "plant"]
     if record:
         roles.insert(0, "recorder")
     actions = []
+    composed = []  # compose:=true: (role, params) of the nodes of the one process
     for role in roles + ["plant"]:
         package, executable = PLANTS[plant] if role == "plant" else EXECUTABLES[role]
         params = node_parameters(sc, role, clock, controller, duration)
@@ -88,8 +96,14 @@ def _graph(context, *args, **kwargs):
             params["output"] = str(Path(record) / "bag")
             params["custom_data_file"] = str(scenario_file)
         extra = {"prefix": f"chrt -f {int(rt)}"} if rt and role != "recorder" else {}
-        node = Node(package=package, executable=executable, namespace=namespace,
-                    parameters=[params], output="screen", emulate_tty=True, **extra)
+        if compose and role != "recorder":
+            composed.append((role, params))
+            if role != "plant":
+                continue
+            node = _composed_node(composed, namespace, plant, record, extra)
+        else:
+                node = Node(package=package, executable=executable, namespace=namespace,
+                        parameters=[params], output="screen", emulate_tty=True, **extra)
         actions.append(node)
         if role == "plant" and duration > 0.0:
             # the plant exits when the duration is reached: end the whole launch
@@ -97,6 +111,24 @@ def _graph(context, *args, **kwargs):
                 target_action=node, on_exit=[EmitEvent(event=Shutdown(
                     reason="plant reached its duration"))])))
     return actions
+
+
+def _composed_node(composed, namespace, plant, record, extra):
+    """One composed_graph process running the nodes of ``composed`` [(role, params)], each
+    with its own params file (written to <record>/params, or a temporary directory)."""
+    import tempfile
+    from pathlib import Path
+
+    from sma_controller.bringup import write_params_file
+
+    folder = Path(record) / "params" if record else Path(tempfile.mkdtemp(prefix="sma_launch_"))
+    args = [f"{role}={write_params_file(folder / f'{role}.yaml', params)}"
+            for role, params in composed]
+    args += ["--namespace", namespace, "--plant", plant]
+    if record:
+        args += ["--wait-matched", "60"]  # the recorder matches every output first
+    return Node(package="sma_controller", executable="composed_graph", arguments=args,
+                output="screen", emulate_tty=True, **extra)
 
 
 def generate_launch_description():
@@ -120,5 +152,8 @@ def generate_launch_description():
         DeclareLaunchArgument("rt_priority", default_value="",
                               description="SCHED_FIFO priority 1..99 of the nodes (chrt -f); "
                                           "empty: normal scheduling"),
+        DeclareLaunchArgument("compose", default_value="false",
+                              description="true: every node but the recorder in one process "
+                                          "with one executor (composed_graph)"),
         OpaqueFunction(function=_graph),
     ])

@@ -8,7 +8,8 @@ to 5 s, so that 20-30 s of closed-loop control are compared (the full-length com
 - P5 case 3 (fixed PID, wrong initial h and sigma), P6 square with the fixed PID and P3
   (open loop): every trace array of sma_controller.loop.TraceRecorder equal bitwise to
   the offline runner's, hence equal metrics (protocols_ekf.case_metrics,
-  protocols_control.controller_metrics), and P6 with the variable PID;
+  protocols_control.controller_metrics), and P6 with the variable PID; P6 (variable
+  PID) and P3 also with the composed graph (``--compose``: one process, one executor);
 - the bag holds every message that was published: every tick 0..n on every loop topic,
   counts equal to the ticks plus the re-sends that the nodes count on /diagnostics, and
   the metadata's counts; it is a rosbag2 bag (metadata version 9, MCAP storage) that
@@ -75,16 +76,27 @@ def test_p5_case3_graph_equals_offline_bitwise(p5_run):
 
 
 @pytest.mark.timeout(200)
-@pytest.mark.parametrize("controller", ["fixed", "variable"])
-def test_p6_graph_equals_offline_bitwise(ros2run, tmp_path, controller):
+@pytest.mark.parametrize(("controller", "mode"), [("fixed", "processes"),
+                                                  ("variable", "processes"),
+                                                  ("variable", "composed")])
+def test_p6_graph_equals_offline_bitwise(ros2run, tmp_path, controller, mode):
+    """Separate processes and the composed graph (``--compose``: one process, one
+    executor) alike."""
     run_dir = tmp_path / "run"
+    extra = ("--compose",) if mode == "composed" else ()
     _bringup(ros2run, run_dir, "p6_square", "--controller", controller, "--duration",
-             str(P6_DURATION), "-p", f"reference.delay={DELAY}")
+             str(P6_DURATION), "-p", f"reference.delay={DELAY}", *extra)
+    summary = json.loads((run_dir / "run.json").read_text())
+    assert summary["mode"] == mode
+    assert set(summary["nodes"]) == ({"recorder", "graph"} if mode == "composed" else
+                                     {"recorder", "plant", "estimator", "zone_selector",
+                                      "controller", "reference"})
     _assert_equal(check(run_dir))
 
 
 @pytest.mark.timeout(200)
-def test_p3_open_loop_graph_equals_offline_bitwise(ros2run, tmp_path):
+@pytest.mark.parametrize("mode", ["processes", "composed"])
+def test_p3_open_loop_graph_equals_offline_bitwise(ros2run, tmp_path, mode):
     """P3 with the pulse train starting at 2 s (scenario copy), 12 s simulated."""
     from sma_controller.bringup import scenario_path
 
@@ -94,7 +106,7 @@ def test_p3_open_loop_graph_equals_offline_bitwise(ros2run, tmp_path):
     sc = tmp_path / "p3_short.yaml"
     sc.write_text(yaml.safe_dump(doc))
     run_dir = tmp_path / "run"
-    _bringup(ros2run, run_dir, str(sc))
+    _bringup(ros2run, run_dir, str(sc), *(("--compose",) if mode == "composed" else ()))
     res = check(run_dir)
     _assert_equal(res)
     volts = [m.voltage for m in read_run(run_dir).messages["voltage_cmd"].values()]

@@ -3,7 +3,7 @@
     python -m sma_controller.bench_graph --seconds N --plant sim|serial
         [--scenario p6_square] [--controller variable|fixed] [--port PATH]
         [--reference-delay S] [--warmup S] [--param ROLE.NAME=VALUE ...]
-        [--priority auto|normal|nice:N|rt:N] [--stages] [--json FILE]
+        [--priority auto|normal|nice:N|rt:N] [--stages] [--compose] [--json FILE]
 
 Runs the graph in real time through the bring-up (:class:`sma_controller.bringup.Bringup`:
 the same executables, params files, start order and CPU accounting as
@@ -376,35 +376,31 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--stages", action="store_true",
                     help="also time each node of the chain from the DDS source stamps "
                          "(probe subscribes 5 topics: about 25 %% of a core more)")
+    ap.add_argument("--compose", action="store_true",
+                    help="the composed graph (every node in one process, bringup --compose)")
     ap.add_argument("--json", type=Path, default=None, help="write the figures here")
     ap.add_argument("--log-dir", type=Path, default=None)
     return ap
 
 
-def main(argv: list[str] | None = None) -> int:
-    ns = build_parser().parse_args(argv)
-    try:
-        sc = Scenario.load(ns.scenario)
-        overrides = parse_overrides(ns.param)
-        overrides.setdefault("reference", {}).setdefault("delay", float(ns.reference_delay))
-        # the plant (or driver) holds its first tick until the probe is matched too
-        n_down = len([r for r in sc.graph if r != "plant"])
-        overrides.setdefault("plant", {}).setdefault("start_after_subscribers", n_down + 1)
-        dom = domain_id(ns.domain_id)
-        priority = parse_priority(ns.priority, "realtime")
-        if not ns.seconds > 0:
-            raise BringupError("--seconds must be > 0")
-    except BringupError as exc:
-        print(f"[bench] error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+def run_bench(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float,
+              priority: tuple[str, int] | None, dom: int, workdir: Path, *,
+              plant: str = "sim", port: str = "", controller: str | None = None,
+              stages: bool = False, warmup: float = 1.0, compose: bool = False,
+              quiet: bool = False) -> tuple[int, dict[str, Any]]:
+    """One real-time run of the graph with the probe, the stall monitor and the CPU
+    windows (module docstring); ``compose``: the composed graph (one process). Returns
+    (exit code, the report of :func:`print_report`)."""
+    overrides = {r: dict(v) for r, v in overrides.items()}
+    # the plant (or driver) holds its first tick until the probe is matched too
+    n_down = len([r for r in sc.graph if r != "plant"])
+    overrides.setdefault("plant", {}).setdefault("start_after_subscribers", n_down + 1)
     os.environ["ROS_DOMAIN_ID"] = str(dom)
-    workdir = Path(ns.log_dir) if ns.log_dir else Path(tempfile.mkdtemp(prefix="sma_bench_"))
     workdir.mkdir(parents=True, exist_ok=True)
     emu = None
-    port = ns.port
-    if ns.plant == "serial" and not port:
-        emu, port = start_emulator(sc, overrides, ns.seconds, workdir, priority)
-    probe = Probe("/sma", stages=ns.stages)
+    if plant == "serial" and not port:
+        emu, port = start_emulator(sc, overrides, seconds, workdir, priority)
+    probe = Probe("/sma", stages=stages)
     stalls = StallMonitor(priority)
     # the instrument's own load (probe + bring-up monitor), outside the graph figure
     own_cpu = CpuWindow(time.process_time)
@@ -418,10 +414,10 @@ def main(argv: list[str] | None = None) -> int:
 
     probe.on_first = _first_sample
     opts = RunOptions(scenario=sc, clock="realtime",
-                      controller=ns.controller or sc.controller, duration=float(ns.seconds),
-                      plant=ns.plant, port=port, log_dir=workdir, domain_id=dom,
+                      controller=controller or sc.controller, duration=float(seconds),
+                      plant=plant, port=port, log_dir=workdir, domain_id=dom,
                       overrides=overrides, settle=1.0, priority=priority,
-                      progress_every=max(2.0, ns.seconds / 10.0))
+                      progress_every=max(2.0, seconds / 10.0), compose=compose, quiet=quiet)
     try:
         b = Bringup(opts)
         b.plan()
@@ -441,12 +437,13 @@ def main(argv: list[str] | None = None) -> int:
                 emu.kill()
                 emu.wait()
         stalls.stop()
-        fig = probe.figures(ns.warmup)
+        fig = probe.figures(warmup)
         probe.close()
     res = b.result if b is not None else {}
-    report = {"scenario": sc.name, "plant": ns.plant, "port": port,
+    report = {"scenario": sc.name, "plant": plant, "port": port,
+              "mode": "composed" if compose else "processes",
               "scheduling": priority_text(priority),
-              "seconds": ns.seconds, "domain_id": dom, "exit_code": code,
+              "seconds": seconds, "domain_id": dom, "exit_code": code,
               "probe": fig, "machine_stalls": stalls.figures(),
               "plant_log": res.get("plant_log", {}),
               "cpu_percent": {r: e.get("cpu_percent") for r, e in
@@ -457,6 +454,26 @@ def main(argv: list[str] | None = None) -> int:
         pct = window.percent() if window is not None else None
         if pct is not None:
             report["cpu_percent"][name] = pct
+    return code, report
+
+
+def main(argv: list[str] | None = None) -> int:
+    ns = build_parser().parse_args(argv)
+    try:
+        sc = Scenario.load(ns.scenario)
+        overrides = parse_overrides(ns.param)
+        overrides.setdefault("reference", {}).setdefault("delay", float(ns.reference_delay))
+        dom = domain_id(ns.domain_id)
+        priority = parse_priority(ns.priority, "realtime")
+        if not ns.seconds > 0:
+            raise BringupError("--seconds must be > 0")
+    except BringupError as exc:
+        print(f"[bench] error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    workdir = Path(ns.log_dir) if ns.log_dir else Path(tempfile.mkdtemp(prefix="sma_bench_"))
+    code, report = run_bench(sc, overrides, ns.seconds, priority, dom, workdir,
+                             plant=ns.plant, port=ns.port, controller=ns.controller,
+                             stages=ns.stages, warmup=ns.warmup, compose=ns.compose)
     print_report(report)
     if ns.json is not None:
         ns.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -467,8 +484,9 @@ def print_report(r: dict[str, Any]) -> None:
     p = r["probe"]
     exe = "plant_node" if r["plant"] == "sim" else \
         f"serial_driver_node on {r['port']}"
-    print(f"[bench] {r['scenario']}, plant {r['plant']} ({exe}), {r['seconds']:g} s real time,"
-          f" scheduling {r.get('scheduling', 'normal')}, exit {r['exit_code']}")
+    print(f"[bench] {r['scenario']}, plant {r['plant']} ({exe}), {r.get('mode', 'processes')},"
+          f" {r['seconds']:g} s real time, scheduling {r.get('scheduling', 'normal')}, "
+          f"exit {r['exit_code']}")
     if p.get("samples", 0) < 2:
         print("[bench]   no samples reached the probe")
         return

@@ -174,15 +174,31 @@ class ComposedGraph:
 
     def spin_until_done(self, drain_s: float = 0.5) -> None:
         """Spin until the plant asks to stop (or ``stop``), then ``drain_s`` s more so that
-        the downstream nodes answer the plant's last tick."""
-        import rclpy
+        the downstream nodes answer the plant's last tick.
 
-        ok = rclpy.ok
-        while ok() and not self.stop.is_set() and not self.plant_done():
-            self.executor.spin_once(timeout_sec=0.1)
+        The executor spins inside its own loop (``spin_until_future_complete``: no return
+        to Python between callbacks); a 10 Hz steady timer on the plant node completes the
+        future when the plant is done or ``stop`` is set."""
+        import rclpy
+        from rclpy.clock import Clock, ClockType
+        from rclpy.task import Future
+
+        done = Future()
+        plant = self.nodes["plant"]
+
+        def check() -> None:
+            if (self.stop.is_set() or self.plant_done()) and not done.done():
+                done.set_result(True)
+
+        timer = plant.create_timer(0.1, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+        try:
+            while rclpy.ok() and not done.done():
+                self.executor.spin_until_future_complete(done, timeout_sec=1.0)
+        finally:
+            plant.destroy_timer(timer)
         if self.plant_done() and not self.stop.is_set():
             end = time.monotonic() + drain_s
-            while ok() and time.monotonic() < end:
+            while rclpy.ok() and time.monotonic() < end:
                 self.executor.spin_once(timeout_sec=0.02)
 
     def exit_code(self) -> int:

@@ -33,6 +33,7 @@ from launch_ros.actions import Node
 
 
 def _graph(context, *args, **kwargs):
+    import os
     from pathlib import Path
 
     from sma_controller.bringup import (
@@ -96,6 +97,8 @@ def _graph(context, *args, **kwargs):
             params["output"] = str(Path(record) / "bag")
             params["custom_data_file"] = str(scenario_file)
         extra = {"prefix": f"chrt -f {int(rt)}"} if rt and role != "recorder" else {}
+        if "RMW_FASTRTPS_PUBLICATION_MODE" not in os.environ:  # as the bring-up (env())
+            extra["additional_env"] = {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}
         if compose and role != "recorder":
             composed.append((role, params))
             if role != "plant":

@@ -90,6 +90,10 @@ RECORD_QOS_DEPTH = 1000
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 LOG_FORMAT = "[{severity}] [{time}] [{name}]: {message}"
+#: rmw_fastrtps publication mode of the nodes unless the environment sets one
+#: (SYNCHRONOUS: no sender thread between a publish and the DDS write; measured: fewer
+#: wake-ups per tick and a faster lockstep, results unchanged)
+FASTRTPS_PUBLICATION_MODE = "SYNCHRONOUS"
 
 
 class BringupError(RuntimeError):
@@ -876,6 +880,9 @@ class Bringup:
         env["PYTHONUNBUFFERED"] = "1"
         env["RCUTILS_CONSOLE_OUTPUT_FORMAT"] = LOG_FORMAT
         env["RCUTILS_COLORIZED_OUTPUT"] = "0"
+        # Fast DDS sends in the publishing thread (its default hands every sample to an
+        # asynchronous sender thread: one more thread wake-up per message, per hop)
+        env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", FASTRTPS_PUBLICATION_MODE)
         return env
 
     # ---- the run --------------------------------------------------------------------

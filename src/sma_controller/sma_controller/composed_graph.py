@@ -176,26 +176,15 @@ class ComposedGraph:
         """Spin until the plant asks to stop (or ``stop``), then ``drain_s`` s more so that
         the downstream nodes answer the plant's last tick.
 
-        The executor spins inside its own loop (``spin_until_future_complete``: no return
-        to Python between callbacks); a 10 Hz steady timer on the plant node completes the
-        future when the plant is done or ``stop`` is set."""
+        The executor spins inside its own loop (:func:`sma_plant.node_util.spin_until`: no
+        return to Python between callbacks; a 10 Hz steady timer on the plant node ends
+        it)."""
         import rclpy
-        from rclpy.clock import Clock, ClockType
-        from rclpy.task import Future
 
-        done = Future()
-        plant = self.nodes["plant"]
+        from sma_plant.node_util import spin_until
 
-        def check() -> None:
-            if (self.stop.is_set() or self.plant_done()) and not done.done():
-                done.set_result(True)
-
-        timer = plant.create_timer(0.1, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
-        try:
-            while rclpy.ok() and not done.done():
-                self.executor.spin_until_future_complete(done, timeout_sec=1.0)
-        finally:
-            plant.destroy_timer(timer)
+        spin_until(self.executor, self.nodes["plant"],
+                   lambda: self.stop.is_set() or self.plant_done())
         if self.plant_done() and not self.stop.is_set():
             end = time.monotonic() + drain_s
             while rclpy.ok() and time.monotonic() < end:

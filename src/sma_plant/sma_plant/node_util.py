@@ -11,7 +11,8 @@ imports rclpy; the science modules never do).
 * :class:`TickSync`: collects the messages of one tick from several topics.
 * :class:`DeadlineTicker`: a real-time 200 Hz loop on absolute deadlines, with statistics.
 * :func:`spin`: runs a node with the EventsExecutor (or the single-threaded one) and shuts
-  down cleanly on SIGINT / SIGTERM.
+  down cleanly on SIGINT / SIGTERM; :func:`spin_until`: the executor's own loop until a
+  condition holds.
 * :class:`LoopNode`: the common start of every loop node (namespace, parameters, dt, loop
   QoS, publishers and subscriptions with overridable QoS); the parameters they all have
   (:func:`loop_specs`, :func:`sample_time_spec`, :func:`clock_spec`,
@@ -593,9 +594,8 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
         # a whole period)
         sys.setswitchinterval(SWITCH_INTERVAL_S)
         try:
-            while rclpy.ok() and not stop.is_set() \
-                    and not getattr(node, "shutdown_requested", False):
-                ex.spin_once(timeout_sec=0.1)
+            spin_until(ex, node, lambda: stop.is_set()
+                       or getattr(node, "shutdown_requested", False))
         except (KeyboardInterrupt, ExternalShutdownException):
             pass
         code = int(getattr(node, "exit_code", 0))
@@ -609,6 +609,29 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
         for s, h in previous.items():
             signal.signal(s, h)
     return code
+
+
+def spin_until(executor: Any, node: Node, done: Callable[[], bool],
+               period_s: float = 0.1) -> None:
+    """Spin ``executor`` until ``done()`` (checked every ``period_s`` on the steady clock by
+    a timer of ``node``) or the context is shut down. The executor runs its own loop
+    (``spin_until_future_complete``): the EventsExecutor does not come back to Python
+    between callbacks (a loop of ``spin_once`` costs about 10 % of the tick's CPU)."""
+    from rclpy.clock import Clock, ClockType
+    from rclpy.task import Future
+
+    finished = Future()
+
+    def check() -> None:
+        if done() and not finished.done():
+            finished.set_result(True)
+
+    timer = node.create_timer(period_s, check, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    try:
+        while node.context.ok() and not finished.done() and not done():
+            executor.spin_until_future_complete(finished, timeout_sec=1.0)
+    finally:
+        node.destroy_timer(timer)
 
 
 def _executor_from(node: Node) -> str:

@@ -289,7 +289,7 @@ class ControllerNode(TickInputsNode, LoopNode):
         voltage = self._sanitize(voltage)
         self._report_fault(tick, None if problem is None else f"tick {tick}: {problem}: 0 V")
 
-        cmd = VoltageCommand()
+        cmd = self._output_message(VoltageCommand)  # every field set below
         cmd.header = strain_msg.header
         cmd.tick = tick
         cmd.voltage = voltage
@@ -332,7 +332,7 @@ class ControllerNode(TickInputsNode, LoopNode):
     def _status(self, strain_msg: StrainMeasurement, tick: int, zone: int, r: float, y: float,
                 est: EstimateView, voltage: float, stepped: bool) -> ControllerStatus:
         s = self.controller.status()
-        m = ControllerStatus()
+        m = self._output_message(ControllerStatus)  # every field set below
         m.header = strain_msg.header
         m.tick = tick
         m.controller = self.controller.kind

@@ -120,7 +120,11 @@ class LastOutput:
 
     * :meth:`_publish_output` publishes a tick's output and keeps it (``_last_out``);
     * :meth:`_republish` re-publishes it for a duplicate of its tick (counted
-      ``duplicates_republished``).
+      ``duplicates_republished``);
+    * :meth:`_output_message` gives the node's one message object of a type, which it
+      fills anew every tick (``publish`` serialises it at once, so reusing it changes
+      nothing a subscriber sees; it saves building the message, its Header and its Time
+      on every tick). Every field must be set every tick.
     """
 
     _last_out: Any = None  # the last output message published by _publish_output
@@ -131,6 +135,14 @@ class LastOutput:
         self._last_out = msg
         self._out_pub = pub
         pub.publish(msg)
+
+    def _output_message(self, msg_type: Any) -> Any:
+        """The node's reused message of ``msg_type`` (class docstring)."""
+        cache = self.__dict__.setdefault("_out_messages", {})
+        msg = cache.get(msg_type)
+        if msg is None:
+            msg = cache[msg_type] = msg_type()
+        return msg
 
     def _republish(self, tick: int) -> bool:
         """Re-publish the last output if it is the one of ``tick``; True if it was."""

@@ -270,7 +270,7 @@ class EkfNode(LoopNode):
         m.t1, m.t2 = est.T1, est.T2
         m.xi_s, m.xi_t, m.xi = est.xi_s, est.xi_t, est.xi
         m.strain, m.r_el, m.sigma, m.h = est.strain, est.r_el, est.sigma, est.h
-        m.covariance = [float(c) for c in est.covariance.ravel()]
+        m.covariance = est.covariance.ravel().copy()  # float64[81]: the same values
         m.estimator_zone = int(est.zone)
         m.innovation = float(est.innovation)
         m.nis = float(est.nis)

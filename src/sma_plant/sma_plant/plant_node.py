@@ -320,7 +320,8 @@ class PlantNode(LoopNode):
             m.current = 0.0
             m.resistance = math.nan
         self.pub_strain.publish(m)
-        if self.params["publish_state"]:
+        # nobody to read the ground truth (no recorder): not built nor serialised
+        if self.params["publish_state"] and self.pub_state.get_subscription_count() > 0:
             g = ActuatorStateMsg()
             g.header.stamp = stamp
             g.header.frame_id = frame

@@ -1,0 +1,83 @@
+"""bench_overhead on a short run: one command runs the offline loop, the lockstep graph as
+separate processes and composed, and both in real time, and reports the figures and the
+ratios to the offline loop consistently (figures are checked for consistency, never
+against a speed: speed targets are the benchmark's business, not a test's)."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import pytest
+
+from sma_controller import bench_overhead
+
+
+def _synthetic(ratio_composed: float, cpu: float, p99: float) -> dict:
+    rt = {"probe": {"samples": 400, "rate_hz": 200.0, "missed_ticks": 1,
+                    "latency_p50_ms": 0.7, "latency_p99_ms": p99},
+          "plant_log": {"missed_commands": 2, "late_ticks": 0, "latency_p50_ms": 1.0,
+                        "latency_p99_ms": 2.5},
+          "machine_stalls": {"wakeups": 1000, "period_ms": 1.0, "over_5ms": 1,
+                             "over_2_5ms": 2, "over_1ms": 3, "p99_ms": 0.5, "max_ms": 6.0},
+          "graph_cpu_percent": cpu, "exit_code": 0}
+    return {"scenario": "p6_square", "controller": "variable", "scheduling": "normal",
+            "cores": 2, "load_before": 1.0,
+            "offline": {"sim_s": 10.0, "wall_s": 0.5, "speed_factor": 20.0,
+                        "us_per_tick": 250.0},
+            "lockstep": {"processes": {"speed_factor": 2.0, "ratio": 0.1,
+                                       "graph_cpu_percent": 90.0},
+                         "composed": {"speed_factor": 20.0 * ratio_composed,
+                                      "ratio": ratio_composed, "graph_cpu_percent": 60.0}},
+            "realtime": {"processes": rt, "composed": rt}}
+
+
+def test_summary_says_which_targets_are_met():
+    lines = bench_overhead.summary_lines(_synthetic(0.4, 30.0, 1.5))
+    text = "\n".join(lines)
+    assert "20.00x real time (250 us per tick)" in text
+    assert "lockstep processes: 2.00x real time = 0.100x the offline loop (target >= 0.15: " \
+           "NOT met)" in text
+    assert "lockstep composed : 8.00x real time = 0.400x the offline loop (target >= 0.35: " \
+           "met)" in text
+    assert "CPU < 35 % met, latency p99 < 2 ms met" in text
+    assert "later than 5 ms 1, 2.5 ms 2, 1 ms 3" in text
+    lines = bench_overhead.summary_lines(_synthetic(0.2, 50.0, 3.0))
+    assert "CPU < 35 % NOT met, latency p99 < 2 ms NOT met" in "\n".join(lines)
+    assert "(target >= 0.35: NOT met)" in "\n".join(lines)
+
+
+@pytest.mark.timeout(300)
+def test_one_short_run_reports_every_mode(tmp_path):
+    out = tmp_path / "overhead.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "sma_controller.bench_overhead", "--lockstep-seconds", "3",
+         "--realtime-seconds", "3", "--reference-delay", "1", "--json", str(out),
+         "--log-dir", str(tmp_path / "logs")],
+        capture_output=True, text=True, timeout=280, env=dict(os.environ), check=False)
+    sys.stdout.write(proc.stdout[-4000:])
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    r = json.loads(out.read_text())
+    off = r["offline"]
+    assert off["ticks"] == 600 and off["speed_factor"] > 0
+    assert math.isclose(off["speed_factor"], off["sim_s"] / off["wall_s"])
+    for mode in ("processes", "composed"):
+        ls = r["lockstep"][mode]
+        assert ls["exit_code"] == 0 and ls["sim_s"] == pytest.approx(3.0)
+        assert math.isclose(ls["ratio"], ls["speed_factor"] / off["speed_factor"])
+        assert ls["graph_cpu_percent"] > 0
+        rt = r["realtime"][mode]
+        assert rt["mode"] == mode and rt["exit_code"] == 0
+        assert rt["probe"]["samples"] > 100  # about 2 s at 200 Hz after the warm-up
+        assert rt["probe"]["latency_p50_ms"] <= rt["probe"]["latency_p99_ms"]
+        assert rt["machine_stalls"]["wakeups"] > 0
+        assert rt["graph_cpu_percent"] > 0
+    assert set(r["lockstep"]["composed"]["cpu_percent"]) == {"graph"}
+    assert {"plant", "estimator", "controller"} <= set(r["lockstep"]["processes"]["cpu_percent"])
+    # the printed summary carries the same figures
+    text = proc.stdout
+    for line in bench_overhead.summary_lines(r):
+        assert f"[overhead] {line}" in text

@@ -97,7 +97,7 @@ def _graph(context, *args, **kwargs):
             params["output"] = str(Path(record) / "bag")
             params["custom_data_file"] = str(scenario_file)
         extra = {"prefix": f"chrt -f {int(rt)}"} if rt and role != "recorder" else {}
-        if "RMW_FASTRTPS_PUBLICATION_MODE" not in os.environ:  # as the bring-up (env())
+        if not record and "RMW_FASTRTPS_PUBLICATION_MODE" not in os.environ:  # bring-up env()
             extra["additional_env"] = {"RMW_FASTRTPS_PUBLICATION_MODE": "SYNCHRONOUS"}
         if compose and role != "recorder":
             composed.append((role, params))

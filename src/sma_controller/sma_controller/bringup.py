@@ -90,9 +90,12 @@ RECORD_QOS_DEPTH = 1000
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
 LOG_FORMAT = "[{severity}] [{time}] [{name}]: {message}"
-#: rmw_fastrtps publication mode of the nodes unless the environment sets one
-#: (SYNCHRONOUS: no sender thread between a publish and the DDS write; measured: fewer
-#: wake-ups per tick and a faster lockstep, results unchanged)
+#: rmw_fastrtps publication mode of the nodes of a run without a recorder, unless the
+#: environment sets one (SYNCHRONOUS: no sender thread between a publish and the DDS
+#: write; measured: fewer wake-ups per tick and a faster lockstep, results unchanged).
+#: A recorded run keeps Fast DDS's default (asynchronous): measured on a loaded machine
+#: (load average 17 on 2 cores), the recorder lost 3 strain / 20 voltage_cmd samples of
+#: 5001 of a composed lockstep run in synchronous mode, none in asynchronous mode.
 FASTRTPS_PUBLICATION_MODE = "SYNCHRONOUS"
 
 
@@ -881,8 +884,10 @@ class Bringup:
         env["RCUTILS_CONSOLE_OUTPUT_FORMAT"] = LOG_FORMAT
         env["RCUTILS_COLORIZED_OUTPUT"] = "0"
         # Fast DDS sends in the publishing thread (its default hands every sample to an
-        # asynchronous sender thread: one more thread wake-up per message, per hop)
-        env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", FASTRTPS_PUBLICATION_MODE)
+        # asynchronous sender thread: one more thread wake-up per message, per hop); not
+        # while recording (FASTRTPS_PUBLICATION_MODE)
+        if self.bag_dir is None:
+            env.setdefault("RMW_FASTRTPS_PUBLICATION_MODE", FASTRTPS_PUBLICATION_MODE)
         return env
 
     # ---- the run --------------------------------------------------------------------

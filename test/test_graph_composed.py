@@ -4,6 +4,8 @@ sees it: the same node names and namespaces, the same topics with the same types
 same publishers and subscriptions per node with the same QoS, the same services (so
 ``ros2 param``, a recorder, ``ros2 topic echo`` or a remote node cannot tell them apart).
 
+Only the graph's own nodes (namespace /sma) are compared: the domain may hold other
+processes (the bring-up's monitor, another run that picked the same domain).
 Both graphs are brought up in lockstep with the plant holding its first tick (its
 ``start_after_subscribers`` above the subscriber count), so that they stay up, idle, while
 a separate observer process (a plain rclpy node in the same domain) takes its snapshot.
@@ -38,16 +40,19 @@ def qos(p):  # what discovery carries (not history / depth: they are the endpoin
             "liveliness": p.liveliness.name, "deadline_ns": p.deadline.nanoseconds,
             "lifespan_ns": p.lifespan.nanoseconds}
 
+def ours(name, ns):  # the graph's nodes (namespace /sma), not the tools' nor a stranger's
+    return ns == "/sma" and name != "bringup_monitor"
+
 def snapshot():
     nodes = sorted(f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces()
-                   if n not in ("graph_observer", "bringup_monitor"))
+                   if ours(n, ns))
     topics = {}
     for name, types in node.get_topic_names_and_types():
         ends = []
         for kind, infos in (("pub", node.get_publishers_info_by_topic(name)),
                             ("sub", node.get_subscriptions_info_by_topic(name))):
             for i in infos:
-                if i.node_name in ("graph_observer", "bringup_monitor"):
+                if not ours(i.node_name, i.node_namespace):
                     continue
                 ends.append([kind, f"{i.node_namespace.rstrip('/')}/{i.node_name}",
                              i.topic_type, qos(i.qos_profile)])
@@ -55,7 +60,7 @@ def snapshot():
             topics[name] = {"types": sorted(types), "endpoints": sorted(map(json.dumps, ends))}
     services = {}
     for n, ns in node.get_node_names_and_namespaces():
-        if n in ("graph_observer", "bringup_monitor"):
+        if not ours(n, ns):
             continue
         services[f"{ns.rstrip('/')}/{n}"] = sorted(
             f"{s}:{','.join(t)}" for s, t in node.get_service_names_and_types_by_node(n, ns))

@@ -25,7 +25,9 @@ from pathlib import Path
 import pytest
 
 PACKAGES = ("sma_plant", "sma_ekf", "sma_controller")
-NOT_NODES = {"bringup"}  # command-line tools, checked separately
+# command-line tools, checked separately (composed_graph needs the nodes' params files:
+# test_graph_composed.py, test_graph_lockstep.py)
+NOT_NODES = {"bringup", "composed_graph"}
 
 
 def _declared() -> list[tuple[str, str]]:

@@ -241,7 +241,8 @@ def test_launch_composed(monkeypatch, ros2run, tmp_path, record):
     sc = Scenario.load("p5_case3")
     plan = Bringup(RunOptions(scenario=sc, clock="lockstep", controller=sc.controller,
                               duration=sc.duration, log_dir=tmp_path / "plan",
-                              record=(tmp_path / "plan_run") if record else None))
+                              record=(tmp_path / "plan_run") if record else None,
+                              compose=True))
     plan.plan()
     files = dict(opts.nodes)
     assert set(files) == set(plan.node_params) - {"recorder"}

@@ -40,6 +40,7 @@ def _graph(context, *args, **kwargs):
         EXECUTABLES,
         PLANTS,
         RECORD_QOS_DEPTH,
+        RECORD_QOS_DEPTH_COMPOSED,
         Scenario,
         expand_covariances,
         node_parameters,
@@ -82,8 +83,9 @@ def _graph(context, *args, **kwargs):
             params.update(open_loop_pulses(sc, duration))
         if role == "estimator":
             params = expand_covariances(params)
-        if record and role != "recorder":
-            params.setdefault("qos_depth", RECORD_QOS_DEPTH)
+        if record and (role != "recorder" or compose):  # as Bringup.plan
+            params.setdefault("qos_depth",
+                              RECORD_QOS_DEPTH_COMPOSED if compose else RECORD_QOS_DEPTH)
         if role == "plant" and plant == "serial":
             params["port"] = port
         if role == "plant":

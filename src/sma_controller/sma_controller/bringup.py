@@ -86,6 +86,11 @@ PLANTS: dict[str, tuple[str, str]] = {
 DEFAULT_NAMESPACE = "/sma"
 DEFAULT_SCENARIO = "p6_square"
 RECORD_QOS_DEPTH = 1000
+#: the same with --compose: the composed graph outruns the recorder (measured at load
+#: average 20 on 2 cores: 10-20 % of the samples of a 25 s P6 run lost at depth 1000),
+#: so the histories hold 50 s of ticks; the recorder stays outside the handshake, so a
+#: recorder slower than that on a long run still loses samples (the bag's counts show it)
+RECORD_QOS_DEPTH_COMPOSED = 10000
 
 EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -812,10 +817,12 @@ class Bringup:
             path = resolve_executable(pkg, exe)
             params = node_parameters(sc, role, self.o.clock, self.o.controller,
                                      self.o.duration, self.o.overrides)
-            if self.bag_dir is not None and role != "recorder":
+            if self.bag_dir is not None:
                 # the recorder is outside the lockstep handshake: a publisher history of
                 # 1000 samples (5 s at 200 Hz) keeps every sample for it if it lags
-                params.setdefault("qos_depth", RECORD_QOS_DEPTH)
+                depth = RECORD_QOS_DEPTH_COMPOSED if self.o.compose else RECORD_QOS_DEPTH
+                if role != "recorder" or self.o.compose:
+                    params.setdefault("qos_depth", depth)
             if role == "open_loop":
                 params.update(open_loop_pulses(sc, self.o.duration, self.o.overrides))
             if role == "estimator":

@@ -666,7 +666,7 @@ def sanitize_voltage(voltage: float, v_max: float, diag: Diagnostics,
 # -------------------------------------------------------------------------------------
 # Loop nodes: the parameters and plumbing every node of the 200 Hz loop has
 
-QOS_DEPTH_SPEC = ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 1000,
+QOS_DEPTH_SPEC = ParamSpec("qos_depth", 10, "history depth of the loop topics", "", 1, 100000,
                            read_only=True)
 
 

@@ -29,6 +29,12 @@ entry in it, if any, is moved to the top level of metrics.json; otherwise the se
 The protocol writes its PNGs into ``args.out`` when ``args.plots`` is true; use
 :func:`pyplot` to get matplotlib with the Agg backend.
 
+A protocol with several cases runs them with :func:`sma_controller.batch.run_cases` and
+adds ``--jobs N`` / ``--dask ADDRESS`` with :func:`sma_controller.batch.add_batch_arguments`;
+it lists the cases that failed in a ``failed_cases`` entry of its metrics (error records:
+name, arguments, traceback), and the runner then exits with status 1 after writing
+metrics.json.
+
 Units: MODEL.md section 1 (strain as a fraction in metrics; plots may label percent).
 """
 
@@ -248,6 +254,12 @@ def main(argv: list[str] | None = None) -> int:
     out = Path(doc["inputs"]["out"])
     print(f"{name}: wrote {out / 'metrics.json'}"
           + (f" and {len(doc['figures'])} figure(s)" if doc["figures"] else ""))
+    failed = (doc.get("metrics") or {}).get("failed_cases") or []
+    if failed:
+        names = ", ".join(str(f.get("name")) for f in failed)
+        print(f"{name}: {len(failed)} case(s) failed: {names} (error records with their "
+              f"arguments in metrics.json, failed_cases)", file=sys.stderr)
+        return 1
     return 0
 
 

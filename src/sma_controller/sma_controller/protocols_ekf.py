@@ -67,6 +67,7 @@ import argparse
 import json
 import math
 import statistics
+import sys
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -75,6 +76,7 @@ import numpy as np
 from sma_ekf.filter import StateEstimator, estimator_zone_of_plant_zone
 from sma_plant.model import DEFAULT_MEMORY, ZONE_AUSTENITE, Actuator, Parameters
 
+from sma_controller import batch
 from sma_controller.loop import (
     ClosedLoop,
     ErrorController,
@@ -593,35 +595,79 @@ def sweep_cases(sigmas: tuple[float, ...] = (150.0, 200.0, 250.0),
     return out
 
 
+def run_one(case: dict[str, Any]) -> dict[str, Any]:
+    """The batch worker (:mod:`sma_controller.batch`): run one case described by the
+    JSON-able dict of :func:`case_dicts` (``spec``: the :class:`CaseSpec` fields, seed
+    included; ``params``: the model parameter values; ``plot_dir``: where its plots go, or
+    None; ``estimator_kwargs``, ``zone_selector``, ``memory``: as in :func:`run_case`) and
+    return its ``metrics.json`` entry (:func:`case_entry`)."""
+    spec = CaseSpec(**case["spec"])
+    p = Parameters.from_dict(case["params"])
+    a = run_case(spec, p, case.get("estimator_kwargs"), bool(case.get("zone_selector", True)),
+                 case.get("memory", DEFAULT_MEMORY))
+    plot_dir = case.get("plot_dir")
+    return case_entry(a, spec, Path(plot_dir) if plot_dir else None)
+
+
+def case_dicts(cases: list[CaseSpec], params: Parameters | None = None,
+               plot_dir: str | Path | None = None,
+               estimator_kwargs: dict[str, Any] | None = None,
+               zone_selector: bool = True,
+               memory: str = DEFAULT_MEMORY) -> list[dict[str, Any]]:
+    """The JSON-able descriptions of ``cases`` that :func:`run_one` runs."""
+    p = params or Parameters.thesis()
+    values = p.to_dict()
+    return [{"name": spec.name, "spec": asdict(spec), "params": values,
+             "plot_dir": None if plot_dir is None else str(plot_dir),
+             "estimator_kwargs": dict(estimator_kwargs or {}),
+             "zone_selector": bool(zone_selector), "memory": memory} for spec in cases]
+
+
+def _summary(m: dict[str, Any]) -> str:
+    if batch.is_failure(m):
+        proto = ((m.get("case") or {}).get("spec") or {}).get("protocol", "case")
+        return f"[{proto}] {m['name']}: FAILED ({m['error']})"
+
+    def f(v: Any, fmt: str) -> str:
+        return "n/a" if v is None else format(v, fmt)
+
+    se, he, cmp = m["sigma_err"], m["h_err"], m.get("thesis")
+    return (f"[{m['inputs']['protocol']}] {m['name']}: sigma err mean {f(se['mean'], '+.4f')}"
+            f" std {f(se['std'], '.4f')} max {f(se['max_abs'], '.4f')} | h err mean "
+            f"{f(he['mean'], '+.4f')} std {f(he['std'], '.4f')} max {f(he['max_abs'], '.4f')}"
+            f" | NIS in {f(m['nis_inside_95'], '.3f')}"
+            + ("" if cmp is None else
+               f" | no worse than thesis: {cmp['no_worse_than_thesis']}"))
+
+
 def run_cases(cases: list[CaseSpec], out: str | Path | None = None,
               params: Parameters | None = None, plots: bool = True,
               estimator_kwargs: dict[str, Any] | None = None,
               zone_selector: bool = True, progress: bool = True,
-              write_metrics: bool = True, memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
+              write_metrics: bool = True, memory: str = DEFAULT_MEMORY,
+              jobs: int | None = 1, dask: str | None = None) -> dict[str, Any]:
     """Run the cases, write the plots and (``write_metrics``) ``metrics.json`` into ``out``
-    (if given), and return the metrics dict ``{"cases": [...]}``."""
-    p = params or Parameters.thesis()
+    (if given), and return the metrics dict ``{"cases": [...], "failed_cases": [...]}``.
+
+    The cases run through :func:`sma_controller.batch.run_cases` with :func:`run_one`:
+    ``jobs`` processes (1: in this process; None: one per core) or the Dask scheduler
+    ``dask``; the entries are in case order and the same whichever way they ran (plain JSON
+    types: NaN is None). A case that fails is an error record in ``cases`` (its name,
+    arguments and traceback) and is listed in ``failed_cases``; the others still run.
+    ``progress``: cases done / total and time left on stderr, and each case's summary."""
     outdir = Path(out) if out is not None else None
-    results = []
-    for spec in cases:
-        if progress:
-            print(f"[{spec.protocol}] {spec.name}: sigma {spec.sigma:g} h {spec.h:g} "
-                  f"sigma0f {spec.sigma0f:g} h0f {spec.h0f:g} delay {spec.delay:g} s, "
-                  f"{spec.duration:g} s ...", flush=True)
-        a = run_case(spec, p, estimator_kwargs, zone_selector, memory)
-        m = case_entry(a, spec, outdir if plots else None)
-        results.append(m)
-        if progress:
-            cmp = m.get("thesis")
-            print(f"    sigma err mean {m['sigma_err']['mean']:+.4f} std "
-                  f"{m['sigma_err']['std']:.4f} max {m['sigma_err']['max_abs']:.4f} | h err "
-                  f"mean {m['h_err']['mean']:+.4f} std {m['h_err']['std']:.4f} max "
-                  f"{m['h_err']['max_abs']:.4f} | NIS in {m['nis_inside_95']:.3f}"
-                  + ("" if cmp is None else
-                     f" | no worse than thesis: {cmp['no_worse_than_thesis']}"), flush=True)
-    doc = {"cases": results}
-    if outdir is not None and write_metrics:
+    if outdir is not None:
         outdir.mkdir(parents=True, exist_ok=True)
+    descr = case_dicts(cases, params, outdir if plots else None, estimator_kwargs,
+                       zone_selector, memory)
+    label = "/".join(dict.fromkeys(spec.protocol for spec in cases)) or "cases"
+    results = batch.run_cases(run_one, descr, jobs=jobs, dask=dask, label=label,
+                              progress=sys.stderr if progress else None)
+    if progress:
+        for m in results:
+            print(_summary(m), flush=True)
+    doc = {"cases": results, "failed_cases": batch.failures(results)}
+    if outdir is not None and write_metrics:
         with open(outdir / "metrics.json", "w", encoding="utf-8") as fh:
             json.dump(doc, fh, indent=2, default=_json_default)
     return doc
@@ -660,7 +706,8 @@ def _run(name: str, args: argparse.Namespace | None, kw: dict[str, Any]) -> dict
         sweep = bool(getattr(args, "sweep", False))
         extra = {"out": getattr(args, "out", None), "plots": bool(getattr(args, "plots", True)),
                  "params": getattr(args, "parameters", None), "write_metrics": False,
-                 "memory": getattr(args, "memory", DEFAULT_MEMORY)}
+                 "memory": getattr(args, "memory", DEFAULT_MEMORY),
+                 "jobs": getattr(args, "jobs", 1), "dask": getattr(args, "dask", None)}
     else:
         opts = {k: kw.pop(k, None) for k in _CASE_OPTIONS}
         sweep = bool(kw.pop("sweep", False))
@@ -712,6 +759,7 @@ def _add_case_options(parser: argparse.ArgumentParser, name: str) -> None:
         g.add_argument("--sweep", action="store_true",
                        help="loads 150/200/250 MPa x h 5/15/35 x wrong initial values "
                             "+-20 MPa, +-15 W/(m^2 K) (36 runs)")
+    batch.add_batch_arguments(parser)
 
 
 def add_arguments_p3(parser: argparse.ArgumentParser) -> None:
@@ -746,7 +794,8 @@ def _cli(name: str):
     def run(ns: argparse.Namespace) -> dict[str, Any]:
         opts = {k: getattr(ns, k) for k in _CASE_OPTIONS}
         return RUNNERS[name](out=ns.out, plots=not ns.no_plots,
-                             sweep=getattr(ns, "sweep", False), **opts)
+                             sweep=getattr(ns, "sweep", False), jobs=ns.jobs, dask=ns.dask,
+                             **opts)
     return run
 
 
@@ -758,15 +807,15 @@ def main(argv: list[str] | None = None) -> int:
     sub = ap.add_subparsers(dest="protocol", required=True)
     add_subcommands(sub)
     ns = ap.parse_args(argv)
-    ns.func(ns)
-    return 0
+    doc = ns.func(ns)
+    return 1 if doc.get("failed_cases") else 0
 
 
 __all__ = ["CaseSpec", "P0_CORRECT", "P0_WRONG", "THESIS_FIGURES", "add_arguments_p3",
-           "add_arguments_p4", "add_arguments_p5", "add_subcommands", "case_metrics",
-           "compare_with_thesis", "nis_statistics", "p3_cases", "p4_cases", "p5_cases",
-           "plot_case", "pulse_schedule", "replace", "run_case", "run_cases", "run_p3",
-           "run_p4", "run_p5", "sweep_cases"]
+           "add_arguments_p4", "add_arguments_p5", "add_subcommands", "case_dicts",
+           "case_metrics", "compare_with_thesis", "nis_statistics", "p3_cases", "p4_cases",
+           "p5_cases", "plot_case", "pulse_schedule", "replace", "run_case", "run_cases",
+           "run_one", "run_p3", "run_p4", "run_p5", "sweep_cases"]
 
 if __name__ == "__main__":
     raise SystemExit(main())

@@ -175,8 +175,8 @@ def test_shortened_p5_case_metrics(tmp_path):
     # the wrong initial load (-20 MPa) is corrected during the 10 s of conditioning
     assert abs(c["sigma_err"]["mean"]) < 0.5
     assert c["nis_inside_95"] > 0.9
-    assert math.isfinite(c["T1_err_zone_a_max_abs"]) or c["T1_err_zone_a_max_abs"] != c[
-        "T1_err_zone_a_max_abs"]
+    # finite, or None (NaN in plain JSON: no zone-1 sample after the transient)
+    assert c["T1_err_zone_a_max_abs"] is None or math.isfinite(c["T1_err_zone_a_max_abs"])
     for f in c["plots"]:
         assert (tmp_path / f).stat().st_size > 10_000
 

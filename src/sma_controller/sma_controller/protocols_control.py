@@ -165,6 +165,7 @@ import numpy as np
 from sma_ekf.filter import StateEstimator
 from sma_plant.model import DEFAULT_MEMORY, Actuator, Parameters
 
+from sma_controller import batch
 from sma_controller.loop import ClosedLoop, TraceRecorder
 from sma_controller.pid import (
     SwitchedController,
@@ -514,6 +515,19 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
 # The protocol
 
 
+def _controller_line(name: str, c: str, m: dict[str, Any]) -> str:
+    return (f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J, mean settling "
+            f"{m['mean_settling_s']:.2f} s, overshoot max {m['overshoot_max']:.5f}, "
+            f"transition/bang-bang max {m['transition_ratio_max']}, "
+            f"IAE {m['iae']:.4f} ({m['wall_time_s']:.1f} s)")
+
+
+def _comparison_line(name: str, doc: dict[str, Any]) -> str:
+    cmp = doc["comparison"]
+    return (f"[p6 {name}] energy ratio {cmp['energy_ratio']:.3f}, settling ratio "
+            f"{cmp['mean_settling_ratio']:.3f}, targets {cmp['targets']}")
+
+
 def run_case(name: str, reference: str, h: float, duration: float, delay: float,
              seed: int, params: Parameters, step_length: float = RANDOM_STEP,
              out: Path | None = None, plots: bool = True,
@@ -531,11 +545,7 @@ def run_case(name: str, reference: str, h: float, duration: float, delay: float,
         metrics[c] = controller_metrics(runs[c], delay, params, kw.get("gains"))
         metrics[c]["wall_time_s"] = time.perf_counter() - t0
         if progress:
-            m = metrics[c]
-            print(f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J, mean settling "
-                  f"{m['mean_settling_s']:.2f} s, overshoot max {m['overshoot_max']:.5f}, "
-                  f"transition/bang-bang max {m['transition_ratio_max']}, "
-                  f"IAE {m['iae']:.4f} ({m['wall_time_s']:.1f} s)", flush=True)
+            print(_controller_line(name, c, metrics[c]), flush=True)
     doc: dict[str, Any] = {
         "case": name, "reference": ref.to_dict(), "h": h, "sigma": SIGMA, "delay_s": delay,
         "duration_s": duration, "seed": seed, "memory": memory,
@@ -549,10 +559,21 @@ def run_case(name: str, reference: str, h: float, duration: float, delay: float,
                  f"seed {seed}")
         doc["figure"] = plot_case(name, runs, title, out, delay)
     if progress:
-        cmp = doc["comparison"]
-        print(f"[p6 {name}] energy ratio {cmp['energy_ratio']:.3f}, settling ratio "
-              f"{cmp['mean_settling_ratio']:.3f}, targets {cmp['targets']}", flush=True)
+        print(_comparison_line(name, doc), flush=True)
     return doc
+
+
+def run_one(case: dict[str, Any]) -> dict[str, Any]:
+    """The batch worker (:mod:`sma_controller.batch`): :func:`run_case` on the JSON-able
+    description of one P6 case (its ``name``, ``reference``, ``h``, ``duration``,
+    ``delay``, ``seed``, ``step_length``, ``tuning``, ``memory``, the model parameter
+    values ``params``, the plot directory ``out`` or None), without printing."""
+    out = case.get("out")
+    return run_case(case["name"], case["reference"], case["h"], case["duration"],
+                    case["delay"], case["seed"], Parameters.from_dict(case["params"]),
+                    case["step_length"], Path(out) if out else None, out is not None,
+                    progress=False, tuning=case["tuning"],
+                    memory=case.get("memory", DEFAULT_MEMORY))
 
 
 def tuning(name: str = "p6") -> dict[str, Any]:
@@ -586,13 +607,14 @@ def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--tuning", choices=TUNINGS, default="p6",
                    help="variable PID and zone selector: the P6 tuning (the library "
                         "defaults) or thesis 9.1 / MODEL.md 9, for comparison")
+    batch.add_batch_arguments(parser)
 
 
 def run_p6(args) -> dict[str, Any]:
     """P6: variable vs fixed PID (MODEL.md 10, thesis 9.2)."""
     p: Parameters = args.parameters
     kinds = (args.reference,) if args.reference else ("square", "random")
-    cases = {}
+    todo = []
     for kind in kinds:
         h = args.h if args.h is not None else (SQUARE_H if kind == "square" else RANDOM_H)
         base = (SQUARE_DURATION if kind == "square" else RANDOM_DURATION) - DELAY
@@ -600,17 +622,31 @@ def run_p6(args) -> dict[str, Any]:
         if duration <= args.delay:
             raise SystemExit(f"p6: --duration ({duration:g} s) must exceed --delay "
                              f"({args.delay:g} s)")
-        cases[kind] = run_case(kind, kind, h, duration, args.delay, args.seed, p,
-                               args.step_length, args.out, args.plots,
-                               tuning=args.tuning,
-                               memory=getattr(args, "memory", DEFAULT_MEMORY))
+        todo.append({"name": kind, "reference": kind, "h": h, "duration": duration,
+                     "delay": args.delay, "seed": args.seed, "step_length": args.step_length,
+                     "tuning": args.tuning, "params": p.to_dict(),
+                     "out": str(args.out) if args.plots and args.out is not None else None,
+                     "memory": getattr(args, "memory", DEFAULT_MEMORY)})
+    results = batch.run_cases(run_one, todo, jobs=getattr(args, "jobs", 1),
+                              dask=getattr(args, "dask", None), label="p6")
+    cases = {}
+    for kind, doc in zip(kinds, results):
+        cases[kind] = doc
+        if batch.is_failure(doc):
+            print(f"[p6 {kind}] FAILED: {doc['error']}", flush=True)
+            continue
+        for c in CONTROLLERS:
+            print(_controller_line(kind, c, doc[c]), flush=True)
+        print(_comparison_line(kind, doc), flush=True)
+    failed = batch.failures(results)
     seeds = {"noise": args.seed, "reference": args.seed if "random" in kinds else None}
     if len(cases) == 1:
         doc = dict(next(iter(cases.values())))
     else:
         doc = {"cases": cases,
-               "all_targets_met": all(c["comparison"]["all_targets_met"]
-                                      for c in cases.values())}
+               "all_targets_met": None if failed else all(
+                   c["comparison"]["all_targets_met"] for c in cases.values())}
+    doc["failed_cases"] = failed
     doc["tuning"] = tuning(args.tuning)
     doc["seeds"] = seeds
     return doc

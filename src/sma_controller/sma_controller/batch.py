@@ -44,6 +44,17 @@ from typing import Any, TextIO
 TRACEBACK_FRAMES = 6
 
 
+class _Stderr:
+    """The default progress stream: ``sys.stderr`` when the run starts (not at import,
+    so that a redirected or captured stderr is used)."""
+
+    def __repr__(self) -> str:
+        return "sys.stderr"
+
+
+STDERR: Any = _Stderr()
+
+
 def default_jobs() -> int:
     """The number of cores (``os.cpu_count()``, at least 1)."""
     return max(1, os.cpu_count() or 1)
@@ -137,8 +148,10 @@ class Progress:
     """Cases done / total, elapsed and estimated time left, one line per finished case
     (rewritten in place with a carriage return when ``stream`` is a terminal)."""
 
-    def __init__(self, total: int, label: str = "cases", stream: TextIO | None = sys.stderr,
+    def __init__(self, total: int, label: str = "cases", stream: TextIO | None = STDERR,
                  how: str = ""):
+        if stream is STDERR:
+            stream = sys.stderr
         self.total = total
         self.label = label
         self.stream = stream
@@ -181,14 +194,14 @@ class Progress:
 
 
 def _short(case: Any, limit: int = 2000) -> str:
-    """The case as one JSON line for the progress stream; nested mappings of more than 8
-    entries (a model parameter set) are shown as their size (metrics.json has them)."""
+    """The case as one JSON line for the progress stream; a nested mapping of more than 8
+    numbers (a model parameter set) is shown as its size (metrics.json has it all)."""
     import json
 
     def brief(v: Any) -> Any:
         if isinstance(v, dict):
-            if len(v) > 8:
-                return f"{{{len(v)} entries}}"
+            if len(v) > 8 and all(isinstance(x, (int, float)) for x in v.values()):
+                return f"{{{len(v)} numbers}}"
             return {k: brief(x) for k, x in v.items()}
         return v
 
@@ -205,7 +218,7 @@ def _mp_context():
 
 def run_cases(func: Callable[[dict[str, Any]], Any], cases: Sequence[dict[str, Any]], *,
               jobs: int | None = None, dask: str | None = None, label: str = "cases",
-              progress: TextIO | None = sys.stderr) -> list[Any]:
+              progress: TextIO | None = STDERR) -> list[Any]:
     """``[func(case) for case in cases]`` as plain JSON types, in case order, run in this
     process (``jobs=1``), on a process pool (``jobs>1``; ``None``: the number of cores) or
     on the Dask scheduler at ``dask``; a case that raises gives its :func:`error_record`
@@ -265,7 +278,7 @@ def _run_dask(func, cases, address: str, done) -> None:
         futures = [client.submit(call_case, func, case, i, pure=False)
                    for i, case in enumerate(cases)]
         index = {f.key: i for i, f in enumerate(futures)}
-        for fut in as_completed(futures):
+        for fut in as_completed(futures, loop=client.loop):
             i = index[fut.key]
             try:
                 result = fut.result()

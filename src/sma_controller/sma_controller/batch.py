@@ -25,9 +25,14 @@ exception and the last frames of its traceback), printed when it happens;
 :func:`failures` lists them for the protocol's ``metrics.json`` (``failed_cases``), and the
 experiment runner exits with status 1 at the end when any case failed.
 
-Progress: one line per finished case on ``progress`` (a text stream; ``None``: silent):
-cases done / total, elapsed time, the estimated time left (elapsed / done x cases left)
-and the case's name; on a terminal the line is rewritten in place (carriage return).
+Progress: one line per finished case on ``progress`` (a text stream, default
+``sys.stderr``; ``None``: silent): cases done / total, elapsed time, the estimated time
+left (elapsed / done x cases left) and the case's name; on a terminal the line is
+rewritten in place (carriage return). The last line sums up: cases ok / failed, elapsed
+time and the CPU time the cases took in their workers (their ratio: how many cores were
+busy on average; on a shared machine with autogroup scheduling, all the processes of one
+terminal session share one session's part of the CPU, so a pool speeds a run up only as
+far as the machine has idle cores).
 """
 
 from __future__ import annotations
@@ -131,6 +136,15 @@ def call_case(func: Callable[[dict[str, Any]], Any], case: dict[str, Any],
         return error_record(case, exc, index)
 
 
+def _timed_call(func: Callable[[dict[str, Any]], Any], case: dict[str, Any],
+                index: int) -> tuple[Any, float]:
+    """:func:`call_case` and the CPU time [s] the worker spent on it (for the progress
+    summary only: never part of the result)."""
+    c0 = time.process_time()
+    result = call_case(func, case, index)
+    return result, time.process_time() - c0
+
+
 def _format_s(s: float | None) -> str:
     if s is None:
         return "?"
@@ -157,6 +171,7 @@ class Progress:
         self.stream = stream
         self.done = 0
         self.failed = 0
+        self.cpu_s = 0.0
         self.t0 = time.perf_counter()
         isatty = getattr(stream, "isatty", None)
         self.tty = bool(isatty()) if callable(isatty) else False
@@ -164,8 +179,9 @@ class Progress:
         if stream is not None and how:
             print(f"[{label}] {total} case(s) {how}", file=stream, flush=True)
 
-    def update(self, name: str, result: Any) -> None:
+    def update(self, name: str, result: Any, cpu_s: float = 0.0) -> None:
         self.done += 1
+        self.cpu_s += cpu_s
         failed = is_failure(result)
         self.failed += failed
         if self.stream is None:
@@ -191,6 +207,16 @@ class Progress:
         else:
             self.stream.write(line + "\n")
         self.stream.flush()
+
+    def summary(self) -> str:
+        """``[label] N case(s): k ok, f failed; elapsed E s, CPU time of the cases C s
+        (C/E cores busy on average)``; the last line of a run (also when nothing else is
+        shown, e.g. from a benchmark reading stderr)."""
+        elapsed = time.perf_counter() - self.t0
+        busy = self.cpu_s / elapsed if elapsed > 0 else 0.0
+        return (f"[{self.label}] {self.done} case(s): {self.done - self.failed} ok, "
+                f"{self.failed} failed; elapsed {elapsed:.2f} s, CPU time of the cases "
+                f"{self.cpu_s:.2f} s ({busy:.2f} cores busy on average)")
 
 
 def _short(case: Any, limit: int = 2000) -> str:
@@ -239,17 +265,19 @@ def run_cases(func: Callable[[dict[str, Any]], Any], cases: Sequence[dict[str, A
         how = f"on {min(jobs, n)} processes"
     prog = Progress(n, label, progress, how)
 
-    def done(i: int, result: Any) -> None:
+    def done(i: int, result: Any, cpu_s: float = 0.0) -> None:
         results[i] = result
-        prog.update(case_name(cases[i], i), result)
+        prog.update(case_name(cases[i], i), result, cpu_s)
 
     if dask:
         _run_dask(func, cases, dask, done)
     elif jobs == 1 or n == 1:
         for i, case in enumerate(cases):
-            done(i, call_case(func, case, i))
+            done(i, *_timed_call(func, case, i))
     else:
         _run_pool(func, cases, min(jobs, n), done)
+    if prog.stream is not None:
+        print(prog.summary(), file=prog.stream, flush=True)
     return results
 
 
@@ -257,16 +285,16 @@ def _run_pool(func, cases, workers: int, done) -> None:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context()) as pool:
-        pending = {pool.submit(call_case, func, case, i): i for i, case in enumerate(cases)}
+        pending = {pool.submit(_timed_call, func, case, i): i for i, case in enumerate(cases)}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
             for fut in finished:
                 i = pending.pop(fut)
                 try:
-                    result = fut.result()
+                    result, cpu_s = fut.result()
                 except Exception as exc:  # a dead worker, unpicklable data
-                    result = error_record(cases[i], exc, i)
-                done(i, result)
+                    result, cpu_s = error_record(cases[i], exc, i), 0.0
+                done(i, result, cpu_s)
 
 
 def _run_dask(func, cases, address: str, done) -> None:
@@ -275,16 +303,16 @@ def _run_dask(func, cases, address: str, done) -> None:
     except ImportError as exc:  # pragma: no cover - dask is in requirements.txt
         raise RuntimeError(f"--dask needs dask[distributed]: {exc}") from exc
     with Client(address, set_as_default=False) as client:
-        futures = [client.submit(call_case, func, case, i, pure=False)
+        futures = [client.submit(_timed_call, func, case, i, pure=False)
                    for i, case in enumerate(cases)]
         index = {f.key: i for i, f in enumerate(futures)}
         for fut in as_completed(futures, loop=client.loop):
             i = index[fut.key]
             try:
-                result = fut.result()
+                result, cpu_s = fut.result()
             except Exception as exc:  # a lost worker, a scheduler error
-                result = error_record(cases[i], exc, i)
-            done(i, result)
+                result, cpu_s = error_record(cases[i], exc, i), 0.0
+            done(i, result, cpu_s)
             fut.release()
 
 

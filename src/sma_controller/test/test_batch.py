@@ -61,6 +61,8 @@ def test_in_process_and_progress(serial_results):
     assert "p5_bad_h: FAILED; 1 failed" in done[1]
     assert "[t] case p5_bad_h FAILED: ValueError: h: must be > 0" in text
     assert '"h": -1.0' in text  # the arguments are printed
+    assert lines[-1].startswith("[t] 4 case(s): 3 ok, 1 failed; elapsed ")
+    assert "CPU time of the cases" in lines[-1] and "cores busy on average" in lines[-1]
     json.dumps(results, allow_nan=False)  # plain JSON
 
 

@@ -124,25 +124,22 @@ def test_empty_and_argument_parsing():
 def _experiment(tmp_path, name, *extra):
     out = tmp_path / name
     proc = subprocess.run([sys.executable, "-m", "sma_controller.experiment", "p5",
-                           "--delay", "5", "--duration", "15", "--no-plots", "--out", str(out),
+                           "--delay", "5", "--duration", "10", "--no-plots", "--out", str(out),
                            *extra], capture_output=True, text=True, timeout=110)
     return proc, out
 
 
 def test_runner_jobs_end_to_end(tmp_path):
-    """The runner's p5 (4 short cases) with --jobs 2 and --jobs 1: the same metrics;
-    progress on stderr; an invalid --h fails every case: exit status 1, failed_cases."""
+    """The runner's p5 (4 short cases) with --jobs 2: progress on stderr, metrics.json
+    with every case and no failure; an invalid --h fails every case: exit status 1,
+    failed_cases with the arguments (--jobs 1 against 2: test_bench_batch_...)."""
     p2, out2 = _experiment(tmp_path, "j2", "--jobs", "2")
     assert p2.returncode == 0, p2.stderr[-3000:]
     assert "[p5] 4 case(s) on 2 processes" in p2.stderr and "4/4 done" in p2.stderr
-    p1, out1 = _experiment(tmp_path, "j1", "--jobs", "1")
-    assert p1.returncode == 0, p1.stderr[-3000:]
     d2 = json.loads((out2 / "metrics.json").read_text())
-    d1 = json.loads((out1 / "metrics.json").read_text())
-    assert d2["inputs"]["jobs"] == 2 and d1["inputs"]["jobs"] == 1
+    assert d2["inputs"]["jobs"] == 2 and d2["inputs"]["dask"] is None
     assert d2["metrics"]["failed_cases"] == []
     assert [c["name"] for c in d2["metrics"]["cases"]] == [f"p5_case{i}" for i in (1, 2, 3, 4)]
-    assert d2["metrics"] == d1["metrics"] and d2["seeds"] == d1["seeds"]
     bad, outb = _experiment(tmp_path, "bad", "--jobs", "2", "--h", "-1")
     assert bad.returncode == 1
     assert "4 case(s) failed" in bad.stderr
@@ -161,7 +158,7 @@ def _drop_wall_times(value):
 
 
 def test_p6_two_cases_jobs_2_same_as_jobs_1(tmp_path, capsys):
-    """P6's square and random cases (20 s each) on two processes and in this process:
+    """P6's square and random cases (12 s each) on two processes and in this process:
     the same metrics but for the wall times."""
     import argparse
 
@@ -170,8 +167,8 @@ def test_p6_two_cases_jobs_2_same_as_jobs_1(tmp_path, capsys):
 
     docs = []
     for jobs in (2, 1):
-        ns = argparse.Namespace(reference=None, h=None, delay=5.0, duration=20.0,
-                                step_length=5.0, tuning="p6", seed=3,
+        ns = argparse.Namespace(reference=None, h=None, delay=5.0, duration=12.0,
+                                step_length=3.0, tuning="p6", seed=3,
                                 parameters=Parameters.thesis(), out=tmp_path, plots=False,
                                 jobs=jobs, dask=None)
         docs.append(batch._plain(run_p6(ns)))
@@ -179,3 +176,17 @@ def test_p6_two_cases_jobs_2_same_as_jobs_1(tmp_path, capsys):
     assert _drop_wall_times(docs[0]) == _drop_wall_times(docs[1])
     err = capsys.readouterr().err
     assert "[p6] 2 case(s) on 2 processes" in err and "[p6] 2 case(s) in this process" in err
+
+
+def test_bench_batch_pairs_jobs_and_checks_metrics(capsys):
+    """bench_batch runs the runner with --jobs 1 and 2 back to back and compares them."""
+    from sma_controller import bench_batch
+
+    rc = bench_batch.main(["--jobs", "1", "2", "--", "p5", "--delay", "5", "--duration", "10",
+                           "--no-plots"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "repeat 0 --jobs 1: wall" in out and "repeat 0 --jobs 2: wall" in out
+    assert "4 case(s), exit 0" in out
+    assert "speed-up --jobs 2 vs --jobs 1 (wall time ratio, pair by pair): " in out
+    assert "identical metrics in every run: yes" in out

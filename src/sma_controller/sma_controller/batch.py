@@ -235,6 +235,16 @@ def _short(case: Any, limit: int = 2000) -> str:
     return text if len(text) <= limit else text[:limit] + " ..."
 
 
+def _check_picklable(func: Any) -> None:
+    import pickle
+
+    try:
+        pickle.dumps(func)
+    except Exception as exc:
+        raise TypeError(f"batch.run_cases: {func!r} cannot be sent to another process "
+                        f"(use a module-level function): {exc}") from exc
+
+
 def _mp_context():
     import multiprocessing
 
@@ -263,6 +273,8 @@ def run_cases(func: Callable[[dict[str, Any]], Any], cases: Sequence[dict[str, A
         how = "in this process"
     else:
         how = f"on {min(jobs, n)} processes"
+    if dask or (jobs > 1 and n > 1):
+        _check_picklable(func)
     prog = Progress(n, label, progress, how)
 
     def done(i: int, result: Any, cpu_s: float = 0.0) -> None:
@@ -284,7 +296,8 @@ def run_cases(func: Callable[[dict[str, Any]], Any], cases: Sequence[dict[str, A
 def _run_pool(func, cases, workers: int, done) -> None:
     from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context()) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context())
+    try:
         pending = {pool.submit(_timed_call, func, case, i): i for i, case in enumerate(cases)}
         while pending:
             finished, _ = wait(pending, return_when=FIRST_COMPLETED)
@@ -295,6 +308,11 @@ def _run_pool(func, cases, workers: int, done) -> None:
                 except Exception as exc:  # a dead worker, unpicklable data
                     result, cpu_s = error_record(cases[i], exc, i), 0.0
                 done(i, result, cpu_s)
+    except BaseException:
+        # Ctrl-C or an error here: drop the cases not started, do not wait for them
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
 
 
 def _run_dask(func, cases, address: str, done) -> None:

@@ -190,3 +190,13 @@ def test_bench_batch_pairs_jobs_and_checks_metrics(capsys):
     assert "4 case(s), exit 0" in out
     assert "speed-up --jobs 2 vs --jobs 1 (wall time ratio, pair by pair): " in out
     assert "identical metrics in every run: yes" in out
+
+
+def test_a_local_function_is_refused_for_a_pool():
+    def local(case):
+        return case
+
+    with pytest.raises(TypeError, match="module-level function"):
+        batch.run_cases(local, [{"a": 1}, {"a": 2}], jobs=2, progress=None)
+    # in this process it is fine, and results are plain JSON
+    assert batch.run_cases(local, [{"a": (1, 2)}], jobs=2, progress=None) == [{"a": [1, 2]}]

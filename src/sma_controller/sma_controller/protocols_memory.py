@@ -18,7 +18,8 @@ default, and the thesis's ``zone_entry``) it runs, on the no-noise plant at h = 
 It prints both tables, writes ``memory_dither.png`` and ``memory_loop.png`` and returns
 the cases and their results (metrics.json). The work is a list of JSON-able case dicts
 (:func:`cases`) and a module-level :func:`run_one` (one case -> one result dict), looped
-over in one line, so that a batch runner can take the loop's place.
+run by :func:`sma_controller.batch.run_cases` (``--jobs N``, ``--dask ADDRESS``); a case
+that fails is listed in ``failed_cases`` with its arguments and left out of the tables.
 """
 
 from __future__ import annotations
@@ -28,6 +29,8 @@ from typing import Any
 
 from sma_plant.dither import INPUTS, WINDOWS, dither_run, minor_loop
 from sma_plant.model import MEMORY_RETURN_POINT, MEMORY_RULES
+
+from sma_controller import batch
 
 SIGMAS = (150.0, 200.0, 250.0)
 H = 15.0
@@ -76,7 +79,10 @@ def dither_table(results: list[dict[str, Any]]) -> list[dict[str, Any]]:
         c = r["case"]
         if c["kind"] != "dither":
             continue
-        dev = abs(r["strain"] - const[(c["memory"], c["sigma"], c["window"])])
+        base = const.get((c["memory"], c["sigma"], c["window"]))
+        if base is None:  # the constant input's case failed (failed_cases)
+            continue
+        dev = abs(r["strain"] - base)
         tol = INPUTS[c["input"]]
         rows.append({"memory": c["memory"], "sigma": c["sigma"], "window": c["window"],
                      "input": c["input"], "strain": r["strain"], "xi": r["xi"],
@@ -163,15 +169,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="length of each dither input [s]")
     g.add_argument("--sigmas", type=float, nargs="+", default=list(SIGMAS),
                    help="loads [MPa]")
+    batch.add_batch_arguments(parser)
 
 
 def run(args) -> dict[str, Any]:
     """Both memory rules (the runner's ``--memory`` is not used: the protocol compares
     them)."""
     work = cases(tuple(args.sigmas), args.seconds)
-    results = [run_one(c) for c in work]
-    dither = dither_table(results)
-    loop = loop_table(results)
+    results = batch.run_cases(run_one, work, jobs=getattr(args, "jobs", 1),
+                              dask=getattr(args, "dask", None), label="memory")
+    failed = batch.failures(results)
+    ok = [r for r in results if not batch.is_failure(r)]
+    dither = dither_table(ok)
+    loop = loop_table(ok)
     print_tables(dither, loop)
     summary = {}
     for memory in MEMORY_RULES:
@@ -179,11 +189,11 @@ def run(args) -> dict[str, Any]:
         lp = [r for r in loop if r["memory"] == memory]
         summary[memory] = {
             "dither_all_within": all(r["within"] for r in d),
-            "dither_max_deviation": max(r["deviation"] for r in d),
+            "dither_max_deviation": max((r["deviation"] for r in d), default=None),
             "loop_all_within": all(r["within"] for r in lp),
-            "loop_max_miss": max(r["miss"] for r in lp)}
-    doc = {"cases": work, "results": results, "dither_table": dither, "loop_table": loop,
-           "summary": summary,
+            "loop_max_miss": max((r["miss"] for r in lp), default=None)}
+    doc = {"cases": work, "results": results, "failed_cases": failed,
+           "dither_table": dither, "loop_table": loop, "summary": summary,
            "default_is_dither_invariant": summary[MEMORY_RETURN_POINT]["dither_all_within"]}
     if args.plots:
         doc["figures"] = plot(dither, loop, args.out)

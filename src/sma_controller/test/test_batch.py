@@ -200,3 +200,14 @@ def test_a_local_function_is_refused_for_a_pool():
         batch.run_cases(local, [{"a": 1}, {"a": 2}], jobs=2, progress=None)
     # in this process it is fine, and results are plain JSON
     assert batch.run_cases(local, [{"a": (1, 2)}], jobs=2, progress=None) == [{"a": [1, 2]}]
+
+
+def test_memory_protocol_cases_same_on_a_pool():
+    """The memory protocol's cases (5 s inputs at 200 MPa) on 2 processes = in-process."""
+    from sma_controller import protocols_memory
+
+    work = protocols_memory.cases((200.0,), 5.0)
+    one = batch.run_cases(protocols_memory.run_one, work, jobs=1, progress=None)
+    two = batch.run_cases(protocols_memory.run_one, work, jobs=2, progress=None)
+    assert batch.failures(one) == [] and len(one) == len(work)
+    assert json.dumps(two, sort_keys=True) == json.dumps(one, sort_keys=True)

@@ -145,6 +145,7 @@ class BoardEmulator:
         self._rx_error = False
         self._reset_flag = True  # from power-up until the first valid host frame
         self.streaming = True
+        self.calibration: dict[str, int] = {}  # $C cal* values received
         # faults
         self._pending = {"garble": 0, "badcrc": 0, "nan": 0}
         self.every = {"garble": 0, "badcrc": 0, "nan": 0}
@@ -360,8 +361,10 @@ class BoardEmulator:
             else:
                 if item.key == "hb_ms":
                     self.heartbeat_ms = item.value
-                else:
+                elif item.key == "stream":
                     self.streaming = bool(item.value)
+                else:  # calibration: kept and echoed (the model's strain needs none)
+                    self.calibration[item.key] = item.value
                 self._send(Ack(item.seq, item.key, item.value))
         else:  # a board frame sent to the board
             self._error(-1, "UNKNOWN", f"{item.TYPE} is not a host frame")

@@ -51,7 +51,12 @@ FLAG_NAMES = {
 # error reply codes
 ERROR_CODES = ("CRC", "SYNTAX", "UNKNOWN", "RANGE", "OVERFLOW")
 
-CONFIG_KEYS = {"hb_ms": (10, 1000), "stream": (0, 1)}
+# $C keys and their ranges (PROTOCOL.md 3); the cal* keys are the strain sensor's two-point
+# calibration (capture at a strain in ppm, or the raw reading of a point), optional
+CONFIG_KEYS = {"hb_ms": (10, 1000), "stream": (0, 1),
+               "cal0": (0, 200_000), "cal1": (0, 200_000),
+               "cal0_adc": (0, 16_368), "cal1_adc": (0, 16_368)}
+CALIBRATION_KEYS = ("cal0", "cal1", "cal0_adc", "cal1_adc")
 
 
 # -------------------------------------------------------------------------------------

@@ -28,6 +28,9 @@ CORE_HDR := $(wildcard $(FW_DIR)core/*.h)
 AVR_CFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -std=gnu99 -Os -Wall -Wextra -Werror \
   -ffunction-sections -fdata-sections -fshort-enums $(CFLAGS_EXTRA)
 AVR_LDFLAGS := -mmcu=$(MCU) -Wl,--gc-sections -Wl,-u,vfprintf -lm
+# simavr's .pc files name libelf's, which Debian's libsimavr-dev does not pull in: plain flags
+SIMAVR_CFLAGS ?= -I/usr/include/simavr -I/usr/include/simavr/parts
+SIMAVR_LIBS ?= -lsimavr -lsimavrparts -lpthread -lutil
 HOST_CFLAGS := -std=c99 -O2 -g -Wall -Wextra -Werror -I$(FW_DIR)core $(CFLAGS_EXTRA)
 
 ELF := $(BUILD)/sma_board.elf
@@ -71,8 +74,8 @@ test: $(TEST_BIN)
 
 $(HARNESS): $(FW_DIR)hil/harness.c $(FW_DIR)Makefile
 	@mkdir -p $(BUILD)
-	$(CC) -std=gnu99 -O2 -g -Wall -Wextra -Werror $$(pkg-config --cflags simavr simavrparts) \
-	  -o $@ $(FW_DIR)hil/harness.c $$(pkg-config --libs simavr simavrparts) -lelf -lpthread -lutil
+	$(CC) -std=gnu99 -O2 -g -Wall -Wextra -Werror $(SIMAVR_CFLAGS) \
+	  -o $@ $(FW_DIR)hil/harness.c $(SIMAVR_LIBS)
 
 harness: $(HARNESS)
 

@@ -76,13 +76,13 @@ def build_firmware() -> tuple[Path, str]:
 
 def build_harness() -> Path:
     """The simavr hardware-in-the-loop harness."""
-    _need("pkg-config", "pkg-config")
-    for pc in ("simavr", "simavrparts"):
-        if subprocess.run(["pkg-config", "--exists", pc]).returncode != 0:
-            raise ToolchainMissing(f"{pc}.pc not found: libsimavr-dev / libsimavrparts1 "
-                                   "are not installed")
-    if not Path("/usr/include/simavr/parts/uart_pty.h").is_file():
-        raise ToolchainMissing("simavr parts headers (uart_pty.h) not found "
-                               "(apt-get install libsimavr-dev)")
+    for header in ("sim_avr.h", "parts/uart_pty.h"):
+        if not Path("/usr/include/simavr", header).is_file():
+            raise ToolchainMissing(f"simavr header {header} not found (apt-get install "
+                                   "libsimavr-dev libsimavrparts1)")
+    for lib in ("libsimavr.so", "libsimavrparts.so"):
+        if not list(Path("/usr/lib").glob(f"**/{lib}")):
+            raise ToolchainMissing(f"{lib} not found (apt-get install libsimavr-dev "
+                                   "libsimavrparts1)")
     _make("harness")
     return build_dir() / "sma_hil_harness"

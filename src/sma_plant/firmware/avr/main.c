@@ -204,9 +204,9 @@ int main(void)
     OCR2A = 124;
     TIMSK2 = (1 << OCIE2A);
     /* UART0: 500000 baud, U2X, 8N1 */
+    UCSR0A = (1 << U2X0); /* before UBRR: simavr derives its byte time at the UBRR write */
     UBRR0H = 0;
     UBRR0L = BAUD_UBRR;
-    UCSR0A = (1 << U2X0);
     UCSR0C = (1 << UCSZ01) | (1 << UCSZ00);
     UCSR0B = (1 << RXEN0) | (1 << TXEN0) | (1 << RXCIE0);
     /* ADC: AVCC, /128, interrupt; digital input buffers off on ADC0..2 */

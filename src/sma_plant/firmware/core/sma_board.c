@@ -78,9 +78,15 @@ void board_init(board_t *b, const cal_t *stored)
     b->adc0_16 = -1.0f;
 }
 
+/* The heartbeat: no valid V for hb_ms. The ms counter has 1 ms steps and last_v_ms is
+ * the count when the V was handled (up to 1 ms after the true instant), so the output is
+ * switched off when the count reaches last_v_ms + hb_ms - 1: between hb_ms - 2 and
+ * hb_ms - 1 ms after the V, i.e. always within hb_ms of it (PROTOCOL.md 3: "MUST apply
+ * 0 V ... whenever no valid V has been received for T_hb"), also counting the main loop's
+ * latency (well below 1 ms). The host re-sends every 10 ms, so 1 ms early costs nothing. */
 static uint8_t hb_expired(const board_t *b, uint32_t now_ms)
 {
-    return !b->have_cmd || (uint32_t)(now_ms - b->last_v_ms) >= b->hb_ms;
+    return !b->have_cmd || (uint32_t)(now_ms - b->last_v_ms) + 1u >= b->hb_ms;
 }
 
 uint8_t board_ms(board_t *b, uint32_t now_ms)

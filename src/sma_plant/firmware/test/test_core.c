@@ -381,7 +381,8 @@ static void test_heartbeat(void)
     /* duty = (V / Vs)^2 of TOP + 1 counts; the measured supply is (205 + 0.5) LSB * 2 */
     float vs = (205.0f + 0.5f) * 5.0f / 1024.0f * 2.0f;
     CHECK(OCR == (uint16_t)(0.25f / (vs * vs) * 8000.0f + 0.5f));
-    /* the host goes silent: 0 V exactly hb_ms after the last valid V, mid-tick */
+    /* the host goes silent: 0 V hb_ms - 1 ms (counts) after the last valid V, mid-tick:
+     * within hb_ms of it whatever its instant within the ms */
     uint32_t t_last = NOW;
     host("V,2,-1,0.500000");
     int cut_at = -1;
@@ -390,7 +391,7 @@ static void test_heartbeat(void)
         if (OCR == 0 && cut_at < 0)
             cut_at = (int)(NOW - t_last);
     }
-    CHECK(cut_at == 50);
+    CHECK(cut_at == 49);
     CHECK(B.trips == 1); /* the fallback from power-up is no trip */
     CHECK(flags_of(last_prefix("$D")) & FLAG_WATCHDOG);
     CHECK_STR(field(last_prefix("$D"), 4), "0.000000");
@@ -419,7 +420,7 @@ static void test_heartbeat(void)
         if (OCR == 0 && cut_at < 0)
             cut_at = (int)(NOW - t_last);
     }
-    CHECK(cut_at == 20);
+    CHECK(cut_at == 19);
     CHECK(lock_depth == 0);
 }
 
@@ -428,15 +429,14 @@ static void test_held_voltage_when_cut(void)
     reset_board();
     host("V,1,-1,0.800000");
     run_ms(5);
-    /* the V arrived at ms 0; hb 50: the output is cut at ms 50, a boundary: the next
-     * tick is 0 V. Shift: V at ms 7 -> cut at ms 57, 2 ms into the tick [55, 60) */
+    /* V at ms 7, hb 50: cut at count 56, 1 ms into the tick [55, 60) */
     NOW = 7;
     host("V,2,-1,0.800000");
     while (NOW < 60)
         run_ms(1);
     const char *d = last_prefix("$D");
-    /* 2 of 5 ms on: rms 0.8 * sqrt(2/5) */
-    CHECK(fabsf(strtof(field(d, 4), 0) - 0.8f * sqrtf(0.4f)) < 1e-6f);
+    /* 1 of 5 ms on: rms 0.8 * sqrt(1/5) */
+    CHECK(fabsf(strtof(field(d, 4), 0) - 0.8f * sqrtf(0.2f)) < 1e-6f);
     CHECK(flags_of(d) & FLAG_WATCHDOG);
 }
 

@@ -115,6 +115,7 @@ class Bridge:
         self.pty: str | None = None
         self.error: str | None = None
         self._thread: threading.Thread | None = None
+        self._stopping = False
 
     @property
     def path(self) -> str:
@@ -143,6 +144,7 @@ class Bridge:
         return self.path
 
     def stop(self) -> None:
+        self._stopping = True
         if self.proc is not None and self.proc.poll() is None:
             self.proc.terminate()
             try:
@@ -217,7 +219,10 @@ class Bridge:
                     line = self._adc_line()
                 self._reply(line)
         except (OSError, ValueError) as exc:
-            self.error = repr(exc)
+            if not self._stopping:
+                self.error = repr(exc)
+        if self._stopping:
+            return
         if self.error is None and self.proc.poll() not in (None, 0, -signal.SIGTERM):
             self.error = f"harness exited with {self.proc.returncode}"
 

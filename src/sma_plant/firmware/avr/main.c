@@ -52,11 +52,17 @@ void board_lock(void) { cli(); }
 void board_unlock(void) { sei(); } /* only called from the main loop (interrupts on) */
 
 /* ---- UART ------------------------------------------------------------------------------ */
-#define RX_SIZE 64u  /* powers of two */
-#define TX_SIZE 256u
+#define RX_SIZE 128u  /* powers of two; 2.5 ms of input at 500000 baud, more than the
+                       * main loop's longest job (a sample line, about 1 ms) */
+#define TX_SIZE 192u
 static volatile uint8_t rx_buf[RX_SIZE];
 static volatile uint8_t rx_head, rx_tail;
 static volatile uint8_t rx_overflow;
+/* arrival ms (low 16 bits) of each '\n' in rx_buf, in order: the heartbeat counts from
+ * a V's arrival, not from when the main loop got to it */
+#define NL_SIZE 16u
+static volatile uint16_t nl_ms[NL_SIZE];
+static volatile uint8_t nl_head, nl_tail;
 static volatile uint8_t tx_buf[TX_SIZE];
 static volatile uint8_t tx_head, tx_tail;
 
@@ -73,6 +79,13 @@ ISR(USART_RX_vect)
     }
     rx_buf[rx_head] = c;
     rx_head = next;
+    if (c == '\n') {
+        uint8_t n = (uint8_t)((nl_head + 1u) & (NL_SIZE - 1u));
+        if (n == nl_tail) /* cannot happen: 16 lines of >= 8 bytes fill rx_buf */
+            nl_tail = (uint8_t)((nl_tail + 1u) & (NL_SIZE - 1u));
+        nl_ms[nl_head] = (uint16_t)ms_now;
+        nl_head = n;
+    }
 }
 
 ISR(USART_UDRE_vect)
@@ -82,21 +95,23 @@ ISR(USART_UDRE_vect)
         return;
     }
     UDR0 = tx_buf[tx_tail];
-    tx_tail = (uint8_t)(tx_tail + 1u);
+    tx_tail = (uint8_t)(tx_tail + 1u >= TX_SIZE ? 0u : tx_tail + 1u);
 }
 
 /* queue a whole line or nothing: never block the loop on the host */
 static void tx_line(const char *line, uint8_t len)
 {
-    uint8_t used = (uint8_t)(tx_head - tx_tail);
-    if ((uint16_t)used + len >= TX_SIZE) {
+    uint8_t head = tx_head, tail = tx_tail;
+    uint16_t used = head >= tail ? (uint16_t)(head - tail)
+                                 : (uint16_t)(TX_SIZE - tail + head);
+    if (used + len >= TX_SIZE) {
         B.lines_dropped++;
         return;
     }
     uint8_t h = tx_head;
     for (uint8_t i = 0; i < len; i++) {
         tx_buf[h] = (uint8_t)line[i];
-        h = (uint8_t)(h + 1u);
+        h = (uint8_t)(h + 1u >= TX_SIZE ? 0u : h + 1u);
     }
     tx_head = h;
     UCSR0B |= (1 << UDRIE0);
@@ -186,7 +201,7 @@ int main(void)
 {
     cal_t cal;
     board_init(&B, load_cal(&cal) ? &cal : 0);
-    line_rx_t lrx;
+    static line_rx_t lrx; /* static: the stack stays small (2 KB of RAM in all) */
     line_rx_init(&lrx);
     adc_tick_clear(&adc_acc);
 
@@ -232,11 +247,27 @@ int main(void)
             rx_tail = (uint8_t)((rx_tail + 1u) & (RX_SIZE - 1u));
             if (rx_overflow) { /* bytes were lost: this line is corrupt */
                 rx_overflow = 0;
-                c = 0x01;
+                line_rx_byte(&lrx, 0x01); /* a byte no frame may contain */
+            }
+            uint32_t line_ms = 0;
+            if (c == '\n') {
+                uint32_t now;
+                uint16_t t16 = 0;
+                ATOMIC_BLOCK(ATOMIC_RESTORESTATE)
+                {
+                    now = ms_now;
+                    if (nl_tail != nl_head) {
+                        t16 = nl_ms[nl_tail];
+                        nl_tail = (uint8_t)((nl_tail + 1u) & (NL_SIZE - 1u));
+                    } else {
+                        t16 = (uint16_t)now;
+                    }
+                }
+                line_ms = now - (uint16_t)((uint16_t)now - t16);
             }
             uint8_t ev = line_rx_byte(&lrx, c);
             if (ev != LINE_NONE)
-                board_handle_rx(&B, &lrx, ev, &ms_now, tx_line, save_cal);
+                board_handle_rx(&B, &lrx, ev, line_ms, tx_line, save_cal);
             busy = 1;
         }
         if (snap_ready) {

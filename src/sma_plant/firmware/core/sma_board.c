@@ -79,11 +79,11 @@ void board_init(board_t *b, const cal_t *stored)
 }
 
 /* The heartbeat: no valid V for hb_ms. The ms counter has 1 ms steps and last_v_ms is
- * the count when the V was handled (up to 1 ms after the true instant), so the output is
- * switched off when the count reaches last_v_ms + hb_ms - 1: between hb_ms - 2 and
- * hb_ms - 1 ms after the V, i.e. always within hb_ms of it (PROTOCOL.md 3: "MUST apply
- * 0 V ... whenever no valid V has been received for T_hb"), also counting the main loop's
- * latency (well below 1 ms). The host re-sends every 10 ms, so 1 ms early costs nothing. */
+ * the count when the V's '\n' arrived (up to 1 ms after the true instant), so the output
+ * is switched off when the count reaches last_v_ms + hb_ms - 1: between hb_ms - 2 and
+ * hb_ms - 1 ms after the V arrived, i.e. always within hb_ms of it (PROTOCOL.md 3:
+ * "MUST apply 0 V ... whenever no valid V has been received for T_hb"). The host re-sends
+ * every 10 ms, so 1 ms early costs nothing. */
 static uint8_t hb_expired(const board_t *b, uint32_t now_ms)
 {
     return !b->have_cmd || (uint32_t)(now_ms - b->last_v_ms) + 1u >= b->hb_ms;
@@ -152,10 +152,13 @@ static char *put(char *dst, const char *s)
     return dst;
 }
 
+/* the one buffer of the replies (the main loop's, one reply at a time): three of them
+ * on the stack would not fit the ATmega328P's 2 KB with the rest */
+static char buf[PROTO_MAX_LINE];
+
 static void send_error(board_t *b, board_tx_fn tx, const uint32_t *seq, uint8_t code,
                        const char *text, const char *text2)
 {
-    char buf[PROTO_MAX_LINE];
     char *p = buf;
     *p++ = '$';
     p = put(p, "E,");
@@ -247,7 +250,6 @@ static void handle_config(board_t *b, const host_frame_t *f, board_tx_fn tx,
         if (save)
             save(&c);
     }
-    char buf[PROTO_MAX_LINE];
     char *p = buf;
     *p++ = '$';
     p = put(p, "A,");
@@ -259,8 +261,8 @@ static void handle_config(board_t *b, const host_frame_t *f, board_tx_fn tx,
     tx(buf, proto_finish(buf, (uint8_t)(p - buf - 1)));
 }
 
-void board_handle_rx(board_t *b, line_rx_t *rx, uint8_t event,
-                     const volatile uint32_t *now_ms, board_tx_fn tx, board_save_fn save)
+void board_handle_rx(board_t *b, line_rx_t *rx, uint8_t event, uint32_t line_ms,
+                     board_tx_fn tx, board_save_fn save)
 {
     if (event == LINE_OVERFLOW) {
         send_error(b, tx, 0, ERR_OVERFLOW, "line longer than 160 bytes", 0);
@@ -282,7 +284,6 @@ void board_handle_rx(board_t *b, line_rx_t *rx, uint8_t event,
         return;
     }
     b->reset_flag = 0; /* the host has seen the board since its reset */
-    char buf[PROTO_MAX_LINE];
     char *p = buf;
     *p++ = '$';
     switch (f.type) {
@@ -304,7 +305,7 @@ void board_handle_rx(board_t *b, line_rx_t *rx, uint8_t event,
         b->v_cmd = v;
         b->seq_cmd = f.seq;
         b->have_cmd = 1;
-        b->last_v_ms = *now_ms;
+        b->last_v_ms = line_ms;
         b->ocr_cmd = ocr;
         b->v_eff_cmd = v_eff;
         board_unlock();

@@ -67,7 +67,7 @@ typedef struct {
     float v_cmd;
     uint32_t seq_cmd;
     uint8_t have_cmd;        /* a valid V since power-up */
-    uint32_t last_v_ms;      /* board ms of the latest valid V */
+    uint32_t last_v_ms;      /* board ms of the latest valid V's arrival */
     uint16_t ocr_cmd;        /* duty_counts(v_cmd, supply) */
     float v_eff_cmd;         /* the voltage that duty gives: min(v_cmd, supply) */
     /* output (timer interrupt) */
@@ -126,8 +126,11 @@ typedef void (*board_tx_fn)(const char *line, uint8_t len);
 typedef void (*board_save_fn)(const cal_t *c);
 
 /* one item of the line assembler (LINE_* of line_rx_byte) */
-void board_handle_rx(board_t *b, line_rx_t *rx, uint8_t event,
-                     const volatile uint32_t *now_ms, board_tx_fn tx, board_save_fn save);
+/* line_ms: the board ms at which the line's '\n' arrived (the firmware stamps it in the
+ * UART receive interrupt, so that the heartbeat counts from the arrival, not from when
+ * the main loop got to the line) */
+void board_handle_rx(board_t *b, line_rx_t *rx, uint8_t event, uint32_t line_ms,
+                     board_tx_fn tx, board_save_fn save);
 
 /* the sample line of a finished tick: measurements, flags, D line; returns the line
  * length written into out (>= PROTO_MAX_LINE bytes), 0 when streaming is off */

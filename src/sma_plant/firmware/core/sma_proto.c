@@ -20,9 +20,6 @@ uint8_t proto_crc8(const uint8_t *p, uint8_t n)
 
 /* ---- formatting --------------------------------------------------------------------- */
 
-static const uint32_t pow10_u32[10] = {
-    1ul, 10ul, 100ul, 1000ul, 10000ul, 100000ul, 1000000ul, 10000000ul, 100000000ul,
-    1000000000ul};
 /* powers of ten up to 1e10 are exact in float (5^10 < 2^24) */
 static const float pow10_f[11] = {1e0f, 1e1f, 1e2f, 1e3f, 1e4f, 1e5f, 1e6f, 1e7f, 1e8f,
                                   1e9f, 1e10f};
@@ -86,13 +83,19 @@ char *fmt_real(char *dst, float v, uint8_t decimals)
     uint32_t n = (uint32_t)(v * pow10_f[decimals] + 0.5f);
     if (neg && n)
         *dst++ = '-';
-    dst = fmt_u32(dst, n / pow10_u32[decimals]);
-    if (decimals) {
-        uint32_t frac = n % pow10_u32[decimals];
-        *dst++ = '.';
-        for (uint8_t i = decimals; i > 0; i--) {
-            *dst++ = (char)('0' + (uint8_t)((frac / pow10_u32[i - 1]) % 10u));
-        }
+    /* the digits of n once (one 32-bit division per digit), then the point */
+    char tmp[10];
+    uint8_t nd = 0;
+    do {
+        tmp[nd++] = (char)('0' + (uint8_t)(n % 10u));
+        n /= 10u;
+    } while (n);
+    while (nd <= decimals)
+        tmp[nd++] = '0'; /* at least one digit before the point */
+    while (nd) {
+        if (nd == decimals)
+            *dst++ = '.';
+        *dst++ = tmp[--nd];
     }
     return dst;
 }

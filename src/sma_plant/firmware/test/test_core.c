@@ -306,7 +306,7 @@ static void host(const char *payload)
     for (uint8_t i = 0; i < n; i++) {
         uint8_t ev = line_rx_byte(&RX, (uint8_t)line[i]);
         if (ev != LINE_NONE)
-            board_handle_rx(&B, &RX, ev, &NOW, tx, save);
+            board_handle_rx(&B, &RX, ev, NOW, tx, save);
     }
 }
 static void host_raw(const char *s)
@@ -314,7 +314,7 @@ static void host_raw(const char *s)
     for (; *s; s++) {
         uint8_t ev = line_rx_byte(&RX, (uint8_t)*s);
         if (ev != LINE_NONE)
-            board_handle_rx(&B, &RX, ev, &NOW, tx, save);
+            board_handle_rx(&B, &RX, ev, NOW, tx, save);
     }
 }
 

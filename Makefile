@@ -1,7 +1,8 @@
 # SMA actuator ROS 2 Jazzy workspace.
 #
 #   make setup   .venv with the pinned requirements (ROS 2 Jazzy wheels, colcon, numpy, ...),
-#                the wheels' CMake exports repaired, and `colcon build --symlink-install`.
+#                the wheels' CMake exports repaired, and `colcon build --symlink-install`;
+#                once, as root with apt: the board firmware's toolchain and simavr.
 #                Incremental: pip runs only when requirements*.txt or the setup tools change
 #                (stamp keyed on their hash); colcon runs only when a package's build inputs
 #                (package.xml, setup.py, setup.cfg, CMakeLists.txt, msg/, resource/, config/,
@@ -43,9 +44,14 @@ COLCON_ARGS := --symlink-install --base-paths src \
 
 PYTEST_ARGS ?=
 
+# The board firmware's toolchain and emulator (src/sma_plant/firmware), from apt where it
+# may (root); tried once per venv, never fails (the firmware and HIL tests skip without).
+APT_FIRMWARE := gcc-avr avr-libc simavr libsimavr-dev libsimavrparts1
+APT_STAMP := $(VENV)/.sma-apt-firmware.stamp
+
 .PHONY: setup build test lint pytest clean distclean lock demo FORCE
 
-setup: $(BUILD_STAMP)
+setup: $(BUILD_STAMP) $(APT_STAMP)
 
 build: $(BUILD_STAMP)
 
@@ -61,6 +67,10 @@ $(REQ_STAMP): $(VENV)/bin/python
 	$(VENV)/bin/python tools/write_venv_setup.py
 	rm -f $(VENV)/.sma-requirements-*.stamp
 	touch $@
+
+$(APT_STAMP): | $(VENV)/bin/python
+	@tools/install_firmware_tools.sh $(APT_FIRMWARE) || true
+	@touch $@
 
 # Rewritten only when the set of build inputs changes (a file added or removed).
 $(BUILD_LIST): FORCE

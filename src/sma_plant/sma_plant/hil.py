@@ -16,7 +16,10 @@ Every 5 ms of emulated time the harness sends the gate's mean PWM duty d over th
 this bridge turns it into the wire's equivalent voltage V = V_supply sqrt(d) (the PWM's
 mean Joule power d V_supply^2 / R is that of V on the same wire; the firmware commands
 d = (V / V_supply)^2), steps :class:`sma_plant.model.Actuator` (the one equation set) by
-the step with V, and answers the three ADC inputs of the next step [mV]:
+the step with V, and answers the three ADC inputs [mV] (pipelined: the MCU keeps the
+wall clock and uses the newest answer, so a bridge starved for a moment delays the
+sensor readings, not the firmware's clock; the harness waits only when 40 steps are
+unanswered):
 
 * ADC0, the displacement sensor: ``SENSOR_V0 + SENSOR_GAIN * strain_measured`` (the
   model's measured strain, with its noise), clamped to 0..5 V;

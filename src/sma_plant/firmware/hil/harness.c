@@ -15,10 +15,12 @@
  * (emulated time at the end of step k, the gate's mean duty over the step and the step's
  * length in cycles, the duty now, the emulated time of the last '\n' delivered to the
  * MCU's UART and of the last instant the gate was driven (-1: never), MCU resets so far,
- * how far the emulation lags the wall clock, bytes delivered to the MCU) and waits for
+ * how far the emulation lags the wall clock, bytes delivered to the MCU); the bridge
+ * answers each with
  *     A <mv0> <mv1> <mv2> [R<n>]
- * (ADC0..2 inputs in mV for the next step; R<n>: reset the MCU when it has sent n bytes
- * of its next line, to test a reset mid-line). With --tap FILE every line the MCU sends
+ * (ADC0..2 inputs in mV; R<n>: reset the MCU when it has sent n bytes of its next line,
+ * to test a reset mid-line). The answers are pipelined: the MCU keeps the wall clock and
+ * uses the newest answer; it waits only when MAX_AHEAD answers are outstanding. With --tap FILE every line the MCU sends
  * is written there as "<t_ns> <line>".
  *
  * Usage: sma_hil_harness ELF [--tap FILE] [--no-pace]
@@ -31,6 +33,7 @@
 #include <stdlib.h>
 #include <string.h>
 #include <time.h>
+#include <sys/select.h>
 #include <unistd.h>
 
 #include "avr_adc.h"
@@ -176,6 +179,56 @@ static void no_sleep(avr_t *a, avr_cycle_count_t howlong)
 
 static avr_irq_t *adc_irq[3];
 
+#define MAX_AHEAD 40 /* steps (200 ms) the MCU may run ahead of the model's answers */
+static int outstanding; /* S lines sent, not answered yet */
+static char rbuf[4096];
+static size_t rlen;
+
+/* Apply one reply line "A <mv0> <mv1> <mv2> [R<n>]" if one is complete (after reading
+ * what stdin has; with `blocking`, wait for one). 1: applied, 0: none yet, -1: EOF. */
+static int read_reply(int blocking)
+{
+    for (;;) {
+        char *nl = memchr(rbuf, '\n', rlen);
+        if (nl) {
+            *nl = 0;
+            unsigned mv[3];
+            char extra[32] = "";
+            int n = sscanf(rbuf, "A %u %u %u %31s", &mv[0], &mv[1], &mv[2], extra);
+            size_t used = (size_t)(nl - rbuf) + 1;
+            memmove(rbuf, rbuf + used, rlen - used);
+            rlen -= used;
+            if (n < 3) {
+                fprintf(stderr, "harness: bad reply from the bridge\n");
+                return -1;
+            }
+            for (int ch = 0; ch < 3; ch++)
+                avr_raise_irq(adc_irq[ch], mv[ch]);
+            if (n == 4 && extra[0] == 'R') {
+                reset_after = atoi(extra + 1);
+                reset_armed = 1;
+                tx_len = 0;
+            }
+            return 1;
+        }
+        fd_set rs;
+        FD_ZERO(&rs);
+        FD_SET(0, &rs);
+        struct timeval tv = {0, 0};
+        int r = select(1, &rs, NULL, NULL, blocking ? NULL : &tv);
+        if (r < 0 && errno == EINTR)
+            return stop ? -1 : 0;
+        if (r <= 0)
+            return r < 0 ? -1 : 0;
+        if (rlen >= sizeof(rbuf) - 1)
+            return -1;
+        ssize_t k = read(0, rbuf + rlen, sizeof(rbuf) - 1 - rlen);
+        if (k <= 0)
+            return -1;
+        rlen += (size_t)k;
+    }
+}
+
 int main(int argc, char **argv)
 {
     const char *elf = NULL;
@@ -239,7 +292,6 @@ int main(int argc, char **argv)
 
     uint64_t t0 = mono_ns();
     avr_cycle_count_t step_start = avr->cycle;
-    char reply[256];
     for (uint64_t k = 0; !stop; k++) {
         avr_cycle_count_t target = (avr_cycle_count_t)(k + 1) * STEP_CYCLES;
         while (avr->cycle < target && !stop) {
@@ -282,23 +334,21 @@ int main(int argc, char **argv)
                 ever_on ? (long long)cyc_ns(duty_now > 0.0 ? avr->cycle : last_on) : -1LL,
                 resets, (long long)lag_us, rx_bytes);
         fflush(proto);
-        if (!fgets(reply, sizeof reply, stdin))
-            break; /* the bridge is gone */
-        unsigned mv[3];
-        char extra[32] = "";
-        int n = sscanf(reply, "A %u %u %u %31s", &mv[0], &mv[1], &mv[2], extra);
-        if (n < 3) {
-            fprintf(stderr, "harness: bad reply %s", reply);
-            return 1;
-        }
-        for (int ch = 0; ch < 3; ch++)
-            avr_raise_irq(adc_irq[ch], mv[ch]);
-        if (n == 4 && extra[0] == 'R') {
-            reset_after = atoi(extra + 1);
-            reset_armed = 1;
-            tx_len = 0;
+        outstanding++;
+        /* the replies are pipelined: the MCU does not wait for the model (it runs on the
+         * wall clock); the ADC inputs of a step are the latest the bridge has answered,
+         * at most MAX_AHEAD steps old (beyond that the harness waits for the bridge) */
+        while (outstanding > 0) {
+            int blocking = outstanding > MAX_AHEAD;
+            int got = read_reply(blocking);
+            if (got < 0)
+                goto done; /* the bridge is gone */
+            if (got == 0)
+                break;
+            outstanding--;
         }
     }
+done:
     /* no uart_pty_stop(): its thread may be blocked writing to a pty nobody reads */
     fflush(proto);
     _exit(0);

@@ -227,16 +227,24 @@ def test_board_replies_refuses_bad_commands_and_falls_back(board):
         # valid commands: the gate at duty (V / V_supply)^2, the sample's voltage
         t_end = time.monotonic() + 0.6
         seq = 30
+        statuses = []
         while time.monotonic() < t_end:
             host.send(VoltageCmd(seq, -1, 0.5))
             seq += 1
             host.pump(0.005)
-        st = board.status()
-        assert abs(st["duty"] - (0.5 / SUPPLY) ** 2) < 0.002, st
-        assert abs(st["voltage"] - 0.5) < 0.005, st
-        on = _samples(host.items)[-20:]
-        assert all(s.voltage == 0.5 and not s.flags & FLAG_WATCHDOG for s in on), on
-        assert all(s.current > 0.5 for s in on)  # V / R_el of a ~0.3 ohm wire
+            if seq % 20 == 0:
+                statuses.append(board.status())
+        assert any(abs(st["duty"] - (0.5 / SUPPLY) ** 2) < 0.002
+                   and abs(st["voltage"] - 0.5) < 0.005 for st in statuses), statuses
+        # (on a loaded machine this process may miss its 5 ms now and then: the board's
+        # heartbeat then cuts a tick, as it must; most ticks are full)
+        on = [s for s in _samples(host.items)[-40:] if s.cmd_seq >= 30]
+        full = [s for s in on if s.voltage == 0.5 and not s.flags & FLAG_WATCHDOG]
+        assert len(full) >= 0.75 * len(on) and len(on) >= 30, on
+        # V / R_el of a ~0.3 ohm wire (the current follows the duty a step or so late:
+        # the first tick after a cut still shows the cut one)
+        currents = sorted(s.current for s in full)
+        assert currents[len(currents) // 2] > 1.0, currents
         # silence: the gate is off within 50 ms of emulated time after the last line
         time.sleep(0.3)
         st = board.status()

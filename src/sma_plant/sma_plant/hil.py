@@ -37,8 +37,8 @@ does the same on a real board): the firmware's rail check reports ``nan`` and
 SENSOR_FAULT; ``reset_midline N`` resets the MCU once it has sent N bytes of its next
 line (a board reset mid-line); ``status`` answers ``status t=.. duty=.. voltage=..
 strain=.. last_rx=.. last_on=.. resets=.. lag_max_ms=.. late_steps=.. steps=..`` (times
-in s of emulated time: the last '\\n' delivered to the MCU and the last instant its gate
-was driven); ``quit``.
+in s of emulated time: the end on the wire of the last '\\n' for the MCU, and the last
+instant its gate was driven); ``quit``.
 """
 
 from __future__ import annotations
@@ -84,7 +84,7 @@ class Status:
     duty: float = 0.0  # over the latest step
     voltage: float = 0.0  # equivalent voltage applied to the model [V]
     strain: float = math.nan  # the model's strain [fraction]
-    last_rx: float = -1.0  # emulated time of the last '\n' into the MCU [s]
+    last_rx: float = -1.0  # emulated end of the last '\n' for the MCU on the wire [s]
     last_on: float = -1.0  # emulated time the gate was last driven [s]
     resets: int = 0
     lag_max_ms: float = 0.0  # largest lag of the emulation behind the wall clock

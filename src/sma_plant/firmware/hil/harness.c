@@ -13,8 +13,8 @@
  *     S <k> <t_ns> <duty> <span_cycles> <duty_now> <last_rx_nl_ns> <last_on_ns>
  *       <resets> <lag_us> <rx_bytes>
  * (emulated time at the end of step k, the gate's mean duty over the step and the step's
- * length in cycles, the duty now, the emulated time of the last '\n' delivered to the
- * MCU's UART and of the last instant the gate was driven (-1: never), MCU resets so far,
+ * length in cycles, the duty now, the emulated time the last '\n' for the MCU ended on
+ * the wire and of the last instant the gate was driven (-1: never), MCU resets so far,
  * how far the emulation lags the wall clock, bytes delivered to the MCU); the bridge
  * answers each with
  *     A <mv0> <mv1> <mv2> [R<n>]
@@ -124,13 +124,23 @@ static unsigned tx_len;
 static int reset_after = -1;      /* reset when this many bytes of a line were sent */
 static int reset_armed, reset_pending, resets;
 
+/* uart_pty hands bytes to the UART in bursts (every 1 ms of emulated time); on the wire
+ * they arrive back to back at the baud rate, as simavr's UART then receives them. The
+ * time a line was received is the end of its '\n' on the wire: the queue is modelled
+ * with simavr's byte time at 500000 baud (UBRR 3, U2X: 32 cycles per bit, 11 bits as
+ * simavr counts them). */
+#define BYTE_CYCLES 352u
+static avr_cycle_count_t wire_free;
+
 static void uart_in_hook(struct avr_irq_t *irq, uint32_t value, void *param)
 {
     (void)irq;
     (void)param;
     rx_bytes++;
+    avr_cycle_count_t start = avr->cycle > wire_free ? avr->cycle : wire_free;
+    wire_free = start + BYTE_CYCLES;
     if ((value & 0xFF) == '\n') {
-        last_rx_nl = avr->cycle;
+        last_rx_nl = wire_free;
         rx_nl_seen = 1;
     }
 }

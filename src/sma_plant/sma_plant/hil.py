@@ -78,6 +78,20 @@ def calibration() -> list[tuple[str, int]]:
     return [("cal0_adc", raw(0.0)), ("cal1_adc", raw(0.08))]
 
 
+def _realtime(priority: int):
+    """A preexec_fn giving the harness SCHED_FIFO ``priority`` (0: none; where it is
+    not permitted the harness runs at normal priority): the bring-up runs the graph under
+    SCHED_FIFO in real time, and a board emulated at normal priority below it would
+    starve on a loaded machine (a real board has its own CPU)."""
+    def apply() -> None:
+        if priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            except (PermissionError, OSError):
+                pass
+    return apply
+
+
 @dataclass
 class Status:
     t: float = 0.0  # emulated time [s]
@@ -102,7 +116,8 @@ class Bridge:
     def __init__(self, supply: float = 2.0, sigma: float = 200.0, h: float = 15.0,
                  seed: int | None = 1, noise_variance: float = 5e-8,
                  params: Parameters | None = None, link: str | None = None,
-                 tap: str | None = None, pace: bool = True) -> None:
+                 tap: str | None = None, pace: bool = True,
+                 rt_priority: int = 0) -> None:
         self.params = params or Parameters.thesis()
         self.actuator = Actuator(self.params, sigma=sigma, h=h, noise=noise_variance > 0,
                                  noise_seed=seed, noise_variance=noise_variance)
@@ -110,6 +125,7 @@ class Bridge:
         self.link = link
         self.tap = tap
         self.pace = pace
+        self.rt_priority = int(rt_priority)
         self.status = Status(strain=self.actuator.state.strain_measured)
         self.sensor_fault = False
         self._reset_after: int | None = None
@@ -130,7 +146,8 @@ class Bridge:
         cmd = [str(harness), str(elf)] + (["--tap", self.tap] if self.tap else []) + \
             ([] if self.pace else ["--no-pace"])
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     text=True, bufsize=1)
+                                     text=True, bufsize=1,
+                                     preexec_fn=_realtime(self.rt_priority))
         first = self.proc.stdout.readline().split()
         if len(first) != 2 or first[0] != "P":
             raise RuntimeError(f"harness did not start: {first!r}")
@@ -270,13 +287,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--noise-variance", type=float, default=5e-8, help="[strain^2]")
     ap.add_argument("--tap", default=None, metavar="FILE",
                     help="write every line the MCU sends to FILE")
+    ap.add_argument("--rt-priority", type=int, default=50, metavar="N",
+                    help="SCHED_FIFO priority of the harness and this bridge where "
+                         "permitted (root), like the bring-up's graph; 0: normal")
     ap.add_argument("--control", action="store_true",
                     help="fault commands on stdin (sensor_fault 0|1, reset_midline N, "
                          "status, quit)")
     ns = ap.parse_args(argv)
     bridge = Bridge(supply=ns.supply, sigma=ns.sigma, h=ns.h,
                     seed=None if ns.seed < 0 else ns.seed, noise_variance=ns.noise_variance,
-                    link=ns.link, tap=ns.tap)
+                    link=ns.link, tap=ns.tap, rt_priority=ns.rt_priority)
+    _realtime(ns.rt_priority)()  # the model loop, too
     try:
         path = bridge.start()
     except firmware_build.ToolchainMissing as exc:

@@ -1,21 +1,30 @@
 """ament_python package sma_controller: installs like any ROS 2 Jazzy Python package.
 
-Console scripts land in lib/sma_controller (setup.cfg), so that
-`ros2 run sma_controller <exe>` finds them; config/ and launch/ are installed under
-share/sma_controller.
+Console scripts land in lib/<package_name> (setup.cfg), so that ``ros2 run <package_name>
+<exe>`` finds them; every file under config/ and launch/ is installed under
+share/<package_name> with its sub-directories. The three setup.py of the workspace have
+this one shape: only package_name, DESCRIPTION and the console_scripts differ.
 """
 
 import os
-from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "sma_controller"
+DESCRIPTION = "SMA control laws and their nodes, offline experiments, graph tooling"
 
 
-def _files(pattern):
-    """Plain files matching pattern, sorted (sub-directories and editor backups excluded)."""
-    return sorted(p for p in glob(pattern) if os.path.isfile(p) and not p.endswith("~"))
+def _data_files(*tops):
+    """(share/<pkg>/<dir>, [files]) for every directory below ``tops`` that holds plain
+    files, sorted (caches and editor backups excluded)."""
+    out = []
+    for top in tops:
+        for d, subdirs, files in sorted(os.walk(top)):
+            subdirs[:] = sorted(s for s in subdirs if s != "__pycache__")
+            keep = sorted(os.path.join(d, f) for f in files if not f.endswith("~"))
+            if keep:
+                out.append((os.path.join("share", package_name, d), keep))
+    return out
 
 
 setup(
@@ -25,18 +34,16 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", _files("config/*")),
-        ("share/" + package_name + "/config/scenarios", _files("config/scenarios/*")),
-        ("share/" + package_name + "/launch", _files("launch/*")),
+        *_data_files("config", "launch"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="SMA workspace maintainers",
     maintainer_email="maintainers@example.org",
-    description="Control-zone selector",
+    description=DESCRIPTION,
     license="Apache-2.0",
     entry_points={
-        # One line per executable, e.g. "controller_node = sma_controller.controller_node:main".
+        # One line per executable: "<exe> = <module>:<function>".
         "console_scripts": [
             "reference_node = sma_controller.reference_node:main",
             "zone_selector_node = sma_controller.zone_selector_node:main",

@@ -1,21 +1,30 @@
 """ament_python package sma_plant: installs like any ROS 2 Jazzy Python package.
 
-Console scripts land in lib/sma_plant (setup.cfg), so that
-`ros2 run sma_plant <exe>` finds them; config/ and launch/ are installed under
-share/sma_plant.
+Console scripts land in lib/<package_name> (setup.cfg), so that ``ros2 run <package_name>
+<exe>`` finds them; every file under config/ and launch/ is installed under
+share/<package_name> with its sub-directories. The three setup.py of the workspace have
+this one shape: only package_name, DESCRIPTION and the console_scripts differ.
 """
 
 import os
-from glob import glob
 
 from setuptools import find_packages, setup
 
 package_name = "sma_plant"
+DESCRIPTION = "SMA actuator model, simulated plant node, board protocol and serial driver"
 
 
-def _files(pattern):
-    """Plain files matching pattern, sorted (sub-directories and editor backups excluded)."""
-    return sorted(p for p in glob(pattern) if os.path.isfile(p) and not p.endswith("~"))
+def _data_files(*tops):
+    """(share/<pkg>/<dir>, [files]) for every directory below ``tops`` that holds plain
+    files, sorted (caches and editor backups excluded)."""
+    out = []
+    for top in tops:
+        for d, subdirs, files in sorted(os.walk(top)):
+            subdirs[:] = sorted(s for s in subdirs if s != "__pycache__")
+            keep = sorted(os.path.join(d, f) for f in files if not f.endswith("~"))
+            if keep:
+                out.append((os.path.join("share", package_name, d), keep))
+    return out
 
 
 setup(
@@ -25,17 +34,16 @@ setup(
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
-        ("share/" + package_name + "/config", _files("config/*")),
-        ("share/" + package_name + "/launch", _files("launch/*")),
+        *_data_files("config", "launch"),
     ],
     install_requires=["setuptools"],
     zip_safe=True,
     maintainer="SMA workspace maintainers",
     maintainer_email="maintainers@example.org",
-    description="SMA actuator model library",
+    description=DESCRIPTION,
     license="Apache-2.0",
     entry_points={
-        # One line per executable, e.g. "plant_node = sma_plant.plant_node:main".
+        # One line per executable: "<exe> = <module>:<function>".
         "console_scripts": [
             "plant_node = sma_plant.plant_node:main",
             "serial_driver_node = sma_plant.serial_driver_node:main",

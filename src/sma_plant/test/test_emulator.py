@@ -13,7 +13,6 @@ import pytest
 
 serial = pytest.importorskip("serial")
 
-from sma_plant.emulator import BoardEmulator  # noqa: E402
 from sma_plant.model import Actuator  # noqa: E402
 from sma_plant.serial_protocol import (  # noqa: E402
     FLAG_RESET,
@@ -65,12 +64,7 @@ class Host:
         self.ser.close()
 
 
-@pytest.fixture
-def board(tmp_path):
-    emu = BoardEmulator(sigma=200.0, h=15.0, seed=3, link=str(tmp_path / "board"))
-    emu.start()
-    yield emu
-    emu.stop()
+BOARD_SEED = 3  # the emulator's noise seed (fixture ``board``, conftest.py)
 
 
 def test_queries_errors_and_the_model_behind_the_samples(board):

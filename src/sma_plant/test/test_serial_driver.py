@@ -16,7 +16,6 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import StrainMeasurement, VoltageCommand  # noqa: E402
 
-from sma_plant.emulator import BoardEmulator  # noqa: E402
 from sma_plant import testing  # noqa: E402
 from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
 from sma_plant.serial_driver_node import SerialDriverNode  # noqa: E402
@@ -27,12 +26,7 @@ SPIN = 0.005  # spin_once timeout [s]
 ctx = testing.ctx  # the rclpy Context fixture
 
 
-@pytest.fixture
-def board(tmp_path):
-    emu = BoardEmulator(sigma=200.0, h=15.0, seed=4, link=str(tmp_path / "board"))
-    emu.start()
-    yield emu
-    emu.stop()
+BOARD_SEED = 4  # the emulator's noise seed (fixture ``board``, conftest.py)
 
 
 def test_samples_commands_watchdog_and_rejected_lines(ctx, board):

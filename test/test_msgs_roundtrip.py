@@ -28,7 +28,7 @@ STATE9 = ["t1", "t2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h"]
 EXPECTED_FIELDS = {
     "StrainMeasurement": [("tick", "uint64"), ("strain", "double"),
                           ("voltage_applied", "double"), ("current", "double"),
-                          ("resistance", "double")],
+                          ("resistance", "double"), ("resistance_variance", "double")],
     "VoltageCommand": [("tick", "uint64"), ("voltage", "double")],
     "ActuatorState": [("tick", "uint64")]
     + [(f, "double") for f in ["t1", "t2", "xi_s", "xi_t", "xi", "strain",

@@ -14,6 +14,10 @@
     noise_variance: 5.0e-8     # [strain^2] white noise before the 10 Hz low-pass (MODEL.md 7)
     noise_cutoff_hz: 10.0      # [Hz]
     noise_seed: 1              # -1: random seed
+    resistance_voltage_std: 0.002  # [V] self-sensing: simulated voltage measurement std
+    resistance_current_std: 0.005  # [A] self-sensing: simulated current measurement std
+    resistance_seed: 2         # -1: random seed
+    publish_resistance: true   # false: resistance NaN (no current sensing)
     internal_dt: 0.005         # [s] largest internal integration step (Heun)
     watchdog_timeout: 0.035    # [s] realtime: 0 V when no command for this long (kill -> 0 V < 50 ms)
     lockstep_resend_s: 0.5     # [s] lockstep: re-send strain(k) while waiting for its command

@@ -12,7 +12,9 @@
     heartbeat_period: 0.01     # [s] re-send the current command when nothing was sent this long
     reconnect_period: 0.25     # [s] retry opening the port this often while the link is down
     sample_timeout: 0.1        # [s] link reported silent after this long without a valid sample
-    current_threshold: 0.001   # [A] resistance = V / I only above this current (else NaN)
+    current_threshold: 0.001   # [A] resistance = V / I only above max(this, 20 current_noise_std) (else NaN)
+    voltage_noise_std: 0.002   # [V] board voltage measurement std (resistance_variance)
+    current_noise_std: 0.005   # [A] board current measurement std (resistance_variance)
     strain_max_abs: 0.2        # samples with |strain| beyond this are rejected
     duration: 0.0              # [s] stop after this wall time from the first sample (0 = never)
     start_after_subscribers: 0 # publish nothing until strain has this many subscriptions

@@ -28,6 +28,7 @@ from sma_msgs.msg import ActuatorState as ActuatorStateMsg
 from sma_msgs.msg import StrainMeasurement, VoltageCommand
 
 from sma_plant.model import Actuator, ActuatorState
+from sma_plant.self_sensing import CURRENT_NOISE_STD, VOLTAGE_NOISE_STD, ResistanceSensor
 from sma_plant.node_util import (
     EXECUTOR_SPEC,
     QOS_DEPTH_SPEC,
@@ -92,6 +93,16 @@ PLANT_SPECS = [
               read_only=True),
     ParamSpec("noise_seed", 1, "seed of the strain noise (-1: random)", "", -1, 2 ** 31 - 1,
               read_only=True),
+    ParamSpec("resistance_voltage_std", VOLTAGE_NOISE_STD, "self-sensing: std of the "
+              "simulated voltage measurement (sma_plant.self_sensing)", "V", 0.0, 1.0,
+              read_only=True),
+    ParamSpec("resistance_current_std", CURRENT_NOISE_STD, "self-sensing: std of the "
+              "simulated current measurement", "A", 0.0, 1.0, read_only=True),
+    ParamSpec("resistance_seed", 2, "seed of the voltage/current noise (-1: random)", "",
+              -1, 2 ** 31 - 1, read_only=True),
+    ParamSpec("publish_resistance", True, "publish the measured resistance and its "
+              "variance in 'strain' (false: NaN, as a board without current sensing)",
+              read_only=True),
     ParamSpec("internal_dt", 0.005, "largest internal integration step", "s", 1e-5, 0.1,
               read_only=True),
     ParamSpec("watchdog_timeout", 0.035, "realtime: 0 V when no command arrived for this long",
@@ -132,6 +143,10 @@ class PlantNode(LoopNode):
             t_inf=float(v["t_inf"]), noise=v["noise_variance"] > 0.0,
             noise_seed=None if seed < 0 else seed, noise_variance=float(v["noise_variance"]),
             noise_cutoff_hz=float(v["noise_cutoff_hz"]), internal_dt=float(v["internal_dt"]))
+        rseed = int(v["resistance_seed"])
+        self.resistance_sensor = ResistanceSensor(
+            float(v["resistance_voltage_std"]), float(v["resistance_current_std"]),
+            seed=None if rseed < 0 else rseed, enabled=bool(v["publish_resistance"]))
         self.lockstep = v["clock"] == "lockstep"
         self._lock = threading.Lock()
         self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
@@ -313,12 +328,11 @@ class PlantNode(LoopNode):
         m.tick = s.tick
         m.strain = s.strain_measured
         m.voltage_applied = s.voltage
-        if s.voltage > 0.0:
-            m.current = s.voltage / s.r_el
-            m.resistance = s.r_el
-        else:
-            m.current = 0.0
-            m.resistance = math.nan
+        m.current = s.voltage / s.r_el if s.voltage > 0.0 else 0.0
+        # self-sensing: R_el of tick k with the voltage held over [k-1, k), with the
+        # noise model of sma_plant.self_sensing (NaN, NaN below its smallest current)
+        m.resistance, m.resistance_variance = self.resistance_sensor.measure(s.voltage,
+                                                                             s.r_el)
         self.pub_strain.publish(m)
         if self.params["publish_state"]:
             g = ActuatorStateMsg()

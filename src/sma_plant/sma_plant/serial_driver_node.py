@@ -13,7 +13,10 @@ bring-up, /diagnostics consumers and ``ros2 param`` paths do not change with the
   (starts at 1 with the first published sample and follows the board tick; a board reset
   or a reconnect continues it by the elapsed wall time, so downstream ticks stay
   increasing), ``strain`` [fraction], ``voltage_applied`` [V] (held over the last tick),
-  ``current`` [A], ``resistance`` = V / I [ohm] when I > ``current_threshold``, else NaN.
+  ``current`` [A], ``resistance`` = V / I [ohm] and ``resistance_variance`` [ohm^2] (the
+  noise model of :mod:`sma_plant.self_sensing` with ``voltage_noise_std`` and
+  ``current_noise_std``) when I >= max(``current_threshold``, 20 ``current_noise_std``),
+  else NaN (too small a current to divide by).
   Lines with a bad checksum, garbled lines, samples with a non-finite or out-of-range
   strain or voltage, or with the board's SENSOR_FAULT flag, are rejected, counted and
   reported on /diagnostics; nothing is published for them (downstream sees a tick gap).
@@ -56,6 +59,12 @@ from sma_plant.node_util import (
     sanitize_voltage,
     spin,
     timing_line,
+)
+from sma_plant.self_sensing import (
+    CURRENT_NOISE_STD,
+    MIN_CURRENT_SIGMAS,
+    VOLTAGE_NOISE_STD,
+    resistance_from_vi,
 )
 from sma_plant.serial_protocol import (
     FLAG_OVERCURRENT,
@@ -113,6 +122,11 @@ DRIVER_SPECS = [
               "valid sample", "s", 0.01, 60.0),
     ParamSpec("current_threshold", 1e-3, "resistance = V / I only above this current "
               "(NaN below)", "A", 0.0, 10.0),
+    ParamSpec("voltage_noise_std", VOLTAGE_NOISE_STD, "std of the board's voltage "
+              "measurement (resistance variance, sma_plant.self_sensing)", "V", 0.0, 10.0),
+    ParamSpec("current_noise_std", CURRENT_NOISE_STD, "std of the board's current "
+              "measurement; resistance only above max(current_threshold, 20 x this)", "A",
+              0.0, 10.0),
     ParamSpec("strain_max_abs", 0.2, "samples with |strain| beyond this are rejected",
               "strain", 0.001, 1.0),
     ParamSpec("model.V_SAT", 1.0, "largest voltage the driver sends (MODEL.md V_SAT; also "
@@ -548,12 +562,15 @@ class SerialDriverNode(LoopNode):
         m.voltage_applied = float(s.voltage)
         if math.isfinite(s.current):
             m.current = float(s.current)
-            m.resistance = (s.voltage / s.current
-                            if s.current > self.params["current_threshold"] else math.nan)
+            i_std = float(self.params["current_noise_std"])
+            m.resistance, m.resistance_variance = resistance_from_vi(
+                float(s.voltage), float(s.current), float(self.params["voltage_noise_std"]),
+                i_std, max(float(self.params["current_threshold"]),
+                           MIN_CURRENT_SIGMAS * i_std, 1e-9))
         else:
             self.diag.count("nonfinite_current_samples")
             m.current = math.nan
-            m.resistance = math.nan
+            m.resistance = m.resistance_variance = math.nan
         with self._lock:
             if self.published > 0 and self._cmd_tick < self.last_sample.tick:
                 self.missed_commands += 1

@@ -18,6 +18,7 @@ from sma_plant.model import Actuator  # noqa: E402
 from sma_plant import testing  # noqa: E402
 from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
 from sma_plant.plant_node import PlantNode, profile_value  # noqa: E402
+from sma_plant.self_sensing import ResistanceSensor  # noqa: E402
 from sma_plant.testing import Harness, params  # noqa: E402
 
 
@@ -59,9 +60,19 @@ def test_lockstep_is_the_offline_model_bitwise(ctx):
     expected = {0: ref.state}
     for k in range(ticks[-1]):
         expected[k + 1] = ref.step(voltage_for(k), 0.005)
+    # self-sensing: the same sensor stream (default seed 2), one draw per published tick
+    sensor = ResistanceSensor(seed=2)
+    resist = {k: sensor.measure(expected[k].voltage, expected[k].r_el)
+              for k in range(ticks[0], ticks[0] + n)}
     for m in got[: n]:
         s = expected[m.tick]
         assert m.strain == s.strain_measured  # bitwise
+        r, var = resist[m.tick]
+        if s.voltage > 0.0:
+            assert m.resistance == r and m.resistance_variance == var
+            assert abs(m.resistance - s.r_el) < 6.0 * math.sqrt(var)
+        else:
+            assert math.isnan(m.resistance) and math.isnan(m.resistance_variance)
         assert m.header.stamp.sec * 1e9 + m.header.stamp.nanosec == pytest.approx(
             m.tick * 5e6, abs=1)
     assert max(t.t1 for t in truth) > 30.0, "0.9 V pulses heat the wire"

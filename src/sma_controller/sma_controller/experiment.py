@@ -51,6 +51,7 @@ PROTOCOLS: dict[str, str] = {
     "p4": "sma_controller.protocols_ekf",
     "p5": "sma_controller.protocols_ekf",
     "p6": "sma_controller.protocols_control",
+    "robustness": "sma_controller.protocols_robustness",
 }
 
 #: one-line descriptions shown by --list (MODEL.md section 10)
@@ -61,6 +62,7 @@ DESCRIPTIONS: dict[str, str] = {
     "p4": "closed-loop estimator: fixed PID on random steps in 1..3 % strain",
     "p5": "estimator with wrong initial values of h and sigma; delay study",
     "p6": "controllers: variable vs fixed PID",
+    "robustness": "estimator on wires that are not the nominal one: grid, Monte Carlo",
 }
 
 

@@ -119,17 +119,22 @@ class ClosedLoop:
     ``estimator_zone_from_selector``: feed the selector's transformation zone of tick k-1
     to the estimator (thesis 7.1) instead of None (the estimator's own choice, which
     decides the zone of [k-1, k) with voltage(k-1) itself: the default, see
-    :data:`ESTIMATOR_ZONE_FROM_SELECTOR`).
+    :data:`ESTIMATOR_ZONE_FROM_SELECTOR`); ``resistance_sensor``: a
+    ``sma_plant.self_sensing.ResistanceSensor`` (self-sensing, issue 14) measuring the
+    plant's R_el of tick k with voltage(k-1); its sample and variance are passed to
+    ``estimator.step(..., resistance=, resistance_variance=)``. None: strain only.
     """
 
     def __init__(self, plant: Any, estimator: Any, controller: Any = None,
                  reference: Any = None, zone_selector: Any = None,
-                 estimator_zone_from_selector: bool | None = None) -> None:
+                 estimator_zone_from_selector: bool | None = None,
+                 resistance_sensor: Any = None) -> None:
         self.plant = plant
         self.estimator = estimator
         self.controller = controller
         self.reference = reference
         self.zone_selector = zone_selector
+        self.resistance_sensor = resistance_sensor
         if estimator_zone_from_selector is None:
             estimator_zone_from_selector = ESTIMATOR_ZONE_FROM_SELECTOR
         self.estimator_zone_from_selector = bool(estimator_zone_from_selector
@@ -147,7 +152,13 @@ class ClosedLoop:
         truth = self.plant.state
         y = truth.strain_measured
         zone_in = self.zone_for_estimator
-        est = self.estimator.step(self.voltage, y, zone_in)
+        sensor = self.resistance_sensor
+        if sensor is None:
+            est = self.estimator.step(self.voltage, y, zone_in)
+        else:
+            r_m, r_var = sensor.measure(self.voltage, truth.r_el)
+            est = self.estimator.step(self.voltage, y, zone_in, resistance=r_m,
+                                      resistance_variance=r_var)
         ref = self.reference
         if ref is not None:
             r = float(ref.value(t))
@@ -187,6 +198,9 @@ _TRUTH = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "strain_measured", "r_el",
 _EST = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h", "zone",
         "prediction_zone", "innovation", "innovation_variance", "nis")
 _EST_VAR = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
+#: estimate attributes recorded when the estimator has them (NaN otherwise): the
+#: resistance channel and the parameter corrections of issue 14
+_EST_OPTIONAL = ("nis_strain", "nis_resistance", "innovation_resistance", "eps_L_correction")
 
 
 class TraceRecorder:
@@ -194,8 +208,9 @@ class TraceRecorder:
     ``reference_active``, ``voltage``, ``zone``, ``estimator_zone_in`` (-1 for None),
     ``true_<q>`` for the plant's T1, T2, xi_s, xi_t, xi, strain, strain_measured, r_el,
     sigma, h, zone; ``est_<q>`` for the estimate's nine quantities, zone,
-    prediction_zone, innovation, innovation_variance, nis; ``var_<q>`` the diagonal of
-    the estimate's 9x9 covariance."""
+    prediction_zone, innovation, innovation_variance, nis (and, when the estimate has
+    them, nis_strain, nis_resistance, innovation_resistance, eps_L_correction);
+    ``var_<q>`` the diagonal of the estimate's 9x9 covariance."""
 
     def __init__(self) -> None:
         self._cols: dict[str, list] = {}
@@ -227,6 +242,9 @@ class TraceRecorder:
         d = np.diag(e.covariance)
         for i, q in enumerate(_EST_VAR):
             c["var_" + q].append(float(d[i]))
+        for q in _EST_OPTIONAL:
+            if hasattr(e, q):
+                c.setdefault("est_" + q, []).append(getattr(e, q))
 
     def __len__(self) -> int:
         return len(self._cols["t"])

@@ -25,7 +25,7 @@ estimator's parameter conditioning. The plant's measured strain carries the nois
 MODEL.md 7 with the case's seed.
 
 **Metrics** (``metrics.json``, a list ``cases``): each case names its inputs and the
-``transient_s`` after which its statistics are taken; ``sigma_err`` and ``h_err`` (error
+``transient_s`` after which its statistics are taken; ``sigma_err``, ``h_err`` and ``T1_err`` (error
 = estimate - truth) as {mean, std, max_abs}; ``T1_err_zone_a_max_abs`` and
 ``T2_err_zone_a_max_abs`` (largest |error| while the *plant* is in zone 1, thesis 8.3
 "zoom on zone 1"); ``nis_inside_95`` (defined in :func:`nis_statistics`); the thesis's
@@ -214,16 +214,53 @@ def make_estimator(params: Parameters, spec: CaseSpec, **kw: Any) -> StateEstima
                           **kw)
 
 
+#: MODEL.md spellings accepted in a ``--plant-params`` file besides the field names
+PARAMETER_ALIASES = {"k_Si": "k_si"}
+
+
+def load_plant_overrides(path: str | Path, base: Parameters | None = None) -> Parameters:
+    """The plant's parameters from ``--plant-params FILE`` (issue 14): a YAML mapping of
+    MODEL.md parameter names (or field names, :data:`PARAMETER_ALIASES`) to values,
+    applied on top of ``base`` (the estimator's set, thesis by default), or any layout of
+    :meth:`sma_plant.model.Parameters.from_yaml` (a full set, e.g. from
+    ``sma_plant.identify``). Unknown names are refused."""
+    import yaml
+
+    with open(path, encoding="utf-8") as fh:
+        doc = yaml.safe_load(fh) or {}
+    if not isinstance(doc, dict):
+        raise ValueError(f"{path}: expected a mapping of parameter names to values")
+    flat = {PARAMETER_ALIASES.get(k, k): v for k, v in doc.items()}
+    if all(not isinstance(v, dict) for v in flat.values()) and "parameter_set" not in flat:
+        return Parameters.from_dict(flat, base or Parameters.thesis())
+    return Parameters.from_mapping(doc)
+
+
 def run_case(spec: CaseSpec, params: Parameters | None = None,
              estimator_kwargs: dict[str, Any] | None = None,
-             zone_selector: bool = True) -> dict[str, np.ndarray]:
-    """Run one case and return its traces (:class:`~sma_controller.loop.TraceRecorder`)."""
+             zone_selector: bool = True, plant_params: Parameters | None = None,
+             plant_kwargs: dict[str, Any] | None = None,
+             resistance_sensor: Any = None) -> dict[str, np.ndarray]:
+    """Run one case and return its traces (:class:`~sma_controller.loop.TraceRecorder`).
+
+    ``params``: the estimator's (and the controller's) model; ``plant_params``: the
+    plant's wire when it differs (issue 14, ``--plant-params``; its T_inf is the plant's
+    ambient), default ``params``; ``plant_kwargs``: more :class:`Actuator` arguments
+    (e.g. its noise model); ``resistance_sensor``: self-sensing (see
+    :class:`~sma_controller.loop.ClosedLoop`)."""
     p = params or Parameters.thesis()
-    plant = Actuator(p, sigma=spec.sigma, h=spec.h, noise=True, noise_seed=spec.seed)
-    est = make_estimator(p, spec, **(estimator_kwargs or {}))
+    pp = plant_params or p
+    akw: dict[str, Any] = {"noise_seed": spec.seed, "t_inf": pp.T_inf}
+    akw.update(plant_kwargs or {})
+    plant = Actuator(pp, sigma=spec.sigma, h=spec.h, noise=True, **akw)
+    ekw = dict(estimator_kwargs or {})
+    ekw.setdefault("t_inf", p.T_inf)
+    est = make_estimator(p, spec, **ekw)
     if spec.reference == "pulses":
-        pulses = pulse_schedule(p, spec.sigma, spec.h, spec.delay, spec.duration)
-        loop = ClosedLoop(plant, est, OpenLoopVoltage(PulseTrain(pulses, p.V_SAT)))
+        # the open-loop schedule is designed on (a noise-free copy of) the plant's wire
+        pulses = pulse_schedule(pp, spec.sigma, spec.h, spec.delay, spec.duration)
+        loop = ClosedLoop(plant, est, OpenLoopVoltage(PulseTrain(pulses, p.V_SAT)),
+                          resistance_sensor=resistance_sensor)
     else:
         if spec.reference == "random":
             ref = RandomSteps(step_length=120.0, low=0.01, high=0.03, delay=spec.delay,
@@ -235,7 +272,8 @@ def run_case(spec: CaseSpec, params: Parameters | None = None,
             raise ValueError(f"unknown reference {spec.reference!r}")
         zs = ZoneSelector(p) if zone_selector else None
         pid = FixedPid.from_params(p)
-        loop = ClosedLoop(plant, est, ErrorController(pid), ref, zs)
+        loop = ClosedLoop(plant, est, ErrorController(pid), ref, zs,
+                          resistance_sensor=resistance_sensor)
     rec = loop.run(spec.duration, TraceRecorder())
     return rec.arrays()
 
@@ -311,6 +349,7 @@ def case_metrics(a: dict[str, np.ndarray], transient: float) -> dict[str, Any]:
     m: dict[str, Any] = {"transient_s": transient}
     m["sigma_err"] = _err_stats((a["est_sigma"] - a["true_sigma"])[after])
     m["h_err"] = _err_stats((a["est_h"] - a["true_h"])[after])
+    m["T1_err"] = _err_stats((a["est_T1"] - a["true_T1"])[after])
     for q in ("T1", "T2"):
         e = np.abs(a["est_" + q] - a["true_" + q])
         m[f"{q}_err_zone_a_max_abs"] = float(e[zone_a].max()) if zone_a.any() else math.nan
@@ -589,7 +628,8 @@ def run_cases(cases: list[CaseSpec], out: str | Path | None = None,
               params: Parameters | None = None, plots: bool = True,
               estimator_kwargs: dict[str, Any] | None = None,
               zone_selector: bool = True, progress: bool = True,
-              write_metrics: bool = True) -> dict[str, Any]:
+              write_metrics: bool = True,
+              plant_params: Parameters | None = None) -> dict[str, Any]:
     """Run the cases, write the plots and (``write_metrics``) ``metrics.json`` into ``out``
     (if given), and return the metrics dict ``{"cases": [...]}``."""
     p = params or Parameters.thesis()
@@ -600,7 +640,7 @@ def run_cases(cases: list[CaseSpec], out: str | Path | None = None,
             print(f"[{spec.protocol}] {spec.name}: sigma {spec.sigma:g} h {spec.h:g} "
                   f"sigma0f {spec.sigma0f:g} h0f {spec.h0f:g} delay {spec.delay:g} s, "
                   f"{spec.duration:g} s ...", flush=True)
-        a = run_case(spec, p, estimator_kwargs, zone_selector)
+        a = run_case(spec, p, estimator_kwargs, zone_selector, plant_params)
         m = case_entry(a, spec, outdir if plots else None)
         results.append(m)
         if progress:
@@ -652,6 +692,9 @@ def _run(name: str, args: argparse.Namespace | None, kw: dict[str, Any]) -> dict
         sweep = bool(getattr(args, "sweep", False))
         extra = {"out": getattr(args, "out", None), "plots": bool(getattr(args, "plots", True)),
                  "params": getattr(args, "parameters", None), "write_metrics": False}
+        if getattr(args, "plant_params", None):
+            extra["plant_params"] = load_plant_overrides(args.plant_params,
+                                                         extra["params"])
     else:
         opts = {k: kw.pop(k, None) for k in _CASE_OPTIONS}
         sweep = bool(kw.pop("sweep", False))
@@ -699,10 +742,19 @@ def _add_case_options(parser: argparse.ArgumentParser, name: str) -> None:
     g.add_argument("--delay", type=float, default=None,
                    help="pulse start (p3) or conditioning delay (p4, p5) [s]")
     g.add_argument("--duration", type=float, default=None, help="run length [s]")
+    add_plant_params_argument(g)
     if name == "p5":
         g.add_argument("--sweep", action="store_true",
                        help="loads 150/200/250 MPa x h 5/15/35 x wrong initial values "
                             "+-20 MPa, +-15 W/(m^2 K) (36 runs)")
+
+
+def add_plant_params_argument(parser: Any) -> None:
+    """``--plant-params FILE`` (issue 14): the plant's overrides, see
+    :func:`load_plant_overrides`."""
+    parser.add_argument("--plant-params", type=str, default=None, metavar="FILE",
+                        help="YAML of plant parameter overrides (MODEL.md names, e.g. "
+                             "eps_L: 0.0383); the estimator keeps its own (--params)")
 
 
 def add_arguments_p3(parser: argparse.ArgumentParser) -> None:
@@ -736,8 +788,11 @@ def add_subcommands(subparsers: Any) -> None:
 def _cli(name: str):
     def run(ns: argparse.Namespace) -> dict[str, Any]:
         opts = {k: getattr(ns, k) for k in _CASE_OPTIONS}
+        extra = {}
+        if ns.plant_params:
+            extra["plant_params"] = load_plant_overrides(ns.plant_params)
         return RUNNERS[name](out=ns.out, plots=not ns.no_plots,
-                             sweep=getattr(ns, "sweep", False), **opts)
+                             sweep=getattr(ns, "sweep", False), **opts, **extra)
     return run
 
 
@@ -755,8 +810,9 @@ def main(argv: list[str] | None = None) -> int:
 
 __all__ = ["CaseSpec", "P0_CORRECT", "P0_WRONG", "THESIS_FIGURES", "add_arguments_p3",
            "add_arguments_p4", "add_arguments_p5", "add_subcommands", "case_metrics",
-           "compare_with_thesis", "nis_statistics", "p3_cases", "p4_cases", "p5_cases",
-           "plot_case", "pulse_schedule", "replace", "run_case", "run_cases", "run_p3",
+           "compare_with_thesis", "load_plant_overrides", "nis_statistics", "p3_cases",
+           "p4_cases", "p5_cases", "plot_case", "pulse_schedule", "replace", "run_case",
+           "run_cases", "run_p3",
            "run_p4", "run_p5", "sweep_cases"]
 
 if __name__ == "__main__":

@@ -206,12 +206,14 @@ def pulse_schedule(params: Parameters, sigma: float, h: float, start: float,
 
 def make_estimator(params: Parameters, spec: CaseSpec, **kw: Any) -> StateEstimator:
     """The case's estimator: initial values sigma0f, h0f with variances p0_sigma, p0_h
-    (other entries of P0 and all of Q, R: the library defaults, unless ``kw`` says)."""
+    (other entries of P0 and all of Q, R: the library defaults, unless ``kw`` says;
+    ``estimator_class``: another class with StateEstimator's arguments, e.g.
+    ``sma_ekf.adaptive.AdaptiveEstimator``)."""
     p0 = dict(kw.pop("p0", None) or {})
     p0.setdefault("sigma", spec.p0_sigma)
     p0.setdefault("h", spec.p0_h)
-    return StateEstimator(params, sigma0=spec.sigma0f, h0=spec.h0f, dt=params.t_s, p0=p0,
-                          **kw)
+    cls = kw.pop("estimator_class", None) or StateEstimator
+    return cls(params, sigma0=spec.sigma0f, h0=spec.h0f, dt=params.t_s, p0=p0, **kw)
 
 
 #: MODEL.md spellings accepted in a ``--plant-params`` file besides the field names

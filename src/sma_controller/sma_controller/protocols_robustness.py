@@ -136,7 +136,19 @@ MC_PASS_SHARE = 0.9
 #: estimator variants: name -> keyword arguments of sma_ekf.filter.StateEstimator, and
 #: whether the case publishes the self-sensing resistance
 ESTIMATORS: dict[str, dict[str, Any]] = {
-    "strain": {"kwargs": {}, "resistance": False},
+    # today's estimator, strain only
+    "strain": {"adaptive": False, "kwargs": {}, "resistance": False},
+    # strain + self-sensing resistance, no parameter correction
+    "fused": {"adaptive": True, "kwargs": {"adapt": ()}, "resistance": True},
+    # strain only, eps_L correction in the state
+    "strain_eps": {"adaptive": True, "kwargs": {"adapt": ("eps_L",),
+                                                "use_resistance": False},
+                   "resistance": False},
+    # strain + resistance, eps_L correction (the issue-14 default of ekf_node)
+    "adaptive": {"adaptive": True, "kwargs": {"adapt": ("eps_L",)}, "resistance": True},
+    # strain + resistance, eps_L and a common resistivity correction
+    "adaptive_rho": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "rho")},
+                     "resistance": True},
 }
 
 _PLANT_NOISE_KEYS = ("noise_cutoff_hz", "noise_variance")
@@ -252,7 +264,12 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
                     case["transient"], case["seed"], None, P0_WRONG[0], P0_WRONG[1])
     sensor = (ResistanceSensor(seed=10_000 + case["seed"]) if variant["resistance"]
               else None)
-    a = run_case(spec, est_params, dict(variant["kwargs"]), plant_params=plant_params,
+    ekw = dict(variant["kwargs"])
+    if variant["adaptive"]:
+        from sma_ekf.adaptive import AdaptiveEstimator
+
+        ekw["estimator_class"] = AdaptiveEstimator
+    a = run_case(spec, est_params, ekw, plant_params=plant_params,
                  plant_kwargs={k: case["plant_noise"][k] for k in _PLANT_NOISE_KEYS
                                if k in case["plant_noise"]},
                  resistance_sensor=sensor)
@@ -273,6 +290,11 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     if corr is not None and np.isfinite(corr).any():
         entry["eps_L_correction_final"] = float(corr[-1])
     entry["targets"] = targets(m)
+    print(f"  {case['name']} [{case['estimator']}]: sigma err mean "
+          f"{m['sigma_err']['mean']:+.3f} | h err mean {m['h_err']['mean']:+.3f} std "
+          f"{m['h_err']['std']:.3f} max {m['h_err']['max_abs']:.3f} | T1 max "
+          f"{m['T1_err']['max_abs']:.3f} | {'ok' if entry['targets']['all'] else 'FAIL'}",
+          flush=True)
     return entry
 
 

@@ -17,7 +17,7 @@
     resistance_voltage_std: 0.002  # [V] self-sensing: simulated voltage measurement std
     resistance_current_std: 0.005  # [A] self-sensing: simulated current measurement std
     resistance_seed: 2         # -1: random seed
-    publish_resistance: true   # false: resistance NaN (no current sensing)
+    publish_resistance: false  # true: resistance + variance in 'strain' (self-sensing)
     internal_dt: 0.005         # [s] largest internal integration step (Heun)
     watchdog_timeout: 0.035    # [s] realtime: 0 V when no command for this long (kill -> 0 V < 50 ms)
     lockstep_resend_s: 0.5     # [s] lockstep: re-send strain(k) while waiting for its command

@@ -100,9 +100,9 @@ PLANT_SPECS = [
               "simulated current measurement", "A", 0.0, 1.0, read_only=True),
     ParamSpec("resistance_seed", 2, "seed of the voltage/current noise (-1: random)", "",
               -1, 2 ** 31 - 1, read_only=True),
-    ParamSpec("publish_resistance", True, "publish the measured resistance and its "
-              "variance in 'strain' (false: NaN, as a board without current sensing)",
-              read_only=True),
+    ParamSpec("publish_resistance", False, "self-sensing: publish a measured resistance "
+              "and its variance in 'strain' (false: NaN, the thesis's strain-only set-up, "
+              "which the offline runner reproduces bitwise)", read_only=True),
     ParamSpec("internal_dt", 0.005, "largest internal integration step", "s", 1e-5, 0.1,
               read_only=True),
     ParamSpec("watchdog_timeout", 0.035, "realtime: 0 V when no command arrived for this long",
@@ -147,6 +147,7 @@ class PlantNode(LoopNode):
         self.resistance_sensor = ResistanceSensor(
             float(v["resistance_voltage_std"]), float(v["resistance_current_std"]),
             seed=None if rseed < 0 else rseed, enabled=bool(v["publish_resistance"]))
+        self._resistance_sample: tuple[int, tuple[float, float]] = (-1, (math.nan, math.nan))
         self.lockstep = v["clock"] == "lockstep"
         self._lock = threading.Lock()
         self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
@@ -331,8 +332,11 @@ class PlantNode(LoopNode):
         m.current = s.voltage / s.r_el if s.voltage > 0.0 else 0.0
         # self-sensing: R_el of tick k with the voltage held over [k-1, k), with the
         # noise model of sma_plant.self_sensing (NaN, NaN below its smallest current)
-        m.resistance, m.resistance_variance = self.resistance_sensor.measure(s.voltage,
-                                                                             s.r_el)
+        # (one draw per tick: a re-sent sample carries the same measurement)
+        if self._resistance_sample[0] != s.tick:
+            self._resistance_sample = (s.tick, self.resistance_sensor.measure(s.voltage,
+                                                                              s.r_el))
+        m.resistance, m.resistance_variance = self._resistance_sample[1]
         self.pub_strain.publish(m)
         if self.params["publish_state"]:
             g = ActuatorStateMsg()

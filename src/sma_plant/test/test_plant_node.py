@@ -34,7 +34,7 @@ def test_profile_value_zero_order_hold():
 
 def test_lockstep_is_the_offline_model_bitwise(ctx):
     plant = PlantNode(context=ctx, parameter_overrides=params(
-        clock="lockstep", noise_seed=7, sigma=200.0, h=15.0))
+        clock="lockstep", noise_seed=7, sigma=200.0, h=15.0, publish_resistance=True))
     h = Harness(ctx, plant)
     got: list[StrainMeasurement] = []
     pub = h.publisher(VoltageCommand, "voltage_cmd")

@@ -67,7 +67,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from sma_plant.model import Memory, resistance_partials, strain_partials
 
-from sma_ekf.filter import I_N, I_S, I_T1, I_XS, I_XT, Estimate, StateEstimator, _check_number
+from sma_ekf.filter import I_S, I_T1, I_XS, I_XT, Estimate, StateEstimator, _check_number
 
 #: parameter corrections that can be estimated, in state order
 ADAPTABLE = ("eps_L", "rho")
@@ -166,8 +166,6 @@ class AdaptiveEstimate(Estimate):
         d["mismatch"] = list(self.mismatch)
         return d
 
-
-_BASE_FIELDS = tuple(f.name for f in fields(Estimate))
 
 
 class AdaptiveEstimator(StateEstimator):
@@ -308,20 +306,29 @@ class AdaptiveEstimator(StateEstimator):
         return g * r, H
 
     def outputs(self, x: Sequence[float], mem: Memory) -> tuple[list[float], np.ndarray]:
-        """The nine reported quantities with the corrections applied (strain eps_c, r_el
-        the corrected R) and their Jacobian."""
+        """The nine reported quantities with the corrections applied (strain eps_c =
+        eps + d_eps_L xi_s, r_el = (1 + k_rho) R_el(eps_c, xi)) and their exact Jacobian."""
         vals, G = super().outputs(x, mem)
-        if not self.adapt:
+        if not self.idx:
             return vals, G
-        y_s, H_s = self.measurement(x, mem)
-        if self.coloured:
-            y_s -= float(x[I_N])  # the noise state is not part of the strain
-            H_s[0, I_N] = 0.0
-        r, H_r = self.resistance_measurement(x, mem)
-        vals[5] = y_s
-        vals[6] = r
-        G[5] = H_s[0]
-        G[6] = H_r[0]
+        p = self.params
+        xs = float(x[I_XS])
+        c = self._corr(x, "eps_L")
+        k = self._corr(x, "rho")
+        i = self.idx.get("eps_L")
+        if i is not None:
+            vals[5] += c * xs
+            G[5, I_XS] += c
+            G[5, i] = xs
+        r, dr_de, dr_dxi = resistance_partials(p, vals[5], vals[4])
+        g = 1.0 + k
+        G[6] = g * dr_de * G[5]
+        G[6, I_XS] += g * dr_dxi
+        G[6, I_XT] += g * dr_dxi
+        vals[6] = g * r
+        j = self.idx.get("rho")
+        if j is not None:
+            G[6, j] = r
         return vals, G
 
     # ---- the filter ------------------------------------------------------------------
@@ -370,38 +377,41 @@ class AdaptiveEstimator(StateEstimator):
             lo, hi = self.bounds[a]
             x[i] = min(max(float(x[i]), lo), hi)
 
-    def _make_estimate(self, innov: float, S: float, nis: float,
-                       stale: bool) -> AdaptiveEstimate:
-        base = super()._make_estimate(innov, S, nis, stale)
+    _estimate_type = AdaptiveEstimate
+
+    def _estimate_extras(self, nis: float, stale: bool) -> dict[str, Any]:
+        """The issue-14 fields of :class:`AdaptiveEstimate` (base fields: the filter's)."""
         d, S_r, nis_r = self._r_result if not stale else (math.nan,) * 3
         self._r_result = (math.nan, math.nan, math.nan)
-        mism = []
-        if not stale:
-            for ch, val in (("strain", nis), ("resistance", nis_r)):
-                if self.monitors[ch].add(val):
-                    mism.append(ch)
+        if stale:
+            mism = tuple(ch for ch, m in self.monitors.items() if m.alarm)
         else:
-            mism = [ch for ch, m in self.monitors.items() if m.alarm]
-        x, P = self._kf.x, self._kf.P
-        extra: dict[str, Any] = {}
-        for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction")):
-            i = self.idx.get(a)
-            if i is not None and i < len(x):
-                extra[key] = float(x[i])
-                extra[key + "_std"] = math.sqrt(max(float(P[i, i]), 0.0))
-        return AdaptiveEstimate(*(getattr(base, f) for f in _BASE_FIELDS),
-                                nis_strain=nis, nis_resistance=nis_r,
-                                innovation_resistance=d,
-                                innovation_variance_resistance=S_r,
-                                mismatch=tuple(mism), **extra)
+            ms = self.monitors["strain"].add(nis)
+            mr = self.monitors["resistance"].add(nis_r)
+            mism = ("strain",) * ms + ("resistance",) * mr
+        extra: dict[str, Any] = {"nis_strain": nis, "nis_resistance": nis_r,
+                                 "innovation_resistance": d,
+                                 "innovation_variance_resistance": S_r, "mismatch": mism}
+        if self.idx:
+            x, P = self._kf.x, self._kf.P
+            for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction")):
+                i = self.idx.get(a)
+                if i is not None and i < len(x):
+                    extra[key] = float(x[i])
+                    extra[key + "_std"] = math.sqrt(max(float(P[i, i]), 0.0))
+        return extra
 
     def _snapshot(self):
+        i = self.idx.get("eps_L")
+        q = (self.Q[i, i], self.Q_none[i, i]) if i is not None else None
         return (super()._snapshot(), [(m.outside_run, m.alarm) for m in
-                                      self.monitors.values()], self.eps_L_released,
-                self.Q.copy(), self.Q_none.copy())
+                                      self.monitors.values()], self.eps_L_released, q)
 
     def _restore(self, snap) -> None:
-        base, mons, self.eps_L_released, self.Q, self.Q_none = snap
+        base, mons, self.eps_L_released, q = snap
+        if q is not None:
+            i = self.idx["eps_L"]
+            self.Q[i, i], self.Q_none[i, i] = q
         super()._restore(base)
         for m, (run, alarm) in zip(self.monitors.values(), mons):
             m.outside_run, m.alarm = run, alarm

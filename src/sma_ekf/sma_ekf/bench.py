@@ -5,6 +5,12 @@ Prints the median (and mean, 90th percentile, per-zone medians) of the wall time
 cycle (rest, 1 V heating through zone a, cooling through zone b) of the plant at 200 MPa,
 h = 15. The measurements are recorded first, so only the estimator is timed. Target
 (issue 4): median < 100 us. Prints figures, asserts nothing.
+
+``--compare`` (issue 14) times, in the same run and on the same recording (with the
+self-sensing resistance of :class:`sma_plant.self_sensing.ResistanceSensor`), today's
+strain-only ``StateEstimator`` and the ``sma_ekf.adaptive.AdaptiveEstimator`` variants
+(resistance fused; + eps_L correction; + eps_L and rho), alternating the runs, and prints
+each median and its ratio to the strain-only one (target of issue 14: <= 1.5).
 """
 
 from __future__ import annotations
@@ -18,13 +24,22 @@ from sma_plant.model import Actuator, Parameters
 from sma_ekf.filter import EST_ZONE_NONE, StateEstimator
 
 
-def record(seconds: float, params: Parameters) -> list[tuple[float, float]]:
-    """(voltage(k-1), strain(k)) pairs of an open-loop cycle: 5 s rest, 13 s at 1 V, cool."""
+def record(seconds: float, params: Parameters,
+           resistance: bool = False) -> list[tuple[float, ...]]:
+    """(voltage(k-1), strain(k)) pairs of an open-loop cycle: 5 s rest, 13 s at 1 V, cool;
+    with ``resistance``: (voltage, strain, R_m, var) with the self-sensing sample."""
+    from sma_plant.self_sensing import ResistanceSensor
+
     plant = Actuator(params, sigma=200.0, h=15.0, noise=True, noise_seed=1)
+    sensor = ResistanceSensor(seed=2)
     out = []
     v_prev = 0.0
     for k in range(int(round(seconds / params.t_s))):
-        out.append((v_prev, plant.state.strain_measured))
+        s = plant.state
+        if resistance:
+            out.append((v_prev, s.strain_measured) + sensor.measure(v_prev, s.r_el))
+        else:
+            out.append((v_prev, s.strain_measured))
         t = k * params.t_s
         v_prev = 1.0 if 5.0 <= t < 18.0 else 0.0
         plant.step(v_prev)
@@ -37,8 +52,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeat", type=int, default=3, help="runs (the best median counts)")
     ap.add_argument("--filterpy-update", action="store_true",
                     help="time filterpy's general update instead of the scalar one")
+    ap.add_argument("--compare", action="store_true",
+                    help="strain-only vs the issue-14 variants in one run, with ratios")
     ns = ap.parse_args(argv)
     p = Parameters.thesis()
+    if ns.compare:
+        return compare(ns.seconds, ns.repeat, p)
     data = record(ns.seconds, p)
     best = None
     for _ in range(max(1, ns.repeat)):
@@ -68,6 +87,42 @@ def main(argv: list[str] | None = None) -> int:
     for z in sorted(by_zone):
         print(f"  zone {names[z]:>4}: median {statistics.median(by_zone[z]):.1f} us "
               f"over {len(by_zone[z])} steps")
+    return 0
+
+
+def compare(seconds: float, repeat: int, p: Parameters) -> int:
+    """``--compare`` (module docstring)."""
+    from sma_ekf.adaptive import AdaptiveEstimator
+
+    data = record(seconds, p, resistance=True)
+    variants = {
+        "strain only (StateEstimator)": lambda: StateEstimator(p),
+        "fused R (AdaptiveEstimator, adapt=())": lambda: AdaptiveEstimator(p, adapt=()),
+        "fused R + eps_L": lambda: AdaptiveEstimator(p, adapt=("eps_L",)),
+        "fused R + eps_L + rho": lambda: AdaptiveEstimator(p, adapt=("eps_L", "rho")),
+    }
+    best: dict[str, float] = {}
+    clock = time.perf_counter
+    for _ in range(max(1, repeat)):
+        for name, make in variants.items():  # alternate: load changes hit all alike
+            est = make()
+            times = []
+            strain_only = isinstance(est, StateEstimator) and not hasattr(est, "adapt")
+            for v, y, r, var in data:
+                t0 = clock()
+                if strain_only:
+                    est.step(v, y)
+                else:
+                    est.step(v, y, resistance=r, resistance_variance=var)
+                times.append(clock() - t0)
+            med = statistics.median(times)
+            best[name] = min(best.get(name, med), med)
+    n_r = sum(1 for d in data if d[2] == d[2])
+    print(f"sma_ekf.bench --compare: {len(data)} steps ({seconds:g} s at 200 Hz, "
+          f"{n_r} with a resistance sample), best median of {repeat} alternating runs")
+    base = best["strain only (StateEstimator)"]
+    for name, med in best.items():
+        print(f"  {name:40s} median {med * 1e6:7.1f} us  ratio {med / base:.2f}")
     return 0
 
 

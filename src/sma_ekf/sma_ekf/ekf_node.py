@@ -1,6 +1,13 @@
 """ekf_node: the state and parameter estimator as a ROS 2 node (thin wrapper of
 sma_ekf.filter.StateEstimator).
 
+Issue 14: the filter is :class:`sma_ekf.adaptive.AdaptiveEstimator`: with
+``use_resistance`` (default) a sample's ``resistance`` / ``resistance_variance`` is fused as
+a second measurement when it is finite (strain only otherwise: with a strain-only source
+the numbers are bitwise those of StateEstimator); ``adapt`` adds parameter corrections
+(reported in ``estimate`` and /diagnostics); a per-channel windowed NIS test WARNs on
+/diagnostics when the innovations stay inconsistent for ``mismatch_hold``.
+
 Subscribes ``strain`` (sma_msgs/StrainMeasurement), ``zone`` (sma_msgs/ControlZone) and,
 with ``voltage_source: command``, ``voltage_cmd``; publishes ``estimate``
 (sma_msgs/EstimatedState: the nine quantities and their 9x9 covariance) at the strain rate
@@ -43,6 +50,7 @@ from sma_plant.node_util import (
     validator,
 )
 
+from sma_ekf.adaptive import ADAPTABLE, AdaptiveEstimator
 from sma_ekf.filter import INTERNAL_STATE, EstimatorDivergence, StateEstimator
 
 # chi-square(1) quantiles: a scalar NIS lies in [0.000982, 5.024] with probability 95 %
@@ -103,6 +111,20 @@ EKF_SPECS = [
               "strain", 0.001, 1.0),
     ParamSpec("nis_window", 2000, "window of the NIS consistency figure", "ticks", 10,
               1_000_000),
+    ParamSpec("use_resistance", True, "fuse StrainMeasurement.resistance (self-sensing) "
+              "as a second measurement whenever a sample carries it (strain only when "
+              "NaN)", read_only=True),
+    ParamSpec("r_resistance_model", 1e-8, "model variance added to each resistance "
+              "sample's own", "ohm^2", 0.0, 1.0, read_only=True),
+    ParamSpec("adapt", [""], "parameter corrections estimated as random-walk states: "
+              "eps_L (recoverable strain), rho (common resistivity scale); empty = none "
+              "(sma_ekf.adaptive)", read_only=True,
+              validator=lambda v: None if set(v) <= set(ADAPTABLE) | {""} else
+              f"adapt: names among {list(ADAPTABLE)}, got {list(v)}"),
+    ParamSpec("mismatch_window", 200, "window of the per-channel NIS mismatch test",
+              "samples", 10, 100_000, read_only=True),
+    ParamSpec("mismatch_hold", 10.0, "WARN when a channel's windowed NIS stays outside "
+              "its 95 % bounds for this long", "s", 0.01, 1e5, read_only=True),
     QOS_DEPTH_SPEC,
     EXECUTOR_SPEC,
 ] + model_param_specs()
@@ -133,6 +155,7 @@ class EkfNode(LoopNode):
         self._last_wall = None
         self._nis: deque[bool] = deque(maxlen=int(v["nis_window"]))
         self.divergences = 0
+        self._mismatch: tuple = ()
         self.stale = False
         self._pre_coast: tuple[StateEstimator, int] | None = None
         self.diag = Diagnostics(self, "state estimator", "sma_ekf", values=self._diag_values)
@@ -147,8 +170,14 @@ class EkfNode(LoopNode):
     @staticmethod
     def _make_estimator(v: dict[str, Any]) -> StateEstimator:
         cutoff = float(v["noise_cutoff_hz"])
-        return StateEstimator(
-            model_from_values(v), sigma0=float(v["sigma0"]), h0=float(v["h0"]),
+        dt = float(v["sample_time"])
+        return AdaptiveEstimator(
+            model_from_values(v), use_resistance=bool(v["use_resistance"]),
+            adapt=tuple(a for a in v["adapt"] if a),
+            r_resistance_model=float(v["r_resistance_model"]),
+            nis_window=int(v["mismatch_window"]),
+            nis_hold=max(1, int(round(float(v["mismatch_hold"]) / dt))),
+            sigma0=float(v["sigma0"]), h0=float(v["h0"]),
             t_inf=float(v["t_inf"]), dt=float(v["sample_time"]),
             q=list(v["q"]) or None, r=float(v["r"]) or None, p0=list(v["p0"]) or None,
             noise_variance=float(v["noise_variance"]),
@@ -218,7 +247,9 @@ class EkfNode(LoopNode):
             if self.filter_tick >= 0:
                 for _ in range(tick - self.filter_tick - 1):
                     self.estimator.predict_only(V, z)
-            est = self.estimator.step(V, float(msg.strain), z)
+            est = self.estimator.step(V, float(msg.strain), z,
+                                      resistance=float(msg.resistance),
+                                      resistance_variance=float(msg.resistance_variance))
         except EstimatorDivergence as exc:
             self.divergences += 1
             self.diag.count("divergences")
@@ -231,7 +262,23 @@ class EkfNode(LoopNode):
         self.last_tick = self.filter_tick = tick
         self._last_wall = time.monotonic()
         self._nis.append(NIS_LOW <= est.nis <= NIS_HIGH)
+        if math.isfinite(est.nis_resistance):
+            self.diag.count("resistance_samples")
+        self._check_mismatch(est)
         self._publish(est, tick, msg.header.stamp)
+
+    def _check_mismatch(self, est) -> None:
+        """WARN on /diagnostics while a channel's windowed NIS test is in alarm
+        (sma_ekf.adaptive.NisMonitor), back to OK when it clears."""
+        mism = tuple(est.mismatch)
+        if mism == self._mismatch:
+            return
+        if mism:
+            self.diag.count("mismatch_alarms")
+            self.diag.warn("model mismatch: " + "; ".join(self.estimator.mismatch_reasons()))
+        elif self._mismatch:
+            self.diag.ok("innovations consistent again")
+        self._mismatch = mism
 
     def _check_timeout(self) -> None:
         """Real time: coast while strain is missing (one prediction per missed tick)."""
@@ -275,6 +322,11 @@ class EkfNode(LoopNode):
         m.innovation = float(est.innovation)
         m.nis = float(est.nis)
         m.stale = bool(est.stale)
+        m.nis_resistance = float(est.nis_resistance)
+        m.eps_l_correction = float(est.eps_L_correction)
+        m.rho_correction = float(est.rho_correction)
+        m.mismatch = (1 if "strain" in est.mismatch else 0) | (
+            2 if "resistance" in est.mismatch else 0)
         self._last_msg = m
         self.pub.publish(m)
 
@@ -289,7 +341,13 @@ class EkfNode(LoopNode):
         return {"tick": self.last_tick, "sigma [MPa]": e.sigma, "h [W/(m^2 K)]": e.h,
                 "T1 [degC]": e.T1, "nis_inside_95": self.nis_inside_95(),
                 "stale": self.stale, "divergences": self.divergences,
-                "conditioning": t < delay, "sync_dropped": self._sync.dropped}
+                "conditioning": t < delay, "sync_dropped": self._sync.dropped,
+                "eps_L correction [strain]": e.eps_L_correction,
+                "eps_L correction std [strain]": e.eps_L_correction_std,
+                "rho correction [1]": e.rho_correction,
+                "strain NIS window mean": self.estimator.monitors["strain"].mean,
+                "resistance NIS window mean": self.estimator.monitors["resistance"].mean,
+                "mismatch": ",".join(e.mismatch) or "none"}
 
 
 def main(args: list[str] | None = None) -> int:

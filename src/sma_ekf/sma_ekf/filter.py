@@ -930,6 +930,13 @@ class StateEstimator:
         cov = G @ kf.P @ G.T
         cov = 0.5 * (cov + cov.T)
         zone = self._zone_of(vals, self.last_voltage)
-        return Estimate(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5], vals[6],
-                        vals[7], vals[8], zone, self.prediction_zone, cov, innov, S, nis,
-                        stale, self.tick)
+        return self._estimate_type(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5],
+                                   vals[6], vals[7], vals[8], zone, self.prediction_zone, cov,
+                                   innov, S, nis, stale, self.tick,
+                                   **self._estimate_extras(nis, stale))
+
+    #: the estimate's class, and its extra fields (issue 14: sma_ekf.adaptive extends both)
+    _estimate_type = Estimate
+
+    def _estimate_extras(self, nis: float, stale: bool) -> dict[str, Any]:
+        return {}

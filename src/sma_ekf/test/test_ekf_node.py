@@ -144,3 +144,42 @@ def test_invalid_parameters(ctx):
     res = node.set_parameters([Parameter("sigma0", value=100.0)])[0]
     assert not res.successful and "read-only" in res.reason
     node.destroy_node()
+
+
+def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
+    """Issue 14: samples with a resistance are fused (the same numbers as
+    AdaptiveEstimator called directly), the correction is published, and a strain noise
+    4x the model's raises a mismatch WARN on /diagnostics."""
+    from sma_ekf.adaptive import AdaptiveEstimator
+    from sma_plant.self_sensing import ResistanceSensor
+
+    node = EkfNode(context=ctx, parameter_overrides=[
+        Parameter("clock", value="lockstep"), Parameter("adapt", value=["eps_L"]),
+        Parameter("mismatch_window", value=50), Parameter("mismatch_hold", value=0.5)])
+    h = Harness(ctx, node)
+    out: list[EstimatedState] = h.recorder(EstimatedState, "estimate")
+    pub_s = h.publisher(StrainMeasurement, "strain")
+    assert h.spin_until(lambda: pub_s.get_subscription_count() > 0
+                        and h.peer.count_publishers("estimate") > 0, 5.0)
+    plant = Actuator(noise_seed=3, noise_variance=2e-7)  # 4x the estimator's noise
+    sensor = ResistanceSensor(seed=4)
+    ref = AdaptiveEstimator(adapt=("eps_L",), nis_window=50, nis_hold=100)
+    n = 420
+    for k in range(n):
+        s = plant.state
+        v = _voltage(k - 1) if k else 0.0
+        r, var = sensor.measure(v, s.r_el)
+        pub_s.publish(StrainMeasurement(tick=k, strain=s.strain_measured, voltage_applied=v,
+                                        resistance=r, resistance_variance=var))
+        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
+        e = ref.step(v, s.strain_measured, resistance=r, resistance_variance=var)
+        m = out[k]
+        assert (m.sigma, m.h, m.t1) == (e.sigma, e.h, e.T1)  # bitwise
+        assert (math.isnan(m.nis_resistance) and math.isnan(e.nis_resistance)) or (
+            m.nis_resistance == e.nis_resistance)
+        assert m.eps_l_correction == e.eps_L_correction and math.isnan(m.rho_correction)
+        plant.step(_voltage(k))
+    assert sum(math.isfinite(m.nis_resistance) for m in out) > 300
+    assert out[-1].mismatch & 1
+    assert node.diag.level == 1 and "mismatch" in node.diag._message
+    h.close()

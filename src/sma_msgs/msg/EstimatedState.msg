@@ -28,3 +28,9 @@ uint8 estimator_zone      # [zone code] estimator zone, one of EST_ZONE_* above
 float64 innovation        # [dimensionless fraction] measured minus predicted strain
 float64 nis               # [dimensionless] normalised innovation squared
 bool stale                # true when no new strain sample arrived for this estimate
+
+# Self-sensing and parameter adaptation (issue 14, sma_ekf.adaptive); NaN when not used.
+float64 nis_resistance    # [dimensionless] NIS of the resistance channel; NaN without a sample
+float64 eps_l_correction  # [dimensionless fraction] estimated plant eps_L minus the model's
+float64 rho_correction    # [dimensionless] estimated common relative resistivity correction
+uint8 mismatch            # [bit mask] windowed NIS test in alarm: 1 strain, 2 resistance

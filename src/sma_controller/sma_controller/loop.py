@@ -208,11 +208,13 @@ class TraceRecorder:
     ``reference_active``, ``voltage``, ``zone``, ``estimator_zone_in`` (-1 for None),
     ``true_<q>`` for the plant's T1, T2, xi_s, xi_t, xi, strain, strain_measured, r_el,
     sigma, h, zone; ``est_<q>`` for the estimate's nine quantities, zone,
-    prediction_zone, innovation, innovation_variance, nis (and, when the estimate has
-    them, nis_strain, nis_resistance, innovation_resistance, eps_L_correction);
+    prediction_zone, innovation, innovation_variance, nis (and, with ``optional`` and when
+    the estimate has them, nis_strain, nis_resistance, innovation_resistance,
+    eps_L_correction: the issue-14 channels);
     ``var_<q>`` the diagonal of the estimate's 9x9 covariance."""
 
-    def __init__(self) -> None:
+    def __init__(self, optional: bool = False) -> None:
+        self.optional = bool(optional)
         self._cols: dict[str, list] = {}
         for name in ("t", "reference", "reference_active", "voltage", "zone",
                      "estimator_zone_in"):
@@ -242,7 +244,7 @@ class TraceRecorder:
         d = np.diag(e.covariance)
         for i, q in enumerate(_EST_VAR):
             c["var_" + q].append(float(d[i]))
-        for q in _EST_OPTIONAL:
+        for q in _EST_OPTIONAL if self.optional else ():
             if hasattr(e, q):
                 c.setdefault("est_" + q, []).append(getattr(e, q))
 

@@ -276,7 +276,7 @@ def run_case(spec: CaseSpec, params: Parameters | None = None,
         pid = FixedPid.from_params(p)
         loop = ClosedLoop(plant, est, ErrorController(pid), ref, zs,
                           resistance_sensor=resistance_sensor)
-    rec = loop.run(spec.duration, TraceRecorder())
+    rec = loop.run(spec.duration, TraceRecorder(optional=hasattr(est, "adapt")))
     return rec.arrays()
 
 

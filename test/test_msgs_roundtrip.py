@@ -28,7 +28,7 @@ STATE9 = ["t1", "t2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h"]
 EXPECTED_FIELDS = {
     "StrainMeasurement": [("tick", "uint64"), ("strain", "double"),
                           ("voltage_applied", "double"), ("current", "double"),
-                          ("resistance", "double")],
+                          ("resistance", "double"), ("resistance_variance", "double")],
     "VoltageCommand": [("tick", "uint64"), ("voltage", "double")],
     "ActuatorState": [("tick", "uint64")]
     + [(f, "double") for f in ["t1", "t2", "xi_s", "xi_t", "xi", "strain",
@@ -36,7 +36,8 @@ EXPECTED_FIELDS = {
     + [("zone", "uint8")],
     "EstimatedState": [("tick", "uint64")] + [(f, "double") for f in STATE9]
     + [("covariance", "double[81]"), ("estimator_zone", "uint8"), ("innovation", "double"),
-       ("nis", "double"), ("stale", "boolean")],
+       ("nis", "double"), ("stale", "boolean"), ("nis_resistance", "double"),
+       ("eps_l_correction", "double"), ("rho_correction", "double"), ("mismatch", "uint8")],
     "ControlZone": [("tick", "uint64"), ("zone", "uint8"), ("transformation_zone", "uint8"),
                     ("held", "boolean")],
     "StrainReference": [("tick", "uint64"), ("strain", "double"), ("step_index", "uint32"),

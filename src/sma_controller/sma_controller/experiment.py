@@ -60,6 +60,7 @@ PROTOCOLS: dict[str, str] = {
     "p5": "sma_controller.protocols_ekf",
     "p6": "sma_controller.protocols_control",
     "memory": "sma_controller.protocols_memory",
+    "robustness": "sma_controller.protocols_robustness",
 }
 
 #: one-line descriptions shown by --list (MODEL.md section 10)
@@ -71,6 +72,7 @@ DESCRIPTIONS: dict[str, str] = {
     "p5": "estimator with wrong initial values of h and sigma; delay study",
     "p6": "controllers: variable vs fixed PID",
     "memory": "dither table and minor-loop closure of both memory rules (MODEL.md 6)",
+    "robustness": "estimator on wires that are not the nominal one: grid, Monte Carlo",
 }
 
 

@@ -54,6 +54,7 @@ PROTOCOLS: dict[str, str] = {
     "p5": "sma_controller.protocols_ekf",
     "p6": "sma_controller.protocols_control",
     "memory": "sma_controller.protocols_memory",
+    "control-bench": "sma_controller.protocols_control_bench",
 }
 
 #: one-line descriptions shown by --list (MODEL.md section 10)
@@ -65,6 +66,8 @@ DESCRIPTIONS: dict[str, str] = {
     "p5": "estimator with wrong initial values of h and sigma; delay study",
     "p6": "controllers: variable vs fixed PID",
     "memory": "dither table and minor-loop closure of both memory rules (MODEL.md 6)",
+    "control-bench": "controllers against the physical limits (bang-bang time, ideal "
+                     "energy) over loads, h, references, seeds, wires",
 }
 
 

@@ -165,6 +165,7 @@ import numpy as np
 from sma_ekf.filter import StateEstimator
 from sma_plant.model import DEFAULT_MEMORY, Actuator, Parameters
 
+from sma_controller.ideal import IdealPolicy, TruthEstimator, beats_ideal, ideal_step
 from sma_controller.loop import ClosedLoop, TraceRecorder
 from sma_controller.pid import (
     SwitchedController,
@@ -189,7 +190,11 @@ RANDOM_DURATION = DELAY + 8 * RANDOM_STEP  # [s]
 SETTLING_BAND = 1e-3  # [strain fraction] 0.1 % strain
 REACH_TOLERANCE = 1e-4  # [strain fraction]
 BANG_BANG_MAX_S = 120.0  # [s]
+#: issue 15: a step counts as settled in time within this factor of its bang-bang time
+SETTLING_BB_FACTOR = 2.0
 CONTROLLERS = ("variable", "fixed")
+#: ``--controllers``: the two PIDs and the ideal policy of :mod:`sma_controller.ideal`
+ALL_CONTROLLERS = ("variable", "fixed", "ideal")
 
 #: targets of issue 5
 ENERGY_RATIO_MAX = 0.8
@@ -199,6 +204,8 @@ TRANSITION_RATIO_MAX = 1.2
 #: ``--tuning``: "p6" the library defaults of the variable PID and the zone selector (the
 #: P6 tuning, module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
 TUNINGS = ("p6", "thesis")
+#: the tuning of the library defaults (``--tuning`` default)
+DEFAULT_TUNING = "p6"
 
 
 def tuning_kwargs(name: str = "p6") -> dict[str, Any]:
@@ -296,6 +303,16 @@ def bang_bang_time(plant: Actuator, target: float, max_time: float = BANG_BANG_M
     return None
 
 
+def steady_error(t: np.ndarray, y: np.ndarray, r: float,
+                 settling_s: float | None) -> float | None:
+    """Mean |y - r| [strain] over the step after it settled (from ``t[0] + settling_s``
+    to its end); None when it did not settle."""
+    if settling_s is None or len(t) == 0:
+        return None
+    m = np.asarray(t) >= t[0] + settling_s - 1e-9
+    return float(np.mean(np.abs(np.asarray(y)[m] - r))) if np.any(m) else None
+
+
 def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, r: float,
                  band: float = SETTLING_BAND,
                  tolerance: float = REACH_TOLERANCE) -> dict[str, Any]:
@@ -334,41 +351,78 @@ def make_controller(kind: str, params: Parameters,
     return SwitchedController(params, kind, variable=variable)
 
 
+def step_ticks(reference: Reference, n: int, dt: float) -> list[int]:
+    """Ticks (0..n-1) at which ``reference`` starts a step (active and a new
+    ``step_index``): where :func:`run_controller` records its steps."""
+    out, prev = [], None
+    for k in range(n):
+        t = k * dt
+        idx = reference.step_index(t)
+        if reference.active(t) and idx != prev:
+            out.append(k)
+        prev = idx
+    return out
+
+
 def run_controller(kind: str, reference: Reference, h: float, duration: float,
                    params: Parameters | None = None, seed: int = 1,
                    gains: VariablePidGains | None = None,
                    options: VariablePidOptions | None = None,
                    zone_selector: dict[str, Any] | None = None,
-                   bang_bang: bool = True, noise: bool = True,
+                   bang_bang: bool = True, noise: bool = True, sigma: float = SIGMA,
+                   ideal: bool = False, estimator: str = "ekf",
+                   plant_params: Parameters | None = None,
                    memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """One closed-loop run. Returns ``{"traces": TraceRecorder arrays, "steps": [...],
     "energy_J": ..., "n": ticks}``; each step has its tick ``k``, ``t`` [s],
     ``reference``, ``strain_start`` (true), ``energy_start_J`` and ``bang_bang_s``.
-    ``gains``, ``options`` (the variable PID) and ``zone_selector`` (ZoneSelector keyword
-    arguments): None for the library defaults, the P6 tuning (:func:`tuning_kwargs`).
-    ``noise`` False: a plant without measurement noise (diagnostics only, not P6).
+    ``kind``: "variable", "fixed" or "ideal" (:class:`sma_controller.ideal.IdealPolicy`
+    on the true state). ``gains``, ``options`` (the variable PID) and ``zone_selector``
+    (ZoneSelector keyword arguments): None for the library defaults, the P6 tuning
+    (:func:`tuning_kwargs`). ``noise`` False: a plant without measurement noise
+    (diagnostics only, not P6). ``sigma`` [MPa]: the load (plant, and the estimator's
+    sigma0). ``ideal``: each step also gets ``ideal`` (:func:`sma_controller.ideal.
+    ideal_step` from the same plant state over the step's length: the energy limit).
+    ``estimator``: "ekf" (the EKF, as the graph) or "truth"
+    (:class:`~sma_controller.ideal.TruthEstimator`: the true state, for controllers that
+    do not read the estimate, e.g. the fixed PID: bitwise the same voltages, tested; the
+    ideal policy always uses it). ``plant_params``: the plant's parameters when they
+    differ from the controller's and estimator's ``params`` (a perturbed wire).
     ``memory``: the memory rule of MODEL.md 6 of the plant and the estimator."""
     p = params or Parameters.thesis()
-    plant = Actuator(p, sigma=SIGMA, h=h, noise=noise, noise_seed=seed, memory=memory)
-    est = StateEstimator(p, sigma0=SIGMA, h0=h, dt=p.t_s,
-                         p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]}, memory=memory)
-    ctl = make_controller(kind, p, gains, options)
-    zs = ZoneSelector(p, **(zone_selector or {}))
+    pp = plant_params or p
+    plant = Actuator(pp, sigma=sigma, h=h, noise=noise, noise_seed=seed, memory=memory)
+    if kind == "ideal" or estimator == "truth":
+        est = TruthEstimator(plant)
+    elif estimator == "ekf":
+        est = StateEstimator(p, sigma0=sigma, h0=h, dt=p.t_s,
+                             p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]}, memory=memory)
+    else:
+        raise ValueError(f"estimator: ekf or truth, got {estimator!r}")
+    if kind == "ideal":
+        ctl: Any = IdealPolicy(plant, reference)
+        zs = None
+    else:
+        ctl = make_controller(kind, p, gains, options)
+        zs = ZoneSelector(p, **(zone_selector or {}))
     loop = ClosedLoop(plant, est, ctl, reference, zs)
     rec = TraceRecorder()
     steps: list[dict[str, Any]] = []
     n = int(round(duration / p.t_s))
-    prev = None
+    starts = step_ticks(reference, n, p.t_s)
+    ends = starts[1:] + [n]
+    j = 0
     for k in range(n):
-        t = k * p.t_s
-        idx = reference.step_index(t)
-        if reference.active(t) and idx != prev:
+        if j < len(starts) and k == starts[j]:
+            t = k * p.t_s
             r = float(reference.value(t))
             steps.append({"k": k, "t": t, "reference": r,
                           "strain_start": float(plant.state.strain),
                           "energy_start_J": float(plant.energy.electrical),
                           "bang_bang_s": bang_bang_time(plant, r) if bang_bang else None})
-        prev = idx
+            if ideal:
+                steps[-1]["ideal"] = ideal_step(plant, r, (ends[j] - k) * p.t_s)
+            j += 1
         rec.add(loop.tick())
     return {"traces": rec.arrays(), "steps": steps, "energy_J": float(plant.energy.electrical),
             "n": n}
@@ -394,6 +448,18 @@ def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
                  "bang_bang_s": bb,
                  "transition_ratio": (tr / bb if tr is not None and bb else None),
                  "energy_J": e_bounds[i + 1] - e_bounds[i]}
+        entry["steady_error"] = steady_error(t[k0:k1], y[k0:k1], s["reference"],
+                                             m["settling_time_s"])
+        st = m["settling_time_s"]
+        entry["settling_late_s"] = (None if st is None or bb is None
+                                    else st - SETTLING_BB_FACTOR * bb)
+        idl = s.get("ideal")
+        if idl is not None:
+            e_id = idl["energy_J"]
+            entry["ideal_energy_J"] = e_id
+            entry["ideal_overshoot_delta"] = idl["delta"]
+            entry["energy_ratio"] = entry["energy_J"] / e_id if e_id > 0.0 else None
+            entry["beats_ideal"] = beats_ideal(entry["energy_J"], e_id, m["overshoot"])
         steps_out.append(entry)
     after = t >= delay - 1e-9
     settle = [s["settling_time_s"] if s["settling_time_s"] is not None else s["duration_s"]
@@ -401,6 +467,9 @@ def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
     ratios = [s["transition_ratio"] for s in steps_out if s["transition_ratio"] is not None]
     pz = a["true_zone"][after]
     t_max = (gains or VariablePidGains()).t_max
+    ideal_e = [s.get("ideal_energy_J") for s in steps_out]
+    ideal_total = sum(ideal_e) if steps_out and None not in ideal_e else None
+    step_e = sum(s["energy_J"] for s in steps_out)
     return {
         "steps": steps_out,
         "iae": float(np.sum(np.abs(r - y)[after]) * dt),
@@ -420,6 +489,11 @@ def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
         "plant_zone_changes": int(np.sum(pz[1:] != pz[:-1])) if pz.size else 0,
         "t_max": t_max,
         "est_T1_below_t_max": bool(np.max(a["est_T1"]) <= t_max),
+        "true_T1_below_t_max": bool(np.max(a["true_T1"]) <= t_max),
+        "settling_band": SETTLING_BAND,
+        "ideal_energy_J": ideal_total,
+        "energy_ratio_ideal": (step_e / ideal_total if ideal_total else None),
+        "beats_ideal_steps": sum(bool(s.get("beats_ideal")) for s in steps_out),
         "voltage_in_range": bool(np.min(a["voltage"]) >= 0.0
                                  and np.max(a["voltage"]) <= p.V_SAT),
     }
@@ -471,13 +545,13 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
     from sma_controller.experiment import pyplot
 
     plt = pyplot()
-    colors = {"variable": "tab:red", "fixed": "tab:blue"}
+    colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green"}
     fig, axs = plt.subplots(5, 1, figsize=(11, 13), sharex=True)
-    a0 = runs[CONTROLLERS[0]]["traces"]
+    a0 = next(iter(runs.values()))["traces"]
     t0 = max(0.0, delay - 10.0)
     m0 = a0["t"] >= t0
     axs[0].plot(a0["t"][m0], a0["reference"][m0] * 100.0, "k:", lw=1.2, label="reference")
-    for c in CONTROLLERS:
+    for c in runs:
         a = runs[c]["traces"]
         m = a["t"] >= t0
         t = a["t"][m]
@@ -517,42 +591,66 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
 def run_case(name: str, reference: str, h: float, duration: float, delay: float,
              seed: int, params: Parameters, step_length: float = RANDOM_STEP,
              out: Path | None = None, plots: bool = True,
-             progress: bool = True, tuning: str = "p6",
+             progress: bool = True, tuning: str = "p6", sigma: float = SIGMA,
+             controllers: tuple[str, ...] = ALL_CONTROLLERS,
              memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
-    """Both controllers on one case; returns its metrics (and writes its plot).
+    """The ``controllers`` on one case; returns its metrics (and writes its plot).
     ``tuning``: the variable PID and zone selector of :func:`tuning_kwargs` ("p6", the
-    library defaults, or "thesis", for comparison)."""
+    library defaults, or "thesis", for comparison). Every controller's steps carry the
+    limits from its own states (bang-bang time, ideal energy: :mod:`sma_controller.ideal`);
+    ``ideal`` is also run as a controller of its own."""
     ref = make_reference(reference, delay, step_length, seed)
     kw = tuning_kwargs(tuning)
     runs, metrics = {}, {}
-    for c in CONTROLLERS:
+    for c in controllers:
         t0 = time.perf_counter()
-        runs[c] = run_controller(c, ref, h, duration, params, seed, memory=memory, **kw)
+        runs[c] = run_controller(c, ref, h, duration, params, seed, sigma=sigma, ideal=True,
+                                 memory=memory, **kw)
         metrics[c] = controller_metrics(runs[c], delay, params, kw.get("gains"))
         metrics[c]["wall_time_s"] = time.perf_counter() - t0
         if progress:
             m = metrics[c]
-            print(f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J, mean settling "
-                  f"{m['mean_settling_s']:.2f} s, overshoot max {m['overshoot_max']:.5f}, "
-                  f"transition/bang-bang max {m['transition_ratio_max']}, "
-                  f"IAE {m['iae']:.4f} ({m['wall_time_s']:.1f} s)", flush=True)
+            print(f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J "
+                  f"({_fmt(m['energy_ratio_ideal'], '.3f')} x ideal), mean settling "
+                  f"{m['mean_settling_s']:.2f} s (band {SETTLING_BAND:g}), overshoot max "
+                  f"{m['overshoot_max']:.5f}, transition/bang-bang max "
+                  f"{_fmt(m['transition_ratio_max'], '.3f')}, IAE {m['iae']:.4f} "
+                  f"({m['wall_time_s']:.1f} s)", flush=True)
     doc: dict[str, Any] = {
-        "case": name, "reference": ref.to_dict(), "h": h, "sigma": SIGMA, "delay_s": delay,
+        "case": name, "reference": ref.to_dict(), "h": h, "sigma": sigma, "delay_s": delay,
         "duration_s": duration, "seed": seed, "memory": memory,
-        "estimator": {"sigma0": SIGMA, "h0": h, "p0_sigma": P0_CORRECT[0],
+        "settling_band": SETTLING_BAND,
+        "estimator": {"sigma0": sigma, "h0": h, "p0_sigma": P0_CORRECT[0],
                       "p0_h": P0_CORRECT[1]},
-        "variable": metrics["variable"], "fixed": metrics["fixed"],
-        "comparison": comparison(metrics["variable"], metrics["fixed"]),
+        **metrics,
     }
+    if "variable" in metrics and "fixed" in metrics:
+        doc["comparison"] = comparison(metrics["variable"], metrics["fixed"])
     if out is not None and plots:
-        title = (f"P6 {name}: variable vs fixed PID, {SIGMA:g} MPa, h = {h:g} W/(m^2 K), "
-                 f"seed {seed}")
+        title = (f"P6 {name}: {', '.join(controllers)}, {sigma:g} MPa, "
+                 f"h = {h:g} W/(m^2 K), seed {seed}")
         doc["figure"] = plot_case(name, runs, title, out, delay)
-    if progress:
+    if progress and "comparison" in doc:
         cmp = doc["comparison"]
-        print(f"[p6 {name}] energy ratio {cmp['energy_ratio']:.3f}, settling ratio "
-              f"{cmp['mean_settling_ratio']:.3f}, targets {cmp['targets']}", flush=True)
+        print(f"[p6 {name}] energy ratio {_fmt(cmp['energy_ratio'], '.3f')}, settling ratio "
+              f"{_fmt(cmp['mean_settling_ratio'], '.3f')}, targets {cmp['targets']}",
+              flush=True)
     return doc
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    """``--controllers``: a comma-separated subset of :data:`ALL_CONTROLLERS`."""
+    names = tuple(c.strip() for c in str(text).split(",") if c.strip())
+    bad = [c for c in names if c not in ALL_CONTROLLERS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"controllers: a comma-separated subset of {','.join(ALL_CONTROLLERS)}, "
+            f"got {text!r}")
+    return tuple(dict.fromkeys(names))
 
 
 def tuning(name: str = "p6") -> dict[str, Any]:
@@ -573,6 +671,11 @@ def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("p6")
     g.add_argument("--reference", choices=("square", "random"), default=None,
                    help="one case (default: both thesis cases)")
+    g.add_argument("--sigma", type=float, default=SIGMA,
+                   help="load (plant, and the estimator's sigma0) [MPa]")
+    g.add_argument("--controllers", type=parse_controllers, default=ALL_CONTROLLERS,
+                   help="comma-separated subset of " + ",".join(ALL_CONTROLLERS)
+                        + " (default: all)")
     g.add_argument("--h", type=float, default=None,
                    help=f"plant (and estimator h0) convection [W/(m^2 K)]; default "
                         f"{SQUARE_H:g} square, {RANDOM_H:g} random")
@@ -602,15 +705,17 @@ def run_p6(args) -> dict[str, Any]:
                              f"({args.delay:g} s)")
         cases[kind] = run_case(kind, kind, h, duration, args.delay, args.seed, p,
                                args.step_length, args.out, args.plots,
-                               tuning=args.tuning,
+                               tuning=args.tuning, sigma=args.sigma,
+                               controllers=args.controllers,
                                memory=getattr(args, "memory", DEFAULT_MEMORY))
     seeds = {"noise": args.seed, "reference": args.seed if "random" in kinds else None}
     if len(cases) == 1:
         doc = dict(next(iter(cases.values())))
     else:
-        doc = {"cases": cases,
-               "all_targets_met": all(c["comparison"]["all_targets_met"]
-                                      for c in cases.values())}
+        doc = {"cases": cases}
+        if all("comparison" in c for c in cases.values()):
+            doc["all_targets_met"] = all(c["comparison"]["all_targets_met"]
+                                         for c in cases.values())
     doc["tuning"] = tuning(args.tuning)
     doc["seeds"] = seeds
     return doc

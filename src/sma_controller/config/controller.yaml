@@ -15,11 +15,12 @@
     sample_time: 0.005          # [s] tick period t_s = the controllers' dt (model.t_s is not used)
     qos_depth: 10               # history depth of the loop topics (read-only)
     executor: events            # events | single (read-only)
-    # variable PID (thesis 9.1) with the P6 tuning (sma_controller.protocols_control docstring):
-    # sma_controller.pid.VariablePidGains and VariablePidOptions defaults. Thesis 9.1 as implemented
-    # before the tuning (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0,
-    # hold_margin 2.0, error_source measured, approach false, contraction_overshoot 0.0; the zone
-    # selector's thesis values are in zone_selector.yaml.
+    # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.protocols_control):
+    # sma_controller.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
+    # is the same with return_across_zones false. Thesis 9.1 as implemented before the tuning
+    # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
+    # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false;
+    # the zone selector's thesis values are in zone_selector.yaml.
     variable:
       a_kp:                 -5000.0   # [V] zone a: Kp (per unit strain error, <= 0); thesis -1000
       a_ki_high_h:          -200.0    # [V/s] zone a: Ki at h >= h_high
@@ -57,5 +58,6 @@
       approach:             true      # zone h first finishes the move (ceiling or 0 V); false: thesis
       approach_tolerance:   2.0e-05   # [strain fraction] error at which the approach is complete
       contraction_overshoot: 0.0008   # [strain fraction] a contraction aims at r - this (needs approach)
+      return_across_zones:  true      # the finishing elongation stops at r in b/c too (issue 15; P6 tuning: false)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

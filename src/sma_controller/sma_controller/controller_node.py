@@ -55,11 +55,14 @@ bumpless, see :mod:`sma_controller.pid`):
   ``variable.conditional_integration`` (read-only); the
   :class:`~sma_controller.pid.VariablePidOptions` as ``variable.error_source``
   (estimate | measured), ``variable.approach`` (bool), ``variable.approach_tolerance``
-  and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01]. The defaults
-  are the library's, i.e. the P6 tuning (``sma_controller.protocols_control``); thesis
+  and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01],
+  ``variable.return_across_zones`` (bool). The defaults are the library's, i.e. the
+  "limits" tuning (``sma_controller.protocols_control``, issue 15; the P6 tuning of issue
+  5 is the same with ``variable.return_across_zones: false``); thesis
   9.1 as implemented before it: ``variable.a_kp: -1000.0``, ``variable.hold_margin:
   2.0``, ``variable.error_source: measured``, ``variable.approach: false``,
-  ``variable.contraction_overshoot: 0.0`` (``VariablePidGains.thesis()``,
+  ``variable.contraction_overshoot: 0.0``, ``variable.return_across_zones: false``
+  (``VariablePidGains.thesis()``,
   ``VariablePidOptions.thesis()``; the zone selector's thesis values are in
   ``zone_selector_node``);
 * ``sample_time`` (the controllers' dt; ``model.t_s`` is not used), ``model.*`` (V_SAT and
@@ -153,6 +156,9 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "contraction_overshoot": ("strain fraction", "with approach: a contraction aims at "
                               "r - this, then elongates back to r on the martensite "
                               "branch (P6 tuning 8e-4; 0: none; < 0.01)", 0.0, 0.01, None),
+    "return_across_zones": ("", "with approach: the elongation that finishes a move stops "
+                            "at r also while the zone selector is in b or c, then holds "
+                            "(issue 15; false: P6 tuning and thesis 9.1)", None, None, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

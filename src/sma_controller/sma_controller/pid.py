@@ -444,6 +444,11 @@ class VariablePidGains:
     _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
 
     @classmethod
+    def p6(cls) -> VariablePidGains:
+        """The P6 tuning of issue 5 (the defaults before issue 15)."""
+        return cls()
+
+    @classmethod
     def thesis(cls, **changes: float) -> VariablePidGains:
         """The gains of thesis 9.1 as implemented here before the P6 tuning: the defaults
         with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in :meth:`replace`."""
@@ -511,14 +516,32 @@ class VariablePidOptions:
     With delta above the zone selector's ``error_deadband`` the selector leaves h for b
     during the return; its ``hold_after_cooling`` then brings it back to h at r (without
     it, zone b's PID stops the elongation late).
+
+    ``return_across_zones`` (issue 15; off in :meth:`p6` and :meth:`thesis`): with
+    ``approach``, the elongation that finishes a move (the return after the contraction
+    overshoot, or the rest of a cooling) goes on at 0 V and stops at r even when the zone
+    selector has meanwhile left h for b or c (it does when the b transformation starts
+    with |e| above its deadband, and its 0.1 s hold after the strain-rate reversal
+    delays the way back to h): the wire is then held at the temperature where r was
+    reached, as in h, until the selector is back in h (which keeps that entry
+    temperature). Without it zone b's PID acts in between, too weakly to stop the
+    elongation, which runs 80 ms (2.6e-4 strain at h = 35) past r before h takes over;
+    the hold then sits that far off r, inside ``hold_deadband``, and a noise excursion of
+    the measured error beyond the selector's deadband throws it out to b (measured:
+    control-bench, 200 MPa, h = 35, square, seed 1: a contraction settled 12.7 s after
+    twice its bang-bang time).
     """
 
     error_source: str = "estimate"
     approach: bool = True
     approach_tolerance: float = 2e-5
     contraction_overshoot: float = 8e-4
+    return_across_zones: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.return_across_zones, bool):
+            raise ValueError(f"return_across_zones: must be a bool, got "
+                             f"{self.return_across_zones!r}")
         if self.error_source not in ERROR_SOURCES:
             raise ValueError(f"error_source: one of {', '.join(ERROR_SOURCES)}, "
                              f"got {self.error_source!r}")
@@ -533,7 +556,14 @@ class VariablePidOptions:
     def thesis(cls) -> VariablePidOptions:
         """Every extension off: the controller of thesis 9.1 (measured error, no
         approach, no contraction overshoot)."""
-        return cls(error_source="measured", approach=False, contraction_overshoot=0.0)
+        return cls(error_source="measured", approach=False, contraction_overshoot=0.0,
+                   return_across_zones=False)
+
+    @classmethod
+    def p6(cls) -> VariablePidOptions:
+        """The P6 tuning of issue 5 (the defaults before issue 15): no
+        ``return_across_zones``."""
+        return cls(return_across_zones=False)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -639,6 +669,7 @@ class VariablePid:
         self._bc_armed = False
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
+        self._carry = "none"  # return_across_zones: "return" (0 V to r), "held", "none"
 
     def handover(self, integral_term: float) -> None:
         """Take over from another controller (a run-time switch, see
@@ -651,6 +682,7 @@ class VariablePid:
         self._bc_armed = False
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
+        self._carry = "none"
 
     def set_options(self, options: VariablePidOptions) -> None:
         """Replace the options (at run time: the next tick uses them). The integrator and
@@ -793,8 +825,15 @@ class VariablePid:
             ControlZone.B, ControlZone.C)
         if entering_bc:
             self._bc_armed = False
+        o = self.options
+        carry = (o.approach and o.return_across_zones and self._carry != "none"
+                 and zone_e in (ControlZone.B, ControlZone.C))
 
-        if zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
+        if carry:
+            v = self._carry_return(e, estimate, v_max)
+            mode = "approach" if self._carry == "return" else "hold"
+            kp, ki, kd = 0.0, 0.0, 0.0
+        elif zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
             # zone f's "0 V above T_MAX" is the global ceiling, 0 at T1 >= T_MAX
             o = self.options
             if zone_e == ControlZone.A and o.approach:
@@ -827,6 +866,10 @@ class VariablePid:
         if v is None or not math.isfinite(v):
             return self._fail(z)
         v = _clamp(v, 0.0, v_max)
+        if zone_e == ControlZone.H:
+            self._carry = "return" if self._h_phase in ("cool", "return") else "none"
+        elif not carry:
+            self._carry = "none"
         self._last_zone = zone_e
         i_term = core.integrator.value
         self._status = PidStatus(
@@ -846,11 +889,11 @@ class VariablePid:
         return _clamp(p, 0.0, v_max)
 
     def _hold(self, e: float, est: Estimate, v_max: float) -> float | None:
-        p = self.params
-        g = self._gains
         o = self.options
         tol = o.approach_tolerance
-        if self._last_zone != ControlZone.H:
+        if self._last_zone != ControlZone.H and self._carry == "held":
+            self._h_phase = "hold"  # the return finished in b/c: keep its temperature
+        elif self._last_zone != ControlZone.H:
             self._h_entry_T1 = float(est.T1)
             self._h_phase = "hold"
             if o.approach:
@@ -874,6 +917,22 @@ class VariablePid:
                 return self._p_only(0.0, 0.0, v_max)
             self._h_phase = "hold"
             self._h_entry_T1 = float(est.T1)  # held where the elongation reached r
+        return self._hold_power(e, est, v_max)
+
+    def _carry_return(self, e: float, est: Estimate, v_max: float) -> float | None:
+        """``return_across_zones`` in b or c (VariablePidOptions): 0 V until e <=
+        approach_tolerance, then the hold of zone h at the temperature reached."""
+        if self._carry == "return":
+            if e > self.options.approach_tolerance:
+                return self._p_only(0.0, 0.0, v_max)
+            self._carry = "held"
+            self._h_entry_T1 = float(est.T1)
+        return self._hold_power(e, est, v_max)
+
+    def _hold_power(self, e: float, est: Estimate, v_max: float) -> float | None:
+        """The hold law of zone h (class docstring) around ``_h_entry_T1``."""
+        p = self.params
+        g = self._gains
         target = self.hold_target(est.sigma, e, self._h_entry_T1)
         r_t1 = p.R_t1
         feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0

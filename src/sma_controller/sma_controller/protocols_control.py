@@ -201,18 +201,25 @@ ENERGY_RATIO_MAX = 0.8
 SETTLING_RATIO_MAX = 0.8
 TRANSITION_RATIO_MAX = 1.2
 
-#: ``--tuning``: "p6" the library defaults of the variable PID and the zone selector (the
-#: P6 tuning, module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
-TUNINGS = ("p6", "thesis")
-#: the tuning of the library defaults (``--tuning`` default)
-DEFAULT_TUNING = "p6"
+#: ``--tuning``: "limits" the library defaults of the variable PID and the zone selector,
+#: "p6" the P6 tuning of issue 5 (module docstring), "thesis" thesis 9.1 / MODEL.md 9
+#: (:func:`tuning_kwargs`)
+TUNINGS = ("limits", "p6", "thesis")
+#: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
+#: control benchmark against the physical limits (issue 15,
+#: ``sma_controller.protocols_control_bench``); "p6" is the tuning of issue 5 (this
+#: module's "Tuning" section), kept as a named preset
+DEFAULT_TUNING = "limits"
 
 
-def tuning_kwargs(name: str = "p6") -> dict[str, Any]:
+def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     """``gains``, ``options`` and ``zone_selector`` (ZoneSelector keyword arguments) of
     :func:`run_controller` for the tuning ``name`` (:data:`TUNINGS`)."""
-    if name == "p6":
+    if name == "limits":
         return {"gains": VariablePidGains(), "options": VariablePidOptions(),
+                "zone_selector": {}}
+    if name == "p6":
+        return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),
                 "zone_selector": {}}
     if name == "thesis":
         return {"gains": VariablePidGains.thesis(), "options": VariablePidOptions.thesis(),
@@ -591,7 +598,7 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
 def run_case(name: str, reference: str, h: float, duration: float, delay: float,
              seed: int, params: Parameters, step_length: float = RANDOM_STEP,
              out: Path | None = None, plots: bool = True,
-             progress: bool = True, tuning: str = "p6", sigma: float = SIGMA,
+             progress: bool = True, tuning: str = DEFAULT_TUNING, sigma: float = SIGMA,
              controllers: tuple[str, ...] = ALL_CONTROLLERS,
              memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """The ``controllers`` on one case; returns its metrics (and writes its plot).
@@ -653,7 +660,7 @@ def parse_controllers(text: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
-def tuning(name: str = "p6") -> dict[str, Any]:
+def tuning(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     """The tuning ``name`` as recorded in metrics.json: the zone selector's tuned
     arguments, the variable PID gains that differ from thesis 9.1
     (:meth:`VariablePidGains.thesis`) and the variable PID options."""
@@ -686,9 +693,9 @@ def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
                         f"{RANDOM_DURATION:g} random, with the default delay)")
     g.add_argument("--step-length", type=float, default=RANDOM_STEP,
                    help="random steps: step length [s]")
-    g.add_argument("--tuning", choices=TUNINGS, default="p6",
-                   help="variable PID and zone selector: the P6 tuning (the library "
-                        "defaults) or thesis 9.1 / MODEL.md 9, for comparison")
+    g.add_argument("--tuning", choices=TUNINGS, default=DEFAULT_TUNING,
+                   help="variable PID and zone selector: limits (the library defaults, "
+                        "tuned on control-bench), p6 (issue 5) or thesis 9.1 / MODEL.md 9")
 
 
 def run_p6(args) -> dict[str, Any]:

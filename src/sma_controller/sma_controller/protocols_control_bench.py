@@ -234,7 +234,6 @@ def summarize(results: list[dict[str, Any]], v_sat: float = 1.0) -> dict[str, An
         groups.setdefault((c["controller"], c["wire"], c["sigma"], c["h"], c["reference"]),
                           []).append(r)
         groups.setdefault((c["controller"], c["wire"], "all", "all", "all"), []).append(r)
-        groups.setdefault((c["controller"], "all", "all", "all", "all"), []).append(r)
     rows = []
     for (ctl, wire, sigma, h, ref), rs in sorted(groups.items(), key=lambda kv: str(kv[0])):
         steps = [s for r in rs for s in r["steps"]]
@@ -252,7 +251,7 @@ def summarize(results: list[dict[str, Any]], v_sat: float = 1.0) -> dict[str, An
         vmin = min(r["voltage_min"] for r in rs)
         vmax = max(r["voltage_max"] for r in rs)
         n = len(steps)
-        wires = wire not in ("nominal", "all")
+        wires = all(r["case"]["wire"] != "nominal" for r in rs)
         e_med_max = ENERGY_MEDIAN_MAX_WIRES if wires else ENERGY_MEDIAN_MAX
         e_case_max = ENERGY_MEDIAN_MAX_WIRES if wires else ENERGY_CASE_MAX
         row = {

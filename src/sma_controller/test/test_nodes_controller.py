@@ -452,7 +452,7 @@ def test_controller_node_refuses_invalid_start_values(ctx):
 def test_lockstep_graph_equals_the_offline_loop(ctx):
     """The test plays plant and estimator (the offline objects), the three nodes do the
     rest; voltages and zones equal the offline ClosedLoop bitwise. Nodes and loop run
-    their defaults, the P6 tuning: the variable PID acts on the estimated strain and
+    their defaults, the "limits" tuning: the variable PID acts on the estimated strain and
     overshoots the contraction, and the zone selector holds after the return."""
     from sma_controller.loop import ClosedLoop
     from sma_plant.model import Actuator
@@ -481,7 +481,10 @@ def test_lockstep_graph_equals_the_offline_loop(ctx):
     loop, offline, modes = offline_run()
     assert loop.controller.variable.options.error_source == "estimate"
     assert loop.zone_selector.hold_after_cooling and loop.zone_selector.error_deadband > 0.0
-    assert {"full", "pid", "approach", "idle", "hold"} <= modes, modes
+    # the return elongation goes on at 0 V ("approach") while the selector is in b
+    # (return_across_zones, issue 15); with the P6 tuning zone b idles there instead
+    assert {"full", "pid", "approach", "hold"} <= modes and "idle" not in modes, modes
+    assert "idle" in offline_run(VariablePidOptions.p6())[2]
     # the options matter here: with those of thesis 9.1 the voltages differ
     thesis = offline_run(VariablePidOptions.thesis())[1]
     assert [r.voltage for r in thesis] != [r.voltage for r in offline]

@@ -122,10 +122,14 @@ def est(T1=72.0, T2=60.0, sigma=200.0, h=35.0, xi=0.1, strain=0.01):
 
 
 def test_options_validation_and_defaults():
-    # the defaults are the P6 tuning; thesis() switches every extension off
-    assert VariablePidOptions() == VariablePidOptions("estimate", True, 2e-5, 8e-4)
-    assert VariablePidOptions.thesis() == VariablePidOptions("measured", False, 2e-5, 0.0)
+    # the defaults are the "limits" tuning (issue 15), p6() the P6 tuning of issue 5;
+    # thesis() switches every extension off
+    assert VariablePidOptions() == VariablePidOptions("estimate", True, 2e-5, 8e-4, True)
+    assert VariablePidOptions.p6() == VariablePidOptions("estimate", True, 2e-5, 8e-4, False)
+    assert VariablePidOptions.thesis() == VariablePidOptions("measured", False, 2e-5, 0.0,
+                                                             False)
     for bad in (dict(error_source="truth"), dict(approach=1), dict(approach_tolerance=-1e-5),
+                dict(return_across_zones=1),
                 dict(contraction_overshoot=0.03), dict(contraction_overshoot=math.nan)):
         with pytest.raises(ValueError):
             VariablePidOptions(**bad)
@@ -200,9 +204,13 @@ def test_set_options_at_run_time_ends_an_approach():
     assert pid.error_for(0.02, 0.0199, est(strain=0.0202)) == pytest.approx(1e-4)
 
 
-def test_tunings_p6_is_the_library_defaults_and_thesis_the_presets():
-    kw = pc.tuning_kwargs("p6")
+def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
+    assert pc.DEFAULT_TUNING == "limits"
+    kw = pc.tuning_kwargs("limits")
     assert kw["gains"] == VariablePidGains() and kw["options"] == VariablePidOptions()
+    assert kw["zone_selector"] == {}
+    kw = pc.tuning_kwargs("p6")
+    assert kw["gains"] == VariablePidGains.p6() and kw["options"] == VariablePidOptions.p6()
     assert kw["zone_selector"] == {}
     th = pc.tuning_kwargs("thesis")
     assert th["gains"] == VariablePidGains.thesis()
@@ -218,7 +226,10 @@ def test_tunings_p6_is_the_library_defaults_and_thesis_the_presets():
                    "variable_gains_changed": {"a_kp": -5000.0, "hold_margin": 0.5},
                    "variable_options": {"error_source": "estimate", "approach": True,
                                         "approach_tolerance": 2e-5,
-                                        "contraction_overshoot": 8e-4}}
+                                        "contraction_overshoot": 8e-4,
+                                        "return_across_zones": False}}
+    assert pc.tuning()["name"] == "limits"
+    assert pc.tuning()["variable_options"]["return_across_zones"] is True
     rec = pc.tuning("thesis")
     assert rec["zone_selector"] == {"hold_after_cooling": False, "error_deadband": 0.0}
     assert rec["variable_gains_changed"] == {}

@@ -1,0 +1,142 @@
+"""The physical limits of a step (sma_controller.ideal): the ideal policy, the truth
+estimator, the beat check, and their use in P6 (issue 15)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from sma_controller import ideal
+from sma_controller import protocols_control as pc
+from sma_controller.pid import VariablePid, VariablePidOptions
+from sma_controller.reference import Square
+from sma_controller.zones import ControlZone
+from sma_plant.model import Actuator, Parameters
+
+P = Parameters.thesis()
+DT = P.t_s
+
+
+def test_truth_estimator_gives_the_fixed_pid_bitwise_the_traces_of_the_ekf_loop():
+    # the fixed PID reads the measured strain only: the estimate cannot change its voltage
+    ref = Square(period=16.0, time_high=8.0, low=0.01, high=0.03, delay=1.0)
+    runs = [pc.run_controller("fixed", ref, 35.0, 18.0, P, 2, estimator=e, bang_bang=False)
+            for e in ("ekf", "truth")]
+    for key in ("voltage", "true_strain", "true_T1", "reference"):
+        assert np.array_equal(runs[0]["traces"][key], runs[1]["traces"][key]), key
+    assert runs[0]["energy_J"] == runs[1]["energy_J"]
+    with pytest.raises(ValueError, match="estimator"):
+        pc.run_controller("fixed", ref, 35.0, 1.0, P, 2, estimator="kalman")
+
+
+def test_hold_voltage_is_dead_beat_on_t1():
+    plant = Actuator(P, sigma=200.0, h=20.0, noise=False)
+    for _ in range(800):  # 4 s at 1 V: austenite, ~80 degC
+        plant.step(1.0)
+    target = plant.state.T1 - 0.5
+    for _ in range(600):  # 0 V until T1 <= target, then the hold
+        s = plant.step(ideal.hold_voltage(plant, target))
+    assert s.T1 == pytest.approx(target, abs=0.01)
+    assert 0.0 < s.voltage <= P.V_SAT
+    # far below the target the law saturates, far above it gives 0 V
+    assert ideal.hold_voltage(plant, target + 50.0) == P.V_SAT
+    assert ideal.hold_voltage(plant, target - 50.0) == 0.0
+
+
+@pytest.fixture(scope="module")
+def ideal_run():
+    ref = Square(period=24.0, time_high=12.0, low=0.01, high=0.03, delay=1.0)
+    run = pc.run_controller("ideal", ref, 35.0, 37.0, P, 1, ideal=True)
+    return run, pc.controller_metrics(run, 1.0, P)
+
+
+def test_the_ideal_run_is_its_own_limit(ideal_run):
+    run, m = ideal_run
+    steps = m["steps"]
+    assert [s["direction"] for s in steps] == ["contraction", "contraction", "elongation"]
+    for s in steps:
+        # the per-step limit from the same state is the run itself (same policy, same state)
+        assert s["energy_J"] == pytest.approx(s["ideal_energy_J"], rel=1e-9, abs=1e-9)
+        # reaches r with the bang-bang voltage: the same transition time
+        assert s["transition_s"] == pytest.approx(s["bang_bang_s"], abs=DT + 1e-9)
+        assert s["overshoot"] <= ideal.OVERSHOOT_MAX
+        assert s["settling_time_s"] is not None
+    # contractions use the overshoot allowance (cheaper hold on the martensite branch)
+    assert [s["ideal_overshoot_delta"] for s in steps] == [0.0009, 0.0009, 0.0]
+    assert m["energy_ratio_ideal"] == pytest.approx(1.0, abs=1e-9)
+    a = run["traces"]
+    assert a["voltage"].min() >= 0.0 and a["voltage"].max() <= P.V_SAT
+    # the hold after the 3 -> 1 % contraction: below the martensite start (return branch)
+    t_cool = P.martensite_window(200.0)[0]
+    k = int(round(24.0 / DT))
+    assert a["true_T1"][k] < t_cool
+
+
+def test_ideal_step_tries_the_overshoot_candidates():
+    plant = Actuator(P, sigma=200.0, h=35.0, noise=False)
+    out = ideal.ideal_step(plant, 0.03, 15.0)
+    assert set(out["candidates_J"]) == {"0.0", "0.0009"}
+    assert out["energy_J"] == min(out["candidates_J"].values())
+    assert plant.state.tick == 0  # the caller's plant is untouched
+    fixed = ideal.ideal_step(plant, 0.03, 15.0, overshoot=0.0)
+    assert fixed["candidates_J"] is None and fixed["delta"] == 0.0
+    assert fixed["energy_J"] == pytest.approx(out["candidates_J"]["0.0"])
+    # an elongation has no overshoot to choose
+    assert ideal.ideal_step(plant, 0.06, 1.0)["delta"] == 0.0
+
+
+def test_beats_ideal():
+    assert not ideal.beats_ideal(100.0, 100.5)  # within the tolerance
+    assert ideal.beats_ideal(95.0, 100.0)
+    # a controller that overshoots beyond the target may hold colder: not a bound for it
+    assert not ideal.beats_ideal(95.0, 100.0, overshoot=2e-3)
+
+
+def test_p6_reports_the_ideal_and_nothing_beats_it(tmp_path):
+    from sma_controller import experiment
+    import json
+
+    rc = experiment.main(["p6", "--reference", "square", "--delay", "5", "--duration", "50",
+                          "--seed", "3", "--sigma", "250", "--h", "20",
+                          "--controllers", "variable,ideal", "--no-plots",
+                          "--out", str(tmp_path)])
+    assert rc == 0
+    m = json.loads((tmp_path / "metrics.json").read_text())["metrics"]
+    assert m["sigma"] == 250.0 and m["h"] == 20.0 and "fixed" not in m
+    assert "comparison" not in m
+    for c in ("variable", "ideal"):
+        r = m[c]
+        assert r["energy_J"] > 0.0 and r["settling_band"] == pc.SETTLING_BAND
+        for s in r["steps"]:
+            for key in ("settling_time_s", "transition_s", "bang_bang_s", "overshoot",
+                        "ideal_energy_J", "energy_ratio", "steady_error"):
+                assert key in s
+        assert r["beats_ideal_steps"] == 0
+        assert r["energy_ratio_ideal"] >= 1.0 - ideal.BEAT_TOLERANCE
+    with pytest.raises(SystemExit):
+        experiment.main(["p6", "--controllers", "variable,pid", "--out", str(tmp_path)])
+
+
+def test_return_across_zones_stops_the_elongation_at_r_in_zone_b():
+    est = type("E", (), dict(T1=70.0, T2=60.0, sigma=200.0, h=35.0, xi=0.12, strain=0.0099,
+                             r_el=0.29))
+    H, B = ControlZone.H, ControlZone.B
+
+    def run(options):
+        pid = VariablePid(P, options=options)
+        pid.update(ControlZone.A, -1e-3, est)
+        # h entered at r - 9e-4 with the contraction overshoot of 8e-4 done: the return
+        pid.update(H, 9e-4, est)
+        assert pid.status().mode == "approach"
+        out = [pid.update(B, 5e-4, est)]  # the selector leaves h for b during the return
+        out.append(pid.update(B, 1e-5, est))  # r reached (within approach_tolerance)
+        out.append(pid.update(B, 1e-5, est))
+        modes = pid.status().mode
+        out.append(pid.update(H, 0.0, est))  # back in h: the same hold
+        return out, modes, pid
+
+    (v0, v1, v2, v3), mode, pid = run(VariablePidOptions())
+    assert v0 == 0.0 and v1 > 0.0 and mode == "hold"
+    assert v2 == pytest.approx(v1) and v3 == pytest.approx(v1, rel=1e-6)
+    # P6 tuning: zone b's PID (idle until e < 0)
+    (w0, w1, _, _), mode, _ = run(VariablePidOptions.p6())
+    assert w0 == 0.0 and w1 == 0.0 and mode == "idle"

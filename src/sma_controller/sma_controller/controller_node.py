@@ -56,12 +56,15 @@ bumpless, see :mod:`sma_controller.pid`):
   :class:`~sma_controller.pid.VariablePidOptions` as ``variable.error_source``
   (estimate | measured), ``variable.approach`` (bool), ``variable.approach_tolerance``
   and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01],
-  ``variable.return_across_zones`` (bool). The defaults are the library's, i.e. the
+  ``variable.return_across_zones`` (bool), ``variable.measured_guard`` [strain
+  fraction]. The defaults are the library's, i.e. the
   "limits" tuning (``sma_controller.protocols_control``, issue 15; the P6 tuning of issue
-  5 is the same with ``variable.return_across_zones: false``); thesis
+  5 is the same with ``variable.return_across_zones: false``,
+  ``variable.measured_guard: 0.0``); thesis
   9.1 as implemented before it: ``variable.a_kp: -1000.0``, ``variable.hold_margin:
   2.0``, ``variable.error_source: measured``, ``variable.approach: false``,
-  ``variable.contraction_overshoot: 0.0``, ``variable.return_across_zones: false``
+  ``variable.contraction_overshoot: 0.0``, ``variable.return_across_zones: false``,
+  ``variable.measured_guard: 0.0``
   (``VariablePidGains.thesis()``,
   ``VariablePidOptions.thesis()``; the zone selector's thesis values are in
   ``zone_selector_node``);
@@ -159,6 +162,9 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "return_across_zones": ("", "with approach: the elongation that finishes a move stops "
                             "at r also while the zone selector is in b or c, then holds "
                             "(issue 15; false: P6 tuning and thesis 9.1)", None, None, None),
+    "measured_guard": ("strain fraction", "with approach: the approach phases also end on "
+                       "the measured error, shifted by this margin (issue 15: 1.5e-4; 0: "
+                       "off, P6 tuning and thesis 9.1; < 0.01)", 0.0, 0.01, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

@@ -530,6 +530,18 @@ class VariablePidOptions:
     the measured error beyond the selector's deadband throws it out to b (measured:
     control-bench, 200 MPa, h = 35, square, seed 1: a contraction settled 12.7 s after
     twice its bang-bang time).
+
+    ``measured_guard`` g [strain fraction] (issue 15, default 1.5e-4, 1.7 standard
+    deviations of the measurement noise; 0 in :meth:`p6` and :meth:`thesis`): the
+    approach phases also end on the measured error e_m = r - y: the one at the ceiling
+    when e_m - g reaches its target, the one at 0 V when e_m + g does, whichever of the
+    estimate and the measurement says so first. On the nominal wire the estimate decides
+    (the measurement's noise ends an approach early by a few 1e-5 at most now and then:
+    harmless, the hold corrects it); on a wire whose transformation temperatures differ
+    from the model's the estimated strain lags the contraction by up to 1e-3 (measured:
+    transformation temperatures 2 degC warmer, 200 MPa, h = 5: overshoot 1.3e-3 and 2.5e-3
+    without the guard), and the measurement stops it in time. Needs the measured error
+    (``VariablePid.update(..., measured_error=...)``; ``SwitchedController`` passes it).
     """
 
     error_source: str = "estimate"
@@ -537,6 +549,7 @@ class VariablePidOptions:
     approach_tolerance: float = 2e-5
     contraction_overshoot: float = 8e-4
     return_across_zones: bool = True
+    measured_guard: float = 1.5e-4
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
@@ -547,7 +560,7 @@ class VariablePidOptions:
                              f"got {self.error_source!r}")
         if not isinstance(self.approach, bool):
             raise ValueError(f"approach: must be a bool, got {self.approach!r}")
-        for name in ("approach_tolerance", "contraction_overshoot"):
+        for name in ("approach_tolerance", "contraction_overshoot", "measured_guard"):
             v = _finite(name, getattr(self, name))
             if not 0.0 <= v < 0.01:
                 raise ValueError(f"{name}: a strain fraction in [0, 0.01), got {v}")
@@ -557,13 +570,13 @@ class VariablePidOptions:
         """Every extension off: the controller of thesis 9.1 (measured error, no
         approach, no contraction overshoot)."""
         return cls(error_source="measured", approach=False, contraction_overshoot=0.0,
-                   return_across_zones=False)
+                   return_across_zones=False, measured_guard=0.0)
 
     @classmethod
     def p6(cls) -> VariablePidOptions:
         """The P6 tuning of issue 5 (the defaults before issue 15): no
-        ``return_across_zones``."""
-        return cls(return_across_zones=False)
+        ``return_across_zones``, no ``measured_guard``."""
+        return cls(return_across_zones=False, measured_guard=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -670,6 +683,7 @@ class VariablePid:
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
         self._carry = "none"  # return_across_zones: "return" (0 V to r), "held", "none"
+        self._em: float | None = None  # measured error of the tick (measured_guard)
 
     def handover(self, integral_term: float) -> None:
         """Take over from another controller (a run-time switch, see
@@ -790,13 +804,16 @@ class VariablePid:
 
     # ---- one tick --------------------------------------------------------------------
     def update(self, zone: int, error: float, estimate: Estimate, dt: float | None = None,
-               strain: float | None = None) -> float:
+               strain: float | None = None, measured_error: float | None = None) -> float:
         """One tick: the voltage [V] in [0, V_SAT].
 
         ``zone``: ControlZone code; ``error`` = eps_ref - eps [fraction]; ``estimate``:
         see :class:`Estimate`; ``dt`` [s]; ``strain`` [fraction]: the strain compared with
-        eps_MAX in zone g (default: ``estimate.strain``).
+        eps_MAX in zone g (default: ``estimate.strain``); ``measured_error`` [fraction]:
+        r - the measured strain, for ``VariablePidOptions.measured_guard`` (None, or not
+        finite: not used).
         """
+        self._em = float(measured_error) if _is_number(measured_error) else None
         if dt is None:
             dt = self.dt
         try:
@@ -898,22 +915,22 @@ class VariablePid:
             self._h_phase = "hold"
             if o.approach:
                 if self._last_zone in (ControlZone.B, ControlZone.C):
-                    if e > tol:
+                    if self._cool_error(e) > tol:
                         self._h_phase = "cool"
-                elif e < o.contraction_overshoot - tol:
+                elif self._heat_error(e) < o.contraction_overshoot - tol:
                     self._h_phase = "heat"
                 elif o.contraction_overshoot > 0.0:
                     self._h_phase = "return"
         # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
         if self._h_phase == "heat":
-            if e < o.contraction_overshoot - tol:
+            if self._heat_error(e) < o.contraction_overshoot - tol:
                 c = self._core
                 c.p_term, c.d_term, c.unclamped = 0.0, 0.0, v_max
                 c.prev_error = None
                 return v_max
             self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
         if self._h_phase in ("cool", "return"):
-            if e > tol:
+            if self._cool_error(e) > tol:
                 return self._p_only(0.0, 0.0, v_max)
             self._h_phase = "hold"
             self._h_entry_T1 = float(est.T1)  # held where the elongation reached r
@@ -923,11 +940,23 @@ class VariablePid:
         """``return_across_zones`` in b or c (VariablePidOptions): 0 V until e <=
         approach_tolerance, then the hold of zone h at the temperature reached."""
         if self._carry == "return":
-            if e > self.options.approach_tolerance:
+            if self._cool_error(e) > self.options.approach_tolerance:
                 return self._p_only(0.0, 0.0, v_max)
             self._carry = "held"
             self._h_entry_T1 = float(est.T1)
         return self._hold_power(e, est, v_max)
+
+    def _heat_error(self, e: float) -> float:
+        """The error that ends an approach at the ceiling: e, or the measured error less
+        ``measured_guard`` when that is larger (VariablePidOptions)."""
+        em, g = self._em, self.options.measured_guard
+        return e if em is None or g <= 0.0 else max(e, em - g)
+
+    def _cool_error(self, e: float) -> float:
+        """The error that ends an approach at 0 V: e, or the measured error plus
+        ``measured_guard`` when that is smaller (VariablePidOptions)."""
+        em, g = self._em, self.options.measured_guard
+        return e if em is None or g <= 0.0 else min(e, em + g)
 
     def _hold_power(self, e: float, est: Estimate, v_max: float) -> float | None:
         """The hold law of zone h (class docstring) around ``_h_entry_T1``."""
@@ -1040,7 +1069,8 @@ class SwitchedController:
         if self._kind == "fixed":
             return self.fixed.update(strain_error(reference, strain), dt)
         v = self.variable
-        return v.update(zone, v.error_for(reference, strain, estimate), estimate, dt)
+        return v.update(zone, v.error_for(reference, strain, estimate), estimate, dt,
+                        measured_error=strain_error(reference, strain))
 
     def status(self) -> PidStatus:
         """Status of the acting controller (the fixed PID reports zone 0)."""

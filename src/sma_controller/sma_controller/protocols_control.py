@@ -7,6 +7,25 @@ Run through the experiment runner::
     python -m sma_controller.experiment p6 --reference square --h 35 --out results/p6sq
     python -m sma_controller.experiment p6 --reference random --h 20 --seed 3 --out DIR
     python -m sma_controller.experiment p6 --tuning thesis --out DIR   # thesis 9.1, untuned
+    python -m sma_controller.experiment p6 --sigma 250 --h 5 --controllers variable,ideal \
+        --out DIR                                                     # another condition
+
+**Limits** (issue 15, :mod:`sma_controller.ideal`). ``--controllers`` (default
+``variable,fixed,ideal``) adds the ideal policy (perfect knowledge of the true state:
+bang-bang until the first crossing of r, then the coldest hold that keeps the phase at the
+true load) as a controller of its own, in the same form as the two PIDs; and every
+controller's steps carry the limits from its own plant state at the step: ``bang_bang_s``
+and ``ideal_energy_J`` (the ideal policy over the step's length from a copy of the plant),
+with ``energy_ratio`` (step energy / ideal), ``beats_ideal`` (a controller within the
+1e-3 overshoot target that spends more than 1 % less than the ideal: a bug in one of them),
+``steady_error`` (mean |eps - r| after settling) and ``settling_late_s`` (settling time
+minus twice the bang-bang time); per run ``ideal_energy_J``, ``energy_ratio_ideal``,
+``beats_ideal_steps`` and ``settling_band``. The benchmark over loads, convections,
+references, seeds and wires is ``experiment control-bench``
+(:mod:`sma_controller.protocols_control_bench`). The variable PID's library defaults are
+now the "limits" tuning (issue 15: ``VariablePidOptions.return_across_zones``); the
+measurements below are those of the "p6" tuning of issue 5 (``--tuning p6``), which is
+kept as a named preset.
 
 **The cases** (thesis 9.2). ``square``: 1 % .. 3 % strain, period 60 s, 20 s at 3 %
 (:class:`~sma_controller.reference.Square` starts each period at the high value),

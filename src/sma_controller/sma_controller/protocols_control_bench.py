@@ -230,6 +230,8 @@ def summarize(results: list[dict[str, Any]], v_sat: float = 1.0) -> dict[str, An
     the ratio distributions, the absolute figures and the verdict on each target."""
     groups: dict[tuple, list[dict[str, Any]]] = {}
     for r in results:
+        if r.get("failed"):  # an error record of sma_controller.batch
+            continue
         c = r["case"]
         groups.setdefault((c["controller"], c["wire"], c["sigma"], c["h"], c["reference"]),
                           []).append(r)
@@ -496,7 +498,7 @@ def run_bench(cs: list[dict[str, Any]], jobs: int = 1) -> list[dict[str, Any]]:
         except ImportError:
             run_cases = None
         if run_cases is not None:
-            return run_cases(run_one, cs, jobs=jobs)
+            return run_cases(run_one, cs, jobs=jobs, label="control-bench")
     results = [run_one(c) for c in cs]
     return results
 

@@ -140,3 +140,22 @@ def test_return_across_zones_stops_the_elongation_at_r_in_zone_b():
     # P6 tuning: zone b's PID (idle until e < 0)
     (w0, w1, _, _), mode, _ = run(VariablePidOptions.p6())
     assert w0 == 0.0 and w1 == 0.0 and mode == "idle"
+
+
+def test_measured_guard_ends_the_approach_when_the_estimate_lags():
+    est = type("E", (), dict(T1=80.0, T2=60.0, sigma=200.0, h=35.0, xi=0.2, strain=0.0105,
+                             r_el=0.29))
+    H = ControlZone.H
+
+    def heat_after(options, measured_error):
+        pid = VariablePid(P, options=options)
+        pid.update(ControlZone.A, -5e-4, est)
+        # in h, the estimate says 5e-4 short of r - 8e-4; the measurement says past it
+        return pid.update(H, 3e-4, est, measured_error=measured_error)
+
+    assert heat_after(VariablePidOptions(), 3e-4) == P.V_SAT  # both agree: go on
+    assert heat_after(VariablePidOptions(), 1.2e-3) < P.V_SAT  # measured past: stop
+    assert heat_after(VariablePidOptions(measured_guard=0.0), 1.2e-3) == P.V_SAT
+    assert heat_after(VariablePidOptions.p6(), 1.2e-3) == P.V_SAT
+    with pytest.raises(ValueError, match="measured_guard"):
+        VariablePidOptions(measured_guard=-1e-4)

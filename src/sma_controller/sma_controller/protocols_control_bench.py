@@ -181,11 +181,17 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     kw = pc.tuning_kwargs(tuning) if kind == "variable" else {}
     ref = make_reference(case["reference"], case["h"], case["seed"], case["delay"])
     duration = case["delay"] + case["n_steps"] * step_length(case["h"])
+    # the ideal policy's own run is its own limit (the same policy from the same states,
+    # tested in test_ideal): its per-step limits are not recomputed
     run = pc.run_controller(kind, ref, case["h"], duration, p, case["seed"],
-                            sigma=case["sigma"], ideal=True,
+                            sigma=case["sigma"], ideal=kind != "ideal",
                             estimator="ekf" if kind == "variable" else "truth",
                             plant_params=plant_p, **kw)
     m = pc.controller_metrics(run, case["delay"], p, kw.get("gains"))
+    if kind == "ideal":
+        for s in m["steps"]:
+            s.update(ideal_energy_J=s["energy_J"], energy_ratio=1.0, beats_ideal=False,
+                     ideal_overshoot_delta=None)
     steps = [{k: s.get(k) for k in (
         "t_start_s", "reference", "strain_start", "direction", "bang_bang_s",
         "transition_s", "transition_ratio", "settling_time_s", "settling_late_s",

@@ -17,7 +17,7 @@
     executor: events            # events | single (read-only)
     # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.protocols_control):
     # sma_controller.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
-    # is the same with return_across_zones false and measured_guard 0. Thesis 9.1 as implemented before the tuning
+    # is the same with return_across_zones false, measured_guard 0, hold_ke 2000, hold_deadband 3e-4. Thesis 9.1 as implemented before the tuning
     # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
     # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false,
     # measured_guard 0.0;
@@ -47,8 +47,8 @@
       hold_kt:              0.5       # [W/K] zone h: proportional gain on T1
       hold_margin:          0.5       # [degC] zone h: margin above the martensite start on cooling
       hold_cooling_margin:  0.5       # [degC] zone h: margin above the entry T1 after a cooling
-      hold_ke:              2000.0    # [degC] zone h: target shift per unit strain error beyond the deadband
-      hold_deadband:        0.0003    # [strain fraction] zone h: strain error dead zone half-width
+      hold_ke:              10000.0   # [degC] zone h: target shift per unit strain error beyond the deadband (P6: 2000)
+      hold_deadband:        0.00015   # [strain fraction] zone h: strain error dead zone half-width (P6: 3e-4)
       integral_min:         0.0       # [V] lower clamp of the integral term
       integral_max:         1.0       # [V] upper clamp of the integral term
       t_max:                110.0     # [degC] T_MAX: the estimated T1 must not exceed it

@@ -343,9 +343,14 @@ class VariablePidGains:
     temperature where cooling would start a martensite transformation,
     ``hold_cooling_margin`` [degC] above the entry temperature when H is entered inside
     the b band (after cooling), ``hold_ke`` [degC per unit strain] shift of the target
-    per unit of strain error beyond ``hold_deadband`` [fraction] (default 3e-4: 3.4 times
-    the 8.8e-5 standard deviation of the measurement noise of MODEL.md 7, a third of the
-    0.1 % settling band).
+    per unit of strain error beyond ``hold_deadband`` [fraction] (defaults 10000 and
+    1.5e-4, the "limits" tuning of issue 15; P6: 2000 and 3e-4, :meth:`p6`). The error is
+    the estimate's (std 8e-6) by default, so the dead zone need not cover the measurement
+    noise; on a wire whose transformation temperatures are 2 degC below the model's the
+    estimated T1 is ~2 degC high and drifts, the held wire creeps into the martensite band
+    and elongates, and the P6 values let it creep 5e-4 before acting, where the zone
+    selector's deadband throws the hold out to b (a step settled 27 s late in
+    control-bench, 200 MPa, h = 20); the "limits" values stop it at ~2e-4.
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
     ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
@@ -401,8 +406,8 @@ class VariablePidGains:
     hold_kt: float = 0.5
     hold_margin: float = 0.5
     hold_cooling_margin: float = 0.5
-    hold_ke: float = 2000.0
-    hold_deadband: float = 3e-4
+    hold_ke: float = 10000.0
+    hold_deadband: float = 1.5e-4
     integral_min: float = 0.0
     integral_max: float = 1.0
     t_max: float = 110.0
@@ -443,16 +448,21 @@ class VariablePidGains:
     #: docstring)
     _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
 
+    #: the fields whose defaults are the "limits" tuning of issue 15, at their P6 values
+    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4))
+
     @classmethod
     def p6(cls) -> VariablePidGains:
-        """The P6 tuning of issue 5 (the defaults before issue 15)."""
-        return cls()
+        """The P6 tuning of issue 5 (the defaults before issue 15): ``hold_ke`` 2000,
+        ``hold_deadband`` 3e-4."""
+        return cls().replace(**dict(cls._P6))
 
     @classmethod
     def thesis(cls, **changes: float) -> VariablePidGains:
-        """The gains of thesis 9.1 as implemented here before the P6 tuning: the defaults
-        with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in :meth:`replace`."""
-        return cls().replace(**{**dict(cls._THESIS), **changes})
+        """The gains of thesis 9.1 as implemented here before the P6 tuning: the P6 tuning
+        (:meth:`p6`) with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in
+        :meth:`replace`."""
+        return cls.p6().replace(**{**dict(cls._THESIS), **changes})
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:

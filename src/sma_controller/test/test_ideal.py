@@ -91,6 +91,7 @@ def test_beats_ideal():
     assert not ideal.beats_ideal(95.0, 100.0, overshoot=2e-3)
 
 
+@pytest.mark.timeout(400)
 def test_p6_reports_the_ideal_and_nothing_beats_it(tmp_path):
     from sma_controller import experiment
     import json

@@ -175,12 +175,15 @@ def test_zone_a_gain_modulation(T2, h, kp, ki):
     assert (tuned_kp, tuned_ki) == pytest.approx((5.0 * kp, ki))
 
 
-def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
-    g, t = VariablePidGains(), VariablePidGains.thesis()
-    assert (g.a_kp, g.hold_margin) == (-5000.0, 0.5)
+def test_defaults_are_the_limits_tuning_and_p6_thesis_presets():
+    g, p6, t = VariablePidGains(), VariablePidGains.p6(), VariablePidGains.thesis()
+    assert (g.a_kp, g.hold_margin, g.hold_ke, g.hold_deadband) == (-5000.0, 0.5, 1e4, 1.5e-4)
+    assert (p6.hold_ke, p6.hold_deadband) == (2000.0, 3e-4)
+    assert {k for k in g.field_names() if getattr(g, k) != getattr(p6, k)} == {
+        "hold_ke", "hold_deadband"}
     assert (t.a_kp, t.hold_margin) == (-1000.0, 2.0)
-    assert {k for k in g.field_names() if getattr(g, k) != getattr(t, k)} == {"a_kp",
-                                                                             "hold_margin"}
+    assert {k for k in g.field_names() if getattr(p6, k) != getattr(t, k)} == {"a_kp",
+                                                                              "hold_margin"}
     assert VariablePidGains.thesis(e_kp=-100.0) == t.replace(e_kp=-100.0)
     assert VariablePidGains.thesis(a_kp=-2000.0).a_kp == -2000.0
     with pytest.raises(ValueError, match="unknown"):
@@ -294,12 +297,15 @@ def test_hold_uses_the_estimated_resistance_when_given():
 
 
 def test_hold_target_moves_with_the_error_beyond_the_deadband():
-    pid = VariablePid(P)
+    pid = VariablePid(P, VariablePidGains.p6())
     base = pid.hold_target(200.0, 0.0)
-    assert pid.hold_target(200.0, -2e-4) == base  # inside the 3e-4 deadband
+    assert pid.hold_target(200.0, -2e-4) == base  # inside the 3e-4 deadband (P6)
     assert pid.hold_target(200.0, 2e-4) == base
     assert pid.hold_target(200.0, -1.3e-3) == pytest.approx(base + 2000.0 * 1e-3)
     assert pid.hold_target(200.0, 1.3e-3) == pytest.approx(base - 2000.0 * 1e-3)
+    lim = VariablePid(P)  # "limits": 1.5e-4 and 10000 degC per unit strain
+    assert lim.hold_target(200.0, -1e-4) == base
+    assert lim.hold_target(200.0, -2.5e-4) == pytest.approx(base + 1e4 * 1e-4)
     assert pid.hold_target(200.0, -1.0) == pytest.approx(110.0 - 5.0)  # capped
     # at a higher load the martensite start, hence the target, is higher
     assert pid.hold_target(250.0, 0.0) == pytest.approx(base + 50.0 / P.C_M)

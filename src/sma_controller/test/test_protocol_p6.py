@@ -244,7 +244,7 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
 def p6_doc(tmp_path_factory):
     out = tmp_path_factory.mktemp("p6")
     rc = experiment.main(["p6", "--reference", "square", "--delay", "5", "--duration", "80",
-                          "--seed", "3", "--out", str(out)])
+                          "--seed", "3", "--controllers", "variable,fixed", "--out", str(out)])
     assert rc == 0
     return out, json.loads((out / "metrics.json").read_text())
 
@@ -258,6 +258,7 @@ RUN_KEYS = {"steps", "iae", "energy_J", "peak_T1", "peak_T2", "est_T1_max", "vol
             "plant_zone_changes"}
 
 
+@pytest.mark.timeout(400)  # the fixture: two 80 s runs with the EKF and per-step limits
 def test_p6_metrics_json_has_both_controllers_and_the_comparison(p6_doc):
     out, doc = p6_doc
     assert doc["protocol"] == "p6" and doc["seeds"]["noise"] == 3

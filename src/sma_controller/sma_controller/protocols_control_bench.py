@@ -55,7 +55,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sma_plant.model import Parameters
+from sma_plant.model import DEFAULT_MEMORY, Parameters
 
 from sma_controller import protocols_control as pc
 
@@ -126,7 +126,8 @@ def make_reference(kind: str, h: float, seed: int, delay: float = DELAY):
 def cases(loads=LOADS, convections=CONVECTIONS, references=REFERENCES,
           seeds=REPORT_SEEDS, controllers=CONTROLLERS,
           wires: dict[str, dict[str, float]] | None = None,
-          n_steps: int = N_STEPS, delay: float = DELAY) -> list[dict[str, Any]]:
+          n_steps: int = N_STEPS, delay: float = DELAY,
+          memory: str = DEFAULT_MEMORY) -> list[dict[str, Any]]:
     """The grid as JSON-able case dicts, seeds outermost (a partial run covers every
     condition with the first seeds). ``wires``: name -> plant parameter overrides (None:
     the nominal wire only)."""
@@ -142,7 +143,8 @@ def cases(loads=LOADS, convections=CONVECTIONS, references=REFERENCES,
                                         "sigma": float(sigma), "h": float(h),
                                         "seed": int(seed), "wire": wire,
                                         "plant_overrides": dict(over),
-                                        "n_steps": int(n_steps), "delay": float(delay)})
+                                        "n_steps": int(n_steps), "delay": float(delay),
+                                        "memory": str(memory)})
     return out
 
 
@@ -186,7 +188,8 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     run = pc.run_controller(kind, ref, case["h"], duration, p, case["seed"],
                             sigma=case["sigma"], ideal=kind != "ideal",
                             estimator="ekf" if kind == "variable" else "truth",
-                            plant_params=plant_p, **kw)
+                            plant_params=plant_p,
+                            memory=case.get("memory", DEFAULT_MEMORY), **kw)
     m = pc.controller_metrics(run, case["delay"], p, kw.get("gains"))
     if kind == "ideal":
         for s in m["steps"]:
@@ -489,7 +492,8 @@ def bench_cases(args) -> list[dict[str, Any]]:
     if bad:
         raise SystemExit(f"control-bench: unknown controller(s) {bad}")
     cs = cases(grid["loads"], grid["convections"], grid["references"], grid["seeds"],
-               grid["controllers"], wires, args.steps, args.bench_delay)
+               grid["controllers"], wires, args.steps, args.bench_delay,
+               getattr(args, "memory", DEFAULT_MEMORY))
     cache = str(args.cache or (args.out / "cache"))
     for c in cs:
         c["cache"] = cache

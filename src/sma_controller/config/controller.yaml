@@ -15,11 +15,13 @@
     sample_time: 0.005          # [s] tick period t_s = the controllers' dt (model.t_s is not used)
     qos_depth: 10               # history depth of the loop topics (read-only)
     executor: events            # events | single (read-only)
-    # variable PID (thesis 9.1) with the P6 tuning (sma_controller.protocols_control docstring):
-    # sma_controller.pid.VariablePidGains and VariablePidOptions defaults. Thesis 9.1 as implemented
-    # before the tuning (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0,
-    # hold_margin 2.0, error_source measured, approach false, contraction_overshoot 0.0; the zone
-    # selector's thesis values are in zone_selector.yaml.
+    # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.protocols_control):
+    # sma_controller.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
+    # is the same with return_across_zones false, measured_guard 0, hold_ke 2000, hold_deadband 3e-4. Thesis 9.1 as implemented before the tuning
+    # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
+    # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false,
+    # measured_guard 0.0;
+    # the zone selector's thesis values are in zone_selector.yaml.
     variable:
       a_kp:                 -5000.0   # [V] zone a: Kp (per unit strain error, <= 0); thesis -1000
       a_ki_high_h:          -200.0    # [V/s] zone a: Ki at h >= h_high
@@ -45,8 +47,8 @@
       hold_kt:              0.5       # [W/K] zone h: proportional gain on T1
       hold_margin:          0.5       # [degC] zone h: margin above the martensite start on cooling
       hold_cooling_margin:  0.5       # [degC] zone h: margin above the entry T1 after a cooling
-      hold_ke:              2000.0    # [degC] zone h: target shift per unit strain error beyond the deadband
-      hold_deadband:        0.0003    # [strain fraction] zone h: strain error dead zone half-width
+      hold_ke:              10000.0   # [degC] zone h: target shift per unit strain error beyond the deadband (P6: 2000)
+      hold_deadband:        0.00015   # [strain fraction] zone h: strain error dead zone half-width (P6: 3e-4)
       integral_min:         0.0       # [V] lower clamp of the integral term
       integral_max:         1.0       # [V] upper clamp of the integral term
       t_max:                110.0     # [degC] T_MAX: the estimated T1 must not exceed it
@@ -57,5 +59,7 @@
       approach:             true      # zone h first finishes the move (ceiling or 0 V); false: thesis
       approach_tolerance:   2.0e-05   # [strain fraction] error at which the approach is complete
       contraction_overshoot: 0.0008   # [strain fraction] a contraction aims at r - this (needs approach)
+      return_across_zones:  true      # the finishing elongation stops at r in b/c too (issue 15; P6 tuning: false)
+      measured_guard:       1.5e-04   # [strain fraction] approaches also end on the measured error +- this (issue 15; P6: 0)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

@@ -61,6 +61,7 @@ PROTOCOLS: dict[str, str] = {
     "p6": "sma_controller.protocols_control",
     "memory": "sma_controller.protocols_memory",
     "robustness": "sma_controller.protocols_robustness",
+    "control-bench": "sma_controller.protocols_control_bench",
 }
 
 #: one-line descriptions shown by --list (MODEL.md section 10)
@@ -73,6 +74,8 @@ DESCRIPTIONS: dict[str, str] = {
     "p6": "controllers: variable vs fixed PID",
     "memory": "dither table and minor-loop closure of both memory rules (MODEL.md 6)",
     "robustness": "estimator on wires that are not the nominal one: grid, Monte Carlo",
+    "control-bench": "controllers against the physical limits (bang-bang time, ideal "
+                     "energy) over loads, h, references, seeds, wires",
 }
 
 

@@ -343,9 +343,14 @@ class VariablePidGains:
     temperature where cooling would start a martensite transformation,
     ``hold_cooling_margin`` [degC] above the entry temperature when H is entered inside
     the b band (after cooling), ``hold_ke`` [degC per unit strain] shift of the target
-    per unit of strain error beyond ``hold_deadband`` [fraction] (default 3e-4: 3.4 times
-    the 8.8e-5 standard deviation of the measurement noise of MODEL.md 7, a third of the
-    0.1 % settling band).
+    per unit of strain error beyond ``hold_deadband`` [fraction] (defaults 10000 and
+    1.5e-4, the "limits" tuning of issue 15; P6: 2000 and 3e-4, :meth:`p6`). The error is
+    the estimate's (std 8e-6) by default, so the dead zone need not cover the measurement
+    noise; on a wire whose transformation temperatures are 2 degC below the model's the
+    estimated T1 is ~2 degC high and drifts, the held wire creeps into the martensite band
+    and elongates, and the P6 values let it creep 5e-4 before acting, where the zone
+    selector's deadband throws the hold out to b (a step settled 27 s late in
+    control-bench, 200 MPa, h = 20); the "limits" values stop it at ~2e-4.
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
     ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
@@ -401,8 +406,8 @@ class VariablePidGains:
     hold_kt: float = 0.5
     hold_margin: float = 0.5
     hold_cooling_margin: float = 0.5
-    hold_ke: float = 2000.0
-    hold_deadband: float = 3e-4
+    hold_ke: float = 10000.0
+    hold_deadband: float = 1.5e-4
     integral_min: float = 0.0
     integral_max: float = 1.0
     t_max: float = 110.0
@@ -443,11 +448,21 @@ class VariablePidGains:
     #: docstring)
     _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
 
+    #: the fields whose defaults are the "limits" tuning of issue 15, at their P6 values
+    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4))
+
+    @classmethod
+    def p6(cls) -> VariablePidGains:
+        """The P6 tuning of issue 5 (the defaults before issue 15): ``hold_ke`` 2000,
+        ``hold_deadband`` 3e-4."""
+        return cls().replace(**dict(cls._P6))
+
     @classmethod
     def thesis(cls, **changes: float) -> VariablePidGains:
-        """The gains of thesis 9.1 as implemented here before the P6 tuning: the defaults
-        with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in :meth:`replace`."""
-        return cls().replace(**{**dict(cls._THESIS), **changes})
+        """The gains of thesis 9.1 as implemented here before the P6 tuning: the P6 tuning
+        (:meth:`p6`) with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in
+        :meth:`replace`."""
+        return cls.p6().replace(**{**dict(cls._THESIS), **changes})
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -511,20 +526,51 @@ class VariablePidOptions:
     With delta above the zone selector's ``error_deadband`` the selector leaves h for b
     during the return; its ``hold_after_cooling`` then brings it back to h at r (without
     it, zone b's PID stops the elongation late).
+
+    ``return_across_zones`` (issue 15; off in :meth:`p6` and :meth:`thesis`): with
+    ``approach``, the elongation that finishes a move (the return after the contraction
+    overshoot, or the rest of a cooling) goes on at 0 V and stops at r even when the zone
+    selector has meanwhile left h for b or c (it does when the b transformation starts
+    with |e| above its deadband, and its 0.1 s hold after the strain-rate reversal
+    delays the way back to h): the wire is then held at the temperature where r was
+    reached, as in h, until the selector is back in h (which keeps that entry
+    temperature). Without it zone b's PID acts in between, too weakly to stop the
+    elongation, which runs 80 ms (2.6e-4 strain at h = 35) past r before h takes over;
+    the hold then sits that far off r, inside ``hold_deadband``, and a noise excursion of
+    the measured error beyond the selector's deadband throws it out to b (measured:
+    control-bench, 200 MPa, h = 35, square, seed 1: a contraction settled 12.7 s after
+    twice its bang-bang time).
+
+    ``measured_guard`` g [strain fraction] (issue 15, default 1.5e-4, 1.7 standard
+    deviations of the measurement noise; 0 in :meth:`p6` and :meth:`thesis`): the
+    approach phases also end on the measured error e_m = r - y: the one at the ceiling
+    when e_m - g reaches its target, the one at 0 V when e_m + g does, whichever of the
+    estimate and the measurement says so first. On the nominal wire the estimate decides
+    (the measurement's noise ends an approach early by a few 1e-5 at most now and then:
+    harmless, the hold corrects it); on a wire whose transformation temperatures differ
+    from the model's the estimated strain lags the contraction by up to 1e-3 (measured:
+    transformation temperatures 2 degC warmer, 200 MPa, h = 5: overshoot 1.3e-3 and 2.5e-3
+    without the guard), and the measurement stops it in time. Needs the measured error
+    (``VariablePid.update(..., measured_error=...)``; ``SwitchedController`` passes it).
     """
 
     error_source: str = "estimate"
     approach: bool = True
     approach_tolerance: float = 2e-5
     contraction_overshoot: float = 8e-4
+    return_across_zones: bool = True
+    measured_guard: float = 1.5e-4
 
     def __post_init__(self) -> None:
+        if not isinstance(self.return_across_zones, bool):
+            raise ValueError(f"return_across_zones: must be a bool, got "
+                             f"{self.return_across_zones!r}")
         if self.error_source not in ERROR_SOURCES:
             raise ValueError(f"error_source: one of {', '.join(ERROR_SOURCES)}, "
                              f"got {self.error_source!r}")
         if not isinstance(self.approach, bool):
             raise ValueError(f"approach: must be a bool, got {self.approach!r}")
-        for name in ("approach_tolerance", "contraction_overshoot"):
+        for name in ("approach_tolerance", "contraction_overshoot", "measured_guard"):
             v = _finite(name, getattr(self, name))
             if not 0.0 <= v < 0.01:
                 raise ValueError(f"{name}: a strain fraction in [0, 0.01), got {v}")
@@ -533,7 +579,14 @@ class VariablePidOptions:
     def thesis(cls) -> VariablePidOptions:
         """Every extension off: the controller of thesis 9.1 (measured error, no
         approach, no contraction overshoot)."""
-        return cls(error_source="measured", approach=False, contraction_overshoot=0.0)
+        return cls(error_source="measured", approach=False, contraction_overshoot=0.0,
+                   return_across_zones=False, measured_guard=0.0)
+
+    @classmethod
+    def p6(cls) -> VariablePidOptions:
+        """The P6 tuning of issue 5 (the defaults before issue 15): no
+        ``return_across_zones``, no ``measured_guard``."""
+        return cls(return_across_zones=False, measured_guard=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -639,6 +692,8 @@ class VariablePid:
         self._bc_armed = False
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
+        self._carry = "none"  # return_across_zones: "return" (0 V to r), "held", "none"
+        self._em: float | None = None  # measured error of the tick (measured_guard)
 
     def handover(self, integral_term: float) -> None:
         """Take over from another controller (a run-time switch, see
@@ -651,6 +706,7 @@ class VariablePid:
         self._bc_armed = False
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
+        self._carry = "none"
 
     def set_options(self, options: VariablePidOptions) -> None:
         """Replace the options (at run time: the next tick uses them). The integrator and
@@ -758,13 +814,16 @@ class VariablePid:
 
     # ---- one tick --------------------------------------------------------------------
     def update(self, zone: int, error: float, estimate: Estimate, dt: float | None = None,
-               strain: float | None = None) -> float:
+               strain: float | None = None, measured_error: float | None = None) -> float:
         """One tick: the voltage [V] in [0, V_SAT].
 
         ``zone``: ControlZone code; ``error`` = eps_ref - eps [fraction]; ``estimate``:
         see :class:`Estimate`; ``dt`` [s]; ``strain`` [fraction]: the strain compared with
-        eps_MAX in zone g (default: ``estimate.strain``).
+        eps_MAX in zone g (default: ``estimate.strain``); ``measured_error`` [fraction]:
+        r - the measured strain, for ``VariablePidOptions.measured_guard`` (None, or not
+        finite: not used).
         """
+        self._em = float(measured_error) if _is_number(measured_error) else None
         if dt is None:
             dt = self.dt
         try:
@@ -793,8 +852,15 @@ class VariablePid:
             ControlZone.B, ControlZone.C)
         if entering_bc:
             self._bc_armed = False
+        o = self.options
+        carry = (o.approach and o.return_across_zones and self._carry != "none"
+                 and zone_e in (ControlZone.B, ControlZone.C))
 
-        if zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
+        if carry:
+            v = self._carry_return(e, estimate, v_max)
+            mode = "approach" if self._carry == "return" else "hold"
+            kp, ki, kd = 0.0, 0.0, 0.0
+        elif zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
             # zone f's "0 V above T_MAX" is the global ceiling, 0 at T1 >= T_MAX
             o = self.options
             if zone_e == ControlZone.A and o.approach:
@@ -827,6 +893,10 @@ class VariablePid:
         if v is None or not math.isfinite(v):
             return self._fail(z)
         v = _clamp(v, 0.0, v_max)
+        if zone_e == ControlZone.H:
+            self._carry = "return" if self._h_phase in ("cool", "return") else "none"
+        elif not carry:
+            self._carry = "none"
         self._last_zone = zone_e
         i_term = core.integrator.value
         self._status = PidStatus(
@@ -846,34 +916,62 @@ class VariablePid:
         return _clamp(p, 0.0, v_max)
 
     def _hold(self, e: float, est: Estimate, v_max: float) -> float | None:
-        p = self.params
-        g = self._gains
         o = self.options
         tol = o.approach_tolerance
-        if self._last_zone != ControlZone.H:
+        if self._last_zone != ControlZone.H and self._carry == "held":
+            self._h_phase = "hold"  # the return finished in b/c: keep its temperature
+        elif self._last_zone != ControlZone.H:
             self._h_entry_T1 = float(est.T1)
             self._h_phase = "hold"
             if o.approach:
                 if self._last_zone in (ControlZone.B, ControlZone.C):
-                    if e > tol:
+                    if self._cool_error(e) > tol:
                         self._h_phase = "cool"
-                elif e < o.contraction_overshoot - tol:
+                elif self._heat_error(e) < o.contraction_overshoot - tol:
                     self._h_phase = "heat"
                 elif o.contraction_overshoot > 0.0:
                     self._h_phase = "return"
         # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
         if self._h_phase == "heat":
-            if e < o.contraction_overshoot - tol:
+            if self._heat_error(e) < o.contraction_overshoot - tol:
                 c = self._core
                 c.p_term, c.d_term, c.unclamped = 0.0, 0.0, v_max
                 c.prev_error = None
                 return v_max
             self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
         if self._h_phase in ("cool", "return"):
-            if e > tol:
+            if self._cool_error(e) > tol:
                 return self._p_only(0.0, 0.0, v_max)
             self._h_phase = "hold"
             self._h_entry_T1 = float(est.T1)  # held where the elongation reached r
+        return self._hold_power(e, est, v_max)
+
+    def _carry_return(self, e: float, est: Estimate, v_max: float) -> float | None:
+        """``return_across_zones`` in b or c (VariablePidOptions): 0 V until e <=
+        approach_tolerance, then the hold of zone h at the temperature reached."""
+        if self._carry == "return":
+            if self._cool_error(e) > self.options.approach_tolerance:
+                return self._p_only(0.0, 0.0, v_max)
+            self._carry = "held"
+            self._h_entry_T1 = float(est.T1)
+        return self._hold_power(e, est, v_max)
+
+    def _heat_error(self, e: float) -> float:
+        """The error that ends an approach at the ceiling: e, or the measured error less
+        ``measured_guard`` when that is larger (VariablePidOptions)."""
+        em, g = self._em, self.options.measured_guard
+        return e if em is None or g <= 0.0 else max(e, em - g)
+
+    def _cool_error(self, e: float) -> float:
+        """The error that ends an approach at 0 V: e, or the measured error plus
+        ``measured_guard`` when that is smaller (VariablePidOptions)."""
+        em, g = self._em, self.options.measured_guard
+        return e if em is None or g <= 0.0 else min(e, em + g)
+
+    def _hold_power(self, e: float, est: Estimate, v_max: float) -> float | None:
+        """The hold law of zone h (class docstring) around ``_h_entry_T1``."""
+        p = self.params
+        g = self._gains
         target = self.hold_target(est.sigma, e, self._h_entry_T1)
         r_t1 = p.R_t1
         feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0
@@ -981,7 +1079,8 @@ class SwitchedController:
         if self._kind == "fixed":
             return self.fixed.update(strain_error(reference, strain), dt)
         v = self.variable
-        return v.update(zone, v.error_for(reference, strain, estimate), estimate, dt)
+        return v.update(zone, v.error_for(reference, strain, estimate), estimate, dt,
+                        measured_error=strain_error(reference, strain))
 
     def status(self) -> PidStatus:
         """Status of the acting controller (the fixed PID reports zone 0)."""

@@ -7,6 +7,25 @@ Run through the experiment runner::
     python -m sma_controller.experiment p6 --reference square --h 35 --out results/p6sq
     python -m sma_controller.experiment p6 --reference random --h 20 --seed 3 --out DIR
     python -m sma_controller.experiment p6 --tuning thesis --out DIR   # thesis 9.1, untuned
+    python -m sma_controller.experiment p6 --sigma 250 --h 5 --controllers variable,ideal \
+        --out DIR                                                     # another condition
+
+**Limits** (issue 15, :mod:`sma_controller.ideal`). ``--controllers`` (default
+``variable,fixed,ideal``) adds the ideal policy (perfect knowledge of the true state:
+bang-bang until the first crossing of r, then the coldest hold that keeps the phase at the
+true load) as a controller of its own, in the same form as the two PIDs; and every
+controller's steps carry the limits from its own plant state at the step: ``bang_bang_s``
+and ``ideal_energy_J`` (the ideal policy over the step's length from a copy of the plant),
+with ``energy_ratio`` (step energy / ideal), ``beats_ideal`` (a controller within the
+1e-3 overshoot target that spends more than 1 % less than the ideal: a bug in one of them),
+``steady_error`` (mean |eps - r| after settling) and ``settling_late_s`` (settling time
+minus twice the bang-bang time); per run ``ideal_energy_J``, ``energy_ratio_ideal``,
+``beats_ideal_steps`` and ``settling_band``. The benchmark over loads, convections,
+references, seeds and wires is ``experiment control-bench``
+(:mod:`sma_controller.protocols_control_bench`). The variable PID's library defaults are
+now the "limits" tuning (issue 15: ``VariablePidOptions.return_across_zones``); the
+measurements below are those of the "p6" tuning of issue 5 (``--tuning p6``), which is
+kept as a named preset.
 
 **The cases** (thesis 9.2). ``square``: 1 % .. 3 % strain, period 60 s, 20 s at 3 %
 (:class:`~sma_controller.reference.Square` starts each period at the high value),
@@ -166,6 +185,7 @@ from sma_ekf.filter import StateEstimator
 from sma_plant.model import DEFAULT_MEMORY, Actuator, Parameters
 
 from sma_controller import batch
+from sma_controller.ideal import IdealPolicy, TruthEstimator, beats_ideal, ideal_step
 from sma_controller.loop import ClosedLoop, TraceRecorder
 from sma_controller.pid import (
     SwitchedController,
@@ -190,23 +210,36 @@ RANDOM_DURATION = DELAY + 8 * RANDOM_STEP  # [s]
 SETTLING_BAND = 1e-3  # [strain fraction] 0.1 % strain
 REACH_TOLERANCE = 1e-4  # [strain fraction]
 BANG_BANG_MAX_S = 120.0  # [s]
+#: issue 15: a step counts as settled in time within this factor of its bang-bang time
+SETTLING_BB_FACTOR = 2.0
 CONTROLLERS = ("variable", "fixed")
+#: ``--controllers``: the two PIDs and the ideal policy of :mod:`sma_controller.ideal`
+ALL_CONTROLLERS = ("variable", "fixed", "ideal")
 
 #: targets of issue 5
 ENERGY_RATIO_MAX = 0.8
 SETTLING_RATIO_MAX = 0.8
 TRANSITION_RATIO_MAX = 1.2
 
-#: ``--tuning``: "p6" the library defaults of the variable PID and the zone selector (the
-#: P6 tuning, module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
-TUNINGS = ("p6", "thesis")
+#: ``--tuning``: "limits" the library defaults of the variable PID and the zone selector,
+#: "p6" the P6 tuning of issue 5 (module docstring), "thesis" thesis 9.1 / MODEL.md 9
+#: (:func:`tuning_kwargs`)
+TUNINGS = ("limits", "p6", "thesis")
+#: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
+#: control benchmark against the physical limits (issue 15,
+#: ``sma_controller.protocols_control_bench``); "p6" is the tuning of issue 5 (this
+#: module's "Tuning" section), kept as a named preset
+DEFAULT_TUNING = "limits"
 
 
-def tuning_kwargs(name: str = "p6") -> dict[str, Any]:
+def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     """``gains``, ``options`` and ``zone_selector`` (ZoneSelector keyword arguments) of
     :func:`run_controller` for the tuning ``name`` (:data:`TUNINGS`)."""
-    if name == "p6":
+    if name == "limits":
         return {"gains": VariablePidGains(), "options": VariablePidOptions(),
+                "zone_selector": {}}
+    if name == "p6":
+        return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),
                 "zone_selector": {}}
     if name == "thesis":
         return {"gains": VariablePidGains.thesis(), "options": VariablePidOptions.thesis(),
@@ -297,6 +330,16 @@ def bang_bang_time(plant: Actuator, target: float, max_time: float = BANG_BANG_M
     return None
 
 
+def steady_error(t: np.ndarray, y: np.ndarray, r: float,
+                 settling_s: float | None) -> float | None:
+    """Mean |y - r| [strain] over the step after it settled (from ``t[0] + settling_s``
+    to its end); None when it did not settle."""
+    if settling_s is None or len(t) == 0:
+        return None
+    m = np.asarray(t) >= t[0] + settling_s - 1e-9
+    return float(np.mean(np.abs(np.asarray(y)[m] - r))) if np.any(m) else None
+
+
 def step_metrics(t: np.ndarray, y: np.ndarray, y0: float, r: float,
                  band: float = SETTLING_BAND,
                  tolerance: float = REACH_TOLERANCE) -> dict[str, Any]:
@@ -335,41 +378,78 @@ def make_controller(kind: str, params: Parameters,
     return SwitchedController(params, kind, variable=variable)
 
 
+def step_ticks(reference: Reference, n: int, dt: float) -> list[int]:
+    """Ticks (0..n-1) at which ``reference`` starts a step (active and a new
+    ``step_index``): where :func:`run_controller` records its steps."""
+    out, prev = [], None
+    for k in range(n):
+        t = k * dt
+        idx = reference.step_index(t)
+        if reference.active(t) and idx != prev:
+            out.append(k)
+        prev = idx
+    return out
+
+
 def run_controller(kind: str, reference: Reference, h: float, duration: float,
                    params: Parameters | None = None, seed: int = 1,
                    gains: VariablePidGains | None = None,
                    options: VariablePidOptions | None = None,
                    zone_selector: dict[str, Any] | None = None,
-                   bang_bang: bool = True, noise: bool = True,
+                   bang_bang: bool = True, noise: bool = True, sigma: float = SIGMA,
+                   ideal: bool = False, estimator: str = "ekf",
+                   plant_params: Parameters | None = None,
                    memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """One closed-loop run. Returns ``{"traces": TraceRecorder arrays, "steps": [...],
     "energy_J": ..., "n": ticks}``; each step has its tick ``k``, ``t`` [s],
     ``reference``, ``strain_start`` (true), ``energy_start_J`` and ``bang_bang_s``.
-    ``gains``, ``options`` (the variable PID) and ``zone_selector`` (ZoneSelector keyword
-    arguments): None for the library defaults, the P6 tuning (:func:`tuning_kwargs`).
-    ``noise`` False: a plant without measurement noise (diagnostics only, not P6).
+    ``kind``: "variable", "fixed" or "ideal" (:class:`sma_controller.ideal.IdealPolicy`
+    on the true state). ``gains``, ``options`` (the variable PID) and ``zone_selector``
+    (ZoneSelector keyword arguments): None for the library defaults, the P6 tuning
+    (:func:`tuning_kwargs`). ``noise`` False: a plant without measurement noise
+    (diagnostics only, not P6). ``sigma`` [MPa]: the load (plant, and the estimator's
+    sigma0). ``ideal``: each step also gets ``ideal`` (:func:`sma_controller.ideal.
+    ideal_step` from the same plant state over the step's length: the energy limit).
+    ``estimator``: "ekf" (the EKF, as the graph) or "truth"
+    (:class:`~sma_controller.ideal.TruthEstimator`: the true state, for controllers that
+    do not read the estimate, e.g. the fixed PID: bitwise the same voltages, tested; the
+    ideal policy always uses it). ``plant_params``: the plant's parameters when they
+    differ from the controller's and estimator's ``params`` (a perturbed wire).
     ``memory``: the memory rule of MODEL.md 6 of the plant and the estimator."""
     p = params or Parameters.thesis()
-    plant = Actuator(p, sigma=SIGMA, h=h, noise=noise, noise_seed=seed, memory=memory)
-    est = StateEstimator(p, sigma0=SIGMA, h0=h, dt=p.t_s,
-                         p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]}, memory=memory)
-    ctl = make_controller(kind, p, gains, options)
-    zs = ZoneSelector(p, **(zone_selector or {}))
+    pp = plant_params or p
+    plant = Actuator(pp, sigma=sigma, h=h, noise=noise, noise_seed=seed, memory=memory)
+    if kind == "ideal" or estimator == "truth":
+        est = TruthEstimator(plant)
+    elif estimator == "ekf":
+        est = StateEstimator(p, sigma0=sigma, h0=h, dt=p.t_s,
+                             p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]}, memory=memory)
+    else:
+        raise ValueError(f"estimator: ekf or truth, got {estimator!r}")
+    if kind == "ideal":
+        ctl: Any = IdealPolicy(plant, reference)
+        zs = None
+    else:
+        ctl = make_controller(kind, p, gains, options)
+        zs = ZoneSelector(p, **(zone_selector or {}))
     loop = ClosedLoop(plant, est, ctl, reference, zs)
     rec = TraceRecorder()
     steps: list[dict[str, Any]] = []
     n = int(round(duration / p.t_s))
-    prev = None
+    starts = step_ticks(reference, n, p.t_s)
+    ends = starts[1:] + [n]
+    j = 0
     for k in range(n):
-        t = k * p.t_s
-        idx = reference.step_index(t)
-        if reference.active(t) and idx != prev:
+        if j < len(starts) and k == starts[j]:
+            t = k * p.t_s
             r = float(reference.value(t))
             steps.append({"k": k, "t": t, "reference": r,
                           "strain_start": float(plant.state.strain),
                           "energy_start_J": float(plant.energy.electrical),
                           "bang_bang_s": bang_bang_time(plant, r) if bang_bang else None})
-        prev = idx
+            if ideal:
+                steps[-1]["ideal"] = ideal_step(plant, r, (ends[j] - k) * p.t_s)
+            j += 1
         rec.add(loop.tick())
     return {"traces": rec.arrays(), "steps": steps, "energy_J": float(plant.energy.electrical),
             "n": n}
@@ -395,6 +475,18 @@ def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
                  "bang_bang_s": bb,
                  "transition_ratio": (tr / bb if tr is not None and bb else None),
                  "energy_J": e_bounds[i + 1] - e_bounds[i]}
+        entry["steady_error"] = steady_error(t[k0:k1], y[k0:k1], s["reference"],
+                                             m["settling_time_s"])
+        st = m["settling_time_s"]
+        entry["settling_late_s"] = (None if st is None or bb is None
+                                    else st - SETTLING_BB_FACTOR * bb)
+        idl = s.get("ideal")
+        if idl is not None:
+            e_id = idl["energy_J"]
+            entry["ideal_energy_J"] = e_id
+            entry["ideal_overshoot_delta"] = idl["delta"]
+            entry["energy_ratio"] = entry["energy_J"] / e_id if e_id > 0.0 else None
+            entry["beats_ideal"] = beats_ideal(entry["energy_J"], e_id, m["overshoot"])
         steps_out.append(entry)
     after = t >= delay - 1e-9
     settle = [s["settling_time_s"] if s["settling_time_s"] is not None else s["duration_s"]
@@ -402,6 +494,9 @@ def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
     ratios = [s["transition_ratio"] for s in steps_out if s["transition_ratio"] is not None]
     pz = a["true_zone"][after]
     t_max = (gains or VariablePidGains()).t_max
+    ideal_e = [s.get("ideal_energy_J") for s in steps_out]
+    ideal_total = sum(ideal_e) if steps_out and None not in ideal_e else None
+    step_e = sum(s["energy_J"] for s in steps_out)
     return {
         "steps": steps_out,
         "iae": float(np.sum(np.abs(r - y)[after]) * dt),
@@ -421,6 +516,11 @@ def controller_metrics(run: dict[str, Any], delay: float, params: Parameters,
         "plant_zone_changes": int(np.sum(pz[1:] != pz[:-1])) if pz.size else 0,
         "t_max": t_max,
         "est_T1_below_t_max": bool(np.max(a["est_T1"]) <= t_max),
+        "true_T1_below_t_max": bool(np.max(a["true_T1"]) <= t_max),
+        "settling_band": SETTLING_BAND,
+        "ideal_energy_J": ideal_total,
+        "energy_ratio_ideal": (step_e / ideal_total if ideal_total else None),
+        "beats_ideal_steps": sum(bool(s.get("beats_ideal")) for s in steps_out),
         "voltage_in_range": bool(np.min(a["voltage"]) >= 0.0
                                  and np.max(a["voltage"]) <= p.V_SAT),
     }
@@ -472,13 +572,13 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
     from sma_controller.experiment import pyplot
 
     plt = pyplot()
-    colors = {"variable": "tab:red", "fixed": "tab:blue"}
+    colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green"}
     fig, axs = plt.subplots(5, 1, figsize=(11, 13), sharex=True)
-    a0 = runs[CONTROLLERS[0]]["traces"]
+    a0 = next(iter(runs.values()))["traces"]
     t0 = max(0.0, delay - 10.0)
     m0 = a0["t"] >= t0
     axs[0].plot(a0["t"][m0], a0["reference"][m0] * 100.0, "k:", lw=1.2, label="reference")
-    for c in CONTROLLERS:
+    for c in runs:
         a = runs[c]["traces"]
         m = a["t"] >= t0
         t = a["t"][m]
@@ -516,49 +616,57 @@ def plot_case(name: str, runs: dict[str, dict[str, Any]], title: str, out: Path,
 
 
 def _controller_line(name: str, c: str, m: dict[str, Any]) -> str:
-    return (f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J, mean settling "
-            f"{m['mean_settling_s']:.2f} s, overshoot max {m['overshoot_max']:.5f}, "
-            f"transition/bang-bang max {m['transition_ratio_max']}, "
-            f"IAE {m['iae']:.4f} ({m['wall_time_s']:.1f} s)")
+    return (f"[p6 {name}] {c:8s}: energy {m['energy_J']:.1f} J "
+            f"({_fmt(m.get('energy_ratio_ideal'), '.3f')} x ideal), mean settling "
+            f"{m['mean_settling_s']:.2f} s (band {SETTLING_BAND:g}), overshoot max "
+            f"{m['overshoot_max']:.5f}, transition/bang-bang max "
+            f"{_fmt(m.get('transition_ratio_max'), '.3f')}, IAE {m['iae']:.4f} "
+            f"({m.get('wall_time_s', 0.0):.1f} s)")
 
 
 def _comparison_line(name: str, doc: dict[str, Any]) -> str:
     cmp = doc["comparison"]
-    return (f"[p6 {name}] energy ratio {cmp['energy_ratio']:.3f}, settling ratio "
-            f"{cmp['mean_settling_ratio']:.3f}, targets {cmp['targets']}")
+    return (f"[p6 {name}] energy ratio {_fmt(cmp['energy_ratio'], '.3f')}, settling ratio "
+            f"{_fmt(cmp['mean_settling_ratio'], '.3f')}, targets {cmp['targets']}")
 
 
 def run_case(name: str, reference: str, h: float, duration: float, delay: float,
              seed: int, params: Parameters, step_length: float = RANDOM_STEP,
              out: Path | None = None, plots: bool = True,
-             progress: bool = True, tuning: str = "p6",
+             progress: bool = True, tuning: str = DEFAULT_TUNING, sigma: float = SIGMA,
+             controllers: tuple[str, ...] = ALL_CONTROLLERS,
              memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
-    """Both controllers on one case; returns its metrics (and writes its plot).
+    """The ``controllers`` on one case; returns its metrics (and writes its plot).
     ``tuning``: the variable PID and zone selector of :func:`tuning_kwargs` ("p6", the
-    library defaults, or "thesis", for comparison)."""
+    library defaults, or "thesis", for comparison). Every controller's steps carry the
+    limits from its own states (bang-bang time, ideal energy: :mod:`sma_controller.ideal`);
+    ``ideal`` is also run as a controller of its own."""
     ref = make_reference(reference, delay, step_length, seed)
     kw = tuning_kwargs(tuning)
     runs, metrics = {}, {}
-    for c in CONTROLLERS:
+    for c in controllers:
         t0 = time.perf_counter()
-        runs[c] = run_controller(c, ref, h, duration, params, seed, memory=memory, **kw)
+        runs[c] = run_controller(c, ref, h, duration, params, seed, sigma=sigma, ideal=True,
+                                 memory=memory, **kw)
         metrics[c] = controller_metrics(runs[c], delay, params, kw.get("gains"))
         metrics[c]["wall_time_s"] = time.perf_counter() - t0
         if progress:
             print(_controller_line(name, c, metrics[c]), flush=True)
     doc: dict[str, Any] = {
-        "case": name, "reference": ref.to_dict(), "h": h, "sigma": SIGMA, "delay_s": delay,
+        "case": name, "reference": ref.to_dict(), "h": h, "sigma": sigma, "delay_s": delay,
         "duration_s": duration, "seed": seed, "memory": memory,
-        "estimator": {"sigma0": SIGMA, "h0": h, "p0_sigma": P0_CORRECT[0],
+        "settling_band": SETTLING_BAND,
+        "estimator": {"sigma0": sigma, "h0": h, "p0_sigma": P0_CORRECT[0],
                       "p0_h": P0_CORRECT[1]},
-        "variable": metrics["variable"], "fixed": metrics["fixed"],
-        "comparison": comparison(metrics["variable"], metrics["fixed"]),
+        **metrics,
     }
+    if "variable" in metrics and "fixed" in metrics:
+        doc["comparison"] = comparison(metrics["variable"], metrics["fixed"])
     if out is not None and plots:
-        title = (f"P6 {name}: variable vs fixed PID, {SIGMA:g} MPa, h = {h:g} W/(m^2 K), "
-                 f"seed {seed}")
+        title = (f"P6 {name}: {', '.join(controllers)}, {sigma:g} MPa, "
+                 f"h = {h:g} W/(m^2 K), seed {seed}")
         doc["figure"] = plot_case(name, runs, title, out, delay)
-    if progress:
+    if progress and "comparison" in doc:
         print(_comparison_line(name, doc), flush=True)
     return doc
 
@@ -566,17 +674,35 @@ def run_case(name: str, reference: str, h: float, duration: float, delay: float,
 def run_one(case: dict[str, Any]) -> dict[str, Any]:
     """The batch worker (:mod:`sma_controller.batch`): :func:`run_case` on the JSON-able
     description of one P6 case (its ``name``, ``reference``, ``h``, ``duration``,
-    ``delay``, ``seed``, ``step_length``, ``tuning``, ``memory``, the model parameter
-    values ``params``, the plot directory ``out`` or None), without printing."""
+    ``delay``, ``seed``, ``step_length``, ``tuning``, ``sigma``, ``controllers``,
+    ``memory``, the model parameter values ``params``, the plot directory ``out`` or
+    None), without printing."""
     out = case.get("out")
     return run_case(case["name"], case["reference"], case["h"], case["duration"],
                     case["delay"], case["seed"], Parameters.from_dict(case["params"]),
                     case["step_length"], Path(out) if out else None, out is not None,
                     progress=False, tuning=case["tuning"],
+                    sigma=case.get("sigma", SIGMA),
+                    controllers=tuple(case.get("controllers", ALL_CONTROLLERS)),
                     memory=case.get("memory", DEFAULT_MEMORY))
 
 
-def tuning(name: str = "p6") -> dict[str, Any]:
+def _fmt(x: float | None, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def parse_controllers(text: str) -> tuple[str, ...]:
+    """``--controllers``: a comma-separated subset of :data:`ALL_CONTROLLERS`."""
+    names = tuple(c.strip() for c in str(text).split(",") if c.strip())
+    bad = [c for c in names if c not in ALL_CONTROLLERS]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(
+            f"controllers: a comma-separated subset of {','.join(ALL_CONTROLLERS)}, "
+            f"got {text!r}")
+    return tuple(dict.fromkeys(names))
+
+
+def tuning(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     """The tuning ``name`` as recorded in metrics.json: the zone selector's tuned
     arguments, the variable PID gains that differ from thesis 9.1
     (:meth:`VariablePidGains.thesis`) and the variable PID options."""
@@ -594,6 +720,11 @@ def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
     g = parser.add_argument_group("p6")
     g.add_argument("--reference", choices=("square", "random"), default=None,
                    help="one case (default: both thesis cases)")
+    g.add_argument("--sigma", type=float, default=SIGMA,
+                   help="load (plant, and the estimator's sigma0) [MPa]")
+    g.add_argument("--controllers", type=parse_controllers, default=ALL_CONTROLLERS,
+                   help="comma-separated subset of " + ",".join(ALL_CONTROLLERS)
+                        + " (default: all)")
     g.add_argument("--h", type=float, default=None,
                    help=f"plant (and estimator h0) convection [W/(m^2 K)]; default "
                         f"{SQUARE_H:g} square, {RANDOM_H:g} random")
@@ -604,9 +735,9 @@ def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
                         f"{RANDOM_DURATION:g} random, with the default delay)")
     g.add_argument("--step-length", type=float, default=RANDOM_STEP,
                    help="random steps: step length [s]")
-    g.add_argument("--tuning", choices=TUNINGS, default="p6",
-                   help="variable PID and zone selector: the P6 tuning (the library "
-                        "defaults) or thesis 9.1 / MODEL.md 9, for comparison")
+    g.add_argument("--tuning", choices=TUNINGS, default=DEFAULT_TUNING,
+                   help="variable PID and zone selector: limits (the library defaults, "
+                        "tuned on control-bench), p6 (issue 5) or thesis 9.1 / MODEL.md 9")
     batch.add_batch_arguments(parser)
 
 
@@ -624,7 +755,8 @@ def run_p6(args) -> dict[str, Any]:
                              f"({args.delay:g} s)")
         todo.append({"name": kind, "reference": kind, "h": h, "duration": duration,
                      "delay": args.delay, "seed": args.seed, "step_length": args.step_length,
-                     "tuning": args.tuning, "params": p.to_dict(),
+                     "tuning": args.tuning, "params": p.to_dict(), "sigma": args.sigma,
+                     "controllers": list(args.controllers),
                      "out": str(args.out) if args.plots and args.out is not None else None,
                      "memory": getattr(args, "memory", DEFAULT_MEMORY)})
     results = batch.run_cases(run_one, todo, jobs=getattr(args, "jobs", 1),
@@ -635,17 +767,21 @@ def run_p6(args) -> dict[str, Any]:
         if batch.is_failure(doc):
             print(f"[p6 {kind}] FAILED: {doc['error']}", flush=True)
             continue
-        for c in CONTROLLERS:
+        for c in args.controllers:
             print(_controller_line(kind, c, doc[c]), flush=True)
-        print(_comparison_line(kind, doc), flush=True)
+        if "comparison" in doc:
+            print(_comparison_line(kind, doc), flush=True)
     failed = batch.failures(results)
     seeds = {"noise": args.seed, "reference": args.seed if "random" in kinds else None}
     if len(cases) == 1:
         doc = dict(next(iter(cases.values())))
     else:
-        doc = {"cases": cases,
-               "all_targets_met": None if failed else all(
-                   c["comparison"]["all_targets_met"] for c in cases.values())}
+        doc = {"cases": cases}
+        if not failed and all("comparison" in c for c in cases.values()):
+            doc["all_targets_met"] = all(c["comparison"]["all_targets_met"]
+                                         for c in cases.values())
+        elif failed:
+            doc["all_targets_met"] = None
     doc["failed_cases"] = failed
     doc["tuning"] = tuning(args.tuning)
     doc["seeds"] = seeds

@@ -170,7 +170,8 @@ def test_p6_two_cases_jobs_2_same_as_jobs_1(tmp_path, capsys):
         ns = argparse.Namespace(reference=None, h=None, delay=5.0, duration=12.0,
                                 step_length=3.0, tuning="p6", seed=3,
                                 parameters=Parameters.thesis(), out=tmp_path, plots=False,
-                                jobs=jobs, dask=None)
+                                jobs=jobs, dask=None, sigma=200.0,
+                                controllers=("variable", "fixed"))
         docs.append(batch._plain(run_p6(ns)))
     assert docs[0]["failed_cases"] == [] and set(docs[0]["cases"]) == {"square", "random"}
     assert _drop_wall_times(docs[0]) == _drop_wall_times(docs[1])

@@ -57,6 +57,7 @@ from typing import Any
 import numpy as np
 from sma_plant.model import DEFAULT_MEMORY, Parameters
 
+from sma_controller import batch
 from sma_controller import protocols_control as pc
 
 LOADS = (150.0, 200.0, 250.0)  # [MPa]
@@ -463,8 +464,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                    help="per-case result cache (default OUT/cache); resumable")
     g.add_argument("--summarize", action="store_true",
                    help="no runs: summarise the cached results of the grid")
-    g.add_argument("--jobs", type=int, default=1,
-                   help="parallel processes (sma_controller.batch, when available)")
+    batch.add_batch_arguments(parser)
 
 
 def bench_cases(args) -> list[dict[str, Any]]:
@@ -500,17 +500,11 @@ def bench_cases(args) -> list[dict[str, Any]]:
     return cs
 
 
-def run_bench(cs: list[dict[str, Any]], jobs: int = 1) -> list[dict[str, Any]]:
-    """Every case through :func:`run_one` (the loop is one line, module docstring)."""
-    if jobs > 1:
-        try:
-            from sma_controller.batch import run_cases
-        except ImportError:
-            run_cases = None
-        if run_cases is not None:
-            return run_cases(run_one, cs, jobs=jobs, label="control-bench")
-    results = [run_one(c) for c in cs]
-    return results
+def run_bench(cs: list[dict[str, Any]], jobs: int | None = 1,
+              dask: str | None = None) -> list[dict[str, Any]]:
+    """Every case through :func:`run_one` with :func:`sma_controller.batch.run_cases`
+    (``jobs`` processes or the Dask scheduler ``dask``; the same results either way)."""
+    return batch.run_cases(run_one, cs, jobs=jobs, dask=dask, label="control-bench")
 
 
 def run(args) -> dict[str, Any]:
@@ -523,10 +517,13 @@ def run(args) -> dict[str, Any]:
             if f.exists():
                 done.append(json.loads(f.read_text()))
         results = done
+        failed = []
         print(f"control-bench: {len(done)} of {len(cs)} cases in the cache", flush=True)
     else:
         print(f"control-bench: {len(cs)} cases", flush=True)
-        results = run_bench(cs, args.jobs)
+        done = run_bench(cs, getattr(args, "jobs", 1), getattr(args, "dask", None))
+        failed = batch.failures(done)
+        results = [r for r in done if not batch.is_failure(r)]
     summary = summarize(results, args.parameters.V_SAT)
     text = table(summary)
     (args.out / "summary.md").write_text(text + "\n")
@@ -535,7 +532,7 @@ def run(args) -> dict[str, Any]:
            "report_seeds": sorted({c["seed"] for c in cs}),
            "tuning_seeds": list(TUNING_SEEDS),
            "step_length_s": {str(h): step_length(h) for h in sorted({c["h"] for c in cs})},
-           "results": results}
+           "results": results, "failed_cases": failed}
     if args.plots and results:
         doc["figure"] = plot(results, args.out)
     return doc

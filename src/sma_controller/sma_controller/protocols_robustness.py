@@ -51,6 +51,7 @@ from typing import Any
 import numpy as np
 from sma_plant.model import Parameters
 
+from sma_controller import batch
 from sma_controller.protocols_ekf import (
     P0_WRONG,
     P5_TRANSIENT,
@@ -426,6 +427,7 @@ def add_arguments_robustness(parser: argparse.ArgumentParser) -> None:
                    help="run length [s] (default 600; the transient stays 140 s, capped "
                         "at half the run)")
     add_plant_params_argument(g)
+    batch.add_batch_arguments(parser)
 
 
 def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
@@ -465,12 +467,16 @@ def run_robustness(args: argparse.Namespace) -> dict[str, Any]:
     """The benchmark (module docstring); returns the metrics for metrics.json."""
     cases = build_cases(args)
     print(f"robustness: {len(cases)} case(s)", flush=True)
-    results = [run_one(c) for c in cases]
+    done = batch.run_cases(run_one, cases, jobs=getattr(args, "jobs", 1),
+                           dask=getattr(args, "dask", None), label="robustness")
+    failed = batch.failures(done)
+    results = [r for r in done if not batch.is_failure(r)]
     summ = summary(results)
     out = Path(args.out)
     (out / "summary.md").write_text(summary_markdown(results, summ), encoding="utf-8")
     plots = tornado_plots(results, out) if args.plots else []
-    return {"cases": results, "summary": summ, "targets": TARGETS, "spreads": {
+    return {"cases": results, "failed_cases": failed, "summary": summ, "targets": TARGETS,
+            "spreads": {
         k: {"parameters": list(v[0]), "kind": v[1], "std": v[2], "source": v[3]}
         for k, v in SPREADS.items()}, "plots": plots,
         "seeds": {"grid_noise": args.seed, "monte_carlo": args.seed,

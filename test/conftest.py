@@ -38,23 +38,23 @@ class MultipleExecutables(LookupError):
 
 def executable_paths(package: str) -> list[str]:
     """All executables of ``package``, as ros2pkg lists them (``ros2 pkg executables``):
-    :func:`sma_controller.bringup.executable_paths`, the one implementation. Raises
+    :func:`sma_controller.graph.bringup.executable_paths`, the one implementation. Raises
     ``ament_index_python.packages.PackageNotFoundError`` for an unknown package."""
-    from sma_controller import bringup
+    from sma_controller.graph import bringup
 
     return bringup.executable_paths(package)
 
 
 def resolve_executable(package: str, executable: str) -> str:
     """The path that ``ros2 run <package> <executable>`` would execute: the launcher's own
-    resolution (:func:`sma_controller.bringup.resolve_executable`), its failures mapped to
+    resolution (:func:`sma_controller.graph.bringup.resolve_executable`), its failures mapped to
     ros2run's (unknown package: ``PackageNotFoundError``; none: :class:`ExecutableNotFound`;
     several: :class:`MultipleExecutables`) and its answer checked independently against the
     layout ros2run expects: an executable file named ``executable`` below
     ``<prefix>/lib/<package>``, the prefix from the ament index."""
     from ament_index_python.packages import get_package_prefix
 
-    from sma_controller import bringup
+    from sma_controller.graph import bringup
 
     lib = Path(get_package_prefix(package)) / "lib" / package  # PackageNotFoundError
     try:

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from sma_controller import bench_overhead
+from sma_controller.graph import bench_overhead
 
 
 def _synthetic(ratio_composed: float, cpu: float, p99: float) -> dict:

@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from sma_controller import bringup
-from sma_controller.bringup import Scenario, node_parameters, scenario_names
+from sma_controller.graph import bringup
+from sma_controller.graph.bringup import Scenario, node_parameters, scenario_names
 
 
 def _params(path: Path) -> dict:
@@ -138,7 +138,7 @@ def test_ctrl_c_stops_every_node_cleanly_and_closes_the_bag(ros2run, tmp_path):
     summary = json.loads((run_dir / "run.json").read_text())
     for role, node in summary["nodes"].items():
         assert node["exit_code"] == 0 and node["signals"] == ["SIGINT"], (role, node)
-    from sma_controller.report import read_run
+    from sma_controller.graph.report import read_run
 
     run = read_run(run_dir)
     ticks = sorted(run.messages["strain"])
@@ -191,7 +191,7 @@ def test_realtime_run_reports_its_figures(ros2run, tmp_path):
     assert "plant: rate" in out and "latency" in out and "CPU over" in out
     for role in ("plant", "estimator", "zone_selector", "controller", "reference"):
         assert summary["nodes"][role]["cpu_percent"] >= 0.0
-    from sma_controller.report import read_run
+    from sma_controller.graph.report import read_run
 
     run = read_run(run_dir)
     ticks = sorted(run.messages["strain"])

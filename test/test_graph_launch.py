@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from ament_index_python.packages import get_package_share_directory
 
-from sma_controller.bringup import Bringup, RunOptions, Scenario
+from sma_controller.graph.bringup import Bringup, RunOptions, Scenario
 
 LAUNCH = Path(get_package_share_directory("sma_controller")) / "launch" / \
     "closed_loop.launch.py"
@@ -233,7 +233,7 @@ def test_launch_composed(monkeypatch, ros2run, tmp_path, record):
                           else {"composed_graph"})
     kw = nodes["composed_graph"]
     assert ros2run.resolve(kw["package"], kw["executable"])
-    from sma_controller.composed_graph import parse_args
+    from sma_controller.graph.composed_graph import parse_args
 
     opts, ros = parse_args(list(kw["arguments"]))
     assert ros == [] and opts.namespace == "/sma" and opts.plant == "sim"

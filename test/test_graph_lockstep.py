@@ -6,7 +6,7 @@ to 5 s, so that 20-30 s of closed-loop control are compared (the full-length com
 ``python -m sma_controller.graph_check p5_case3`` and ``... p6_square --controller fixed``).
 
 - P5 case 3 (fixed PID, wrong initial h and sigma), P6 square with the fixed PID and P3
-  (open loop): every trace array of sma_controller.loop.TraceRecorder equal bitwise to
+  (open loop): every trace array of sma_controller.experiments.loop.TraceRecorder equal bitwise to
   the offline runner's, hence equal metrics (protocols_ekf.case_metrics,
   protocols_control.controller_metrics), and P6 with the variable PID; P6 (variable
   PID) and P3 also with the composed graph (``--compose``: one process, one executor);
@@ -29,8 +29,8 @@ import numpy as np
 import pytest
 import yaml
 
-from sma_controller.graph_check import check
-from sma_controller.report import read_run
+from sma_controller.graph.check import check
+from sma_controller.graph.report import read_run
 
 DURATION = 30.0  # [s] P5 run (its statistics start 140 s + (DELAY - 120 s) = 25 s in)
 DELAY = 5.0  # [s] conditioning before the reference starts (120 s in the protocols)
@@ -98,7 +98,7 @@ def test_p6_graph_equals_offline_bitwise(ros2run, tmp_path, controller, mode):
 @pytest.mark.parametrize("mode", ["processes", "composed"])
 def test_p3_open_loop_graph_equals_offline_bitwise(ros2run, tmp_path, mode):
     """P3 with the pulse train starting at 2 s (scenario copy), 12 s simulated."""
-    from sma_controller.bringup import scenario_path
+    from sma_controller.graph.bringup import scenario_path
 
     doc = yaml.safe_load(scenario_path("p3_h15").read_text())
     doc["scenario"]["open_loop_schedule"]["start"] = 2.0
@@ -211,12 +211,12 @@ def test_report_writes_the_offline_metrics_and_plots(p5_run, tmp_path):
     # the offline runner's entry for the same case, computed by protocols_ekf.run_cases
     from dataclasses import replace
 
-    from sma_controller.protocols_ekf import p5_cases, run_cases
+    from sma_controller.experiments.protocols_ekf import p5_cases, run_cases
 
     spec = next(c for c in p5_cases(delay=DELAY, duration=DURATION) if c.name == "p5_case3")
     offline = run_cases([replace(spec, thesis="p5_case3")], out=None, plots=False,
                         progress=False)["cases"][0]
-    from sma_controller.experiment import jsonable
+    from sma_controller.experiments.runner import jsonable
 
     offline = jsonable(offline)  # NaN -> null, as in metrics.json
     for key in ("sigma_err", "h_err", "T1_err_zone_a_max_abs", "nis_inside_95", "nis",

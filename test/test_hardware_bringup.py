@@ -11,7 +11,7 @@ import yaml
 pytest.importorskip("rclpy")
 pytest.importorskip("serial")
 
-from sma_controller import bringup  # noqa: E402
+from sma_controller.graph import bringup  # noqa: E402
 
 
 def test_dry_run_plans_the_driver_with_the_port(tmp_path, capsys):

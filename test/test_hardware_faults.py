@@ -39,7 +39,7 @@ from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from sma_msgs.msg import EstimatedState, StrainMeasurement  # noqa: E402
 
-from sma_plant.node_util import control_qos  # noqa: E402
+from sma_plant.ros.node_util import control_qos  # noqa: E402
 
 KILL_DEADLINE_S = 0.050  # issue 7: 0 V within 50 ms of the controller's death
 
@@ -48,7 +48,7 @@ import sys
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
 from sma_msgs.msg import StrainMeasurement, VoltageCommand
-from sma_plant.node_util import control_qos
+from sma_plant.ros.node_util import control_qos
 rclpy.init()
 node = rclpy.create_node("fake_controller", namespace="/sma")
 volts = float(sys.argv[1])

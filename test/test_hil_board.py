@@ -37,9 +37,9 @@ pytest.importorskip("serial")
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from test_hardware_faults import Listener, Proc, _fake_controller, _steady_at  # noqa: E402
 
-from sma_plant import firmware_build  # noqa: E402
-from sma_plant.hil import SENSOR_GAIN, SENSOR_V0, calibration  # noqa: E402
-from sma_plant.serial_protocol import (  # noqa: E402
+from sma_plant.board import firmware_build  # noqa: E402
+from sma_plant.board.hil import SENSOR_GAIN, SENSOR_V0, calibration  # noqa: E402
+from sma_plant.board.protocol import (  # noqa: E402
     FLAG_RESET,
     FLAG_SENSOR_FAULT,
     FLAG_WATCHDOG,

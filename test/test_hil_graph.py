@@ -23,8 +23,8 @@ import pytest
 pytest.importorskip("rclpy")
 pytest.importorskip("serial")
 
-from sma_plant import board_config, firmware_build  # noqa: E402
-from sma_plant.hil import calibration  # noqa: E402
+from sma_plant.board import board_config, firmware_build  # noqa: E402
+from sma_plant.board.hil import calibration  # noqa: E402
 
 DURATION = 60.0
 OVERRIDES = ["-p", "reference.delay=5.0"]
@@ -42,7 +42,7 @@ def toolchain():
 def measured_iae(run_dir: Path) -> tuple[float, int]:
     """IAE [strain s] of the measured strain against the active reference, and the
     number of ticks it covers (ticks with both messages)."""
-    from sma_controller.report import read_run
+    from sma_controller.graph.report import read_run
 
     run = read_run(run_dir)
     dt = 0.005

@@ -45,13 +45,13 @@ setup(
     entry_points={
         # One line per executable: "<exe> = <module>:<function>".
         "console_scripts": [
-            "reference_node = sma_controller.reference_node:main",
-            "zone_selector_node = sma_controller.zone_selector_node:main",
-            "controller_node = sma_controller.controller_node:main",
-            "recorder_node = sma_controller.recorder:main",
-            "open_loop_node = sma_controller.open_loop_node:main",
-            "bringup = sma_controller.bringup:main",
-            "composed_graph = sma_controller.composed_graph:main",
+            "reference_node = sma_controller.nodes.reference_node:main",
+            "zone_selector_node = sma_controller.nodes.zone_selector_node:main",
+            "controller_node = sma_controller.nodes.controller_node:main",
+            "recorder_node = sma_controller.graph.recorder:main",
+            "open_loop_node = sma_controller.nodes.open_loop_node:main",
+            "bringup = sma_controller.graph.bringup:main",
+            "composed_graph = sma_controller.graph.composed_graph:main",
         ],
     },
 )

@@ -45,7 +45,7 @@ setup(
     entry_points={
         # One line per executable: "<exe> = <module>:<function>".
         "console_scripts": [
-            "ekf_node = sma_ekf.ekf_node:main",
+            "ekf_node = sma_ekf.nodes.ekf_node:main",
         ],
     },
 )

@@ -45,8 +45,8 @@ setup(
     entry_points={
         # One line per executable: "<exe> = <module>:<function>".
         "console_scripts": [
-            "plant_node = sma_plant.plant_node:main",
-            "serial_driver_node = sma_plant.serial_driver_node:main",
+            "plant_node = sma_plant.nodes.plant_node:main",
+            "serial_driver_node = sma_plant.board.driver_node:main",
         ],
     },
 )

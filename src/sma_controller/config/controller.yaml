@@ -15,8 +15,8 @@
     sample_time: 0.005          # [s] tick period t_s = the controllers' dt (model.t_s is not used)
     qos_depth: 10               # history depth of the loop topics (read-only)
     executor: events            # events | single (read-only)
-    # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.protocols_control):
-    # sma_controller.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
+    # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.experiments.protocols_control):
+    # sma_controller.control.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
     # is the same with return_across_zones false, measured_guard 0, hold_ke 2000, hold_deadband 3e-4. Thesis 9.1 as implemented before the tuning
     # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
     # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false,

@@ -10,8 +10,8 @@
     strain_rate_cutoff_hz: 1.0     # [Hz] low-pass on the measured strain rate (hold trigger)
     strain_rate_deadband: 0.002    # [1/s] Schmitt trigger half-width on the strain rate sign
     use_estimator_zone: true       # use the estimator's transformation zone (else computed here)
-    # P6 tuning (sma_controller.protocols_control docstring); MODEL.md 9 / thesis values:
-    # hold_after_cooling: false, error_deadband: 0.0 (sma_controller.zones.THESIS_ZONE_SELECTOR)
+    # P6 tuning (sma_controller.experiments.protocols_control docstring); MODEL.md 9 / thesis values:
+    # hold_after_cooling: false, error_deadband: 0.0 (sma_controller.control.zones.THESIS_ZONE_SELECTOR)
     hold_after_cooling: true       # extension: zone h also after a cooling reaches the reference
     error_deadband: 0.0005         # [strain fraction] error band treated as zero (0: MODEL.md table)
     sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)

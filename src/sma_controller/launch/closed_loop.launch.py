@@ -19,7 +19,7 @@
 # names, parameters, topics and QoS; rclpy nodes cannot be loaded into Jazzy's C++
 # component container, so composed_graph stands for the container; the recorder stays
 # its own process).
-# The node parameters are computed by sma_controller.bringup.node_parameters from the
+# The node parameters are computed by sma_controller.graph.bringup.node_parameters from the
 # scenario, exactly as the bring-up script does; the plant holds its first tick until
 # every subscriber of `strain` is matched (start_after_subscribers), and the launch shuts
 # down when the plant exits at the end of `duration`.
@@ -36,7 +36,7 @@ def _graph(context, *args, **kwargs):
     import os
     from pathlib import Path
 
-    from sma_controller.bringup import (
+    from sma_controller.graph.bringup import (
         EXECUTABLES,
         PLANTS,
         RECORD_QOS_DEPTH,
@@ -124,7 +124,7 @@ def _composed_node(composed, namespace, plant, record, extra):
     import tempfile
     from pathlib import Path
 
-    from sma_controller.bringup import write_params_file
+    from sma_controller.graph.bringup import write_params_file
 
     folder = Path(record) / "params" if record else Path(tempfile.mkdtemp(prefix="sma_launch_"))
     args = [f"{role}={write_params_file(folder / f'{role}.yaml', params)}"

@@ -1,4 +1,5 @@
-"""sma_controller.batch: the same short P3/P5 cases in this process, on a process pool and
+"""sma_controller.experiments.batch: the same short P3/P5 cases in this process, on a process pool
+and
 on a Dask LocalCluster give the same metrics; a failing case is reported with its
 arguments and the others complete; progress; the runner's --jobs end to end."""
 
@@ -12,8 +13,8 @@ from dataclasses import replace
 
 import pytest
 
-from sma_controller import batch
-from sma_controller.protocols_ekf import case_dicts, p3_cases, p5_cases, run_one
+from sma_controller.experiments import batch
+from sma_controller.experiments.protocols_ekf import case_dicts, p3_cases, p5_cases, run_one
 
 #: a few seconds of simulated time each (5 s conditioning, 12-15 s runs)
 SHORT_P5 = dict(delay=5.0, duration=15.0)
@@ -162,7 +163,7 @@ def test_p6_two_cases_jobs_2_same_as_jobs_1(tmp_path, capsys):
     the same metrics but for the wall times."""
     import argparse
 
-    from sma_controller.protocols_control import run_p6
+    from sma_controller.experiments.protocols_control import run_p6
     from sma_plant.model import Parameters
 
     docs = []
@@ -181,7 +182,7 @@ def test_p6_two_cases_jobs_2_same_as_jobs_1(tmp_path, capsys):
 
 def test_bench_batch_pairs_jobs_and_checks_metrics(capsys):
     """bench_batch runs the runner with --jobs 1 and 2 back to back and compares them."""
-    from sma_controller import bench_batch
+    from sma_controller.experiments import bench_batch
 
     rc = bench_batch.main(["--jobs", "1", "2", "--", "p5", "--delay", "5", "--duration", "10",
                            "--no-plots"])
@@ -205,7 +206,7 @@ def test_a_local_function_is_refused_for_a_pool():
 
 def test_memory_protocol_cases_same_on_a_pool():
     """The memory protocol's cases (5 s inputs at 200 MPa) on 2 processes = in-process."""
-    from sma_controller import protocols_memory
+    from sma_controller.experiments import protocols_memory
 
     work = protocols_memory.cases((200.0,), 5.0)
     one = batch.run_cases(protocols_memory.run_one, work, jobs=1, progress=None)

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from sma_controller import bench_graph  # noqa: E402
-from sma_controller.bringup import build_parser, options_from_args  # noqa: E402
+from sma_controller.graph import bench as bench_graph  # noqa: E402
+from sma_controller.graph.bringup import build_parser, options_from_args  # noqa: E402
 
 MS = 1_000_000  # ns
 
@@ -69,7 +69,7 @@ def test_serial_plant_defaults_to_real_time():
 
 
 def test_priority_choices():
-    from sma_controller.bringup import (
+    from sma_controller.graph.bringup import (
         AUTO_RT_PRIORITY,
         BringupError,
         parse_priority,

@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 
 import pytest
-from sma_controller import experiment
-from sma_controller import protocols_control_bench as cb
+from sma_controller.experiments import runner as experiment
+from sma_controller.experiments import protocols_control_bench as cb
 
 
 def test_cases_are_json_able_with_seeds_outermost():

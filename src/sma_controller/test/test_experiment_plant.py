@@ -7,7 +7,7 @@ import math
 
 import pytest
 
-from sma_controller import experiment
+from sma_controller.experiments import runner as experiment
 from sma_plant.model import Parameters
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

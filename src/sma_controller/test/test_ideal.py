@@ -1,15 +1,15 @@
-"""The physical limits of a step (sma_controller.ideal): the ideal policy, the truth
+"""The physical limits of a step (sma_controller.control.ideal): the ideal policy, the truth
 estimator, the beat check, and their use in P6 (issue 15)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from sma_controller import ideal
-from sma_controller import protocols_control as pc
-from sma_controller.pid import VariablePid, VariablePidOptions
-from sma_controller.reference import Square
-from sma_controller.zones import ControlZone
+from sma_controller.control import ideal
+from sma_controller.experiments import protocols_control as pc
+from sma_controller.control.pid import VariablePid, VariablePidOptions
+from sma_controller.control.reference import Square
+from sma_controller.control.zones import ControlZone
 from sma_plant.model import Actuator, Parameters
 
 P = Parameters.thesis()
@@ -93,7 +93,7 @@ def test_beats_ideal():
 
 @pytest.mark.timeout(400)
 def test_p6_reports_the_ideal_and_nothing_beats_it(tmp_path):
-    from sma_controller import experiment
+    from sma_controller.experiments import runner as experiment
     import json
 
     rc = experiment.main(["p6", "--reference", "square", "--delay", "5", "--duration", "50",

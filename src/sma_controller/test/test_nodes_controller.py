@@ -1,7 +1,7 @@
 """reference_node, zone_selector_node and controller_node in-process (own Context, one
 executor): outputs against the cores called directly (bitwise), parameters at start and at
 run time, input rejection, lockstep duplicates, and a small lockstep closed loop against
-the offline runner (sma_controller.loop)."""
+the offline runner (sma_controller.experiments.loop)."""
 
 from __future__ import annotations
 
@@ -19,24 +19,24 @@ from sma_msgs.msg import ControllerStatus, EstimatedState, StrainMeasurement  # 
 from sma_msgs.msg import ControlZone as ControlZoneMsg  # noqa: E402
 from sma_msgs.msg import StrainReference, VoltageCommand  # noqa: E402
 
-from sma_controller import controller_node, reference_node, zone_selector_node  # noqa: E402
-from sma_controller.controller_node import ControllerNode  # noqa: E402
-from sma_controller.node_inputs import TickInputs  # noqa: E402
-from sma_controller.pid import (  # noqa: E402
+from sma_controller.nodes import controller_node, reference_node, zone_selector_node  # noqa: E402
+from sma_controller.nodes.controller_node import ControllerNode  # noqa: E402
+from sma_controller.nodes.inputs import TickInputs  # noqa: E402
+from sma_controller.control.pid import (  # noqa: E402
     FixedPid,
     SwitchedController,
     VariablePid,
     VariablePidGains,
     VariablePidOptions,
 )
-from sma_controller.reference import CsvReference, RandomSteps, Square  # noqa: E402
-from sma_controller.reference_node import ReferenceNode  # noqa: E402
-from sma_controller.zone_selector_node import ZoneSelectorNode  # noqa: E402
-from sma_controller.zones import ControlZone, ZoneSelector  # noqa: E402
+from sma_controller.control.reference import CsvReference, RandomSteps, Square  # noqa: E402
+from sma_controller.nodes.reference_node import ReferenceNode  # noqa: E402
+from sma_controller.nodes.zone_selector_node import ZoneSelectorNode  # noqa: E402
+from sma_controller.control.zones import ControlZone, ZoneSelector  # noqa: E402
 from sma_plant.model import Parameters  # noqa: E402
-from sma_plant import testing  # noqa: E402
-from sma_plant.node_util import ParameterError, TickSync  # noqa: E402
-from sma_plant.testing import Harness, params  # noqa: E402
+from sma_plant.ros import testing  # noqa: E402
+from sma_plant.ros.node_util import ParameterError, TickSync  # noqa: E402
+from sma_plant.ros.testing import Harness, params  # noqa: E402
 
 P = Parameters.thesis()
 DT = 0.005
@@ -454,7 +454,7 @@ def test_lockstep_graph_equals_the_offline_loop(ctx):
     rest; voltages and zones equal the offline ClosedLoop bitwise. Nodes and loop run
     their defaults, the "limits" tuning: the variable PID acts on the estimated strain and
     overshoots the contraction, and the zone selector holds after the return."""
-    from sma_controller.loop import ClosedLoop
+    from sma_controller.experiments.loop import ClosedLoop
     from sma_plant.model import Actuator
 
     ekf = pytest.importorskip("sma_ekf.filter")

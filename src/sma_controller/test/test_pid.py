@@ -1,4 +1,4 @@
-"""Tests of sma_controller.pid: the fixed (thesis) PID and the variable PID."""
+"""Tests of sma_controller.control.pid: the fixed (thesis) PID and the variable PID."""
 
 import math
 from types import SimpleNamespace
@@ -7,15 +7,15 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from sma_controller.pid import (
+from sma_controller.control.pid import (
     ClampedIntegrator,
     FixedPid,
     VariablePid,
     VariablePidGains,
     VariablePidOptions,
 )
-from sma_controller.reference import Square
-from sma_controller.zones import ControlZone, ZoneSelector
+from sma_controller.control.reference import Square
+from sma_controller.control.zones import ControlZone, ZoneSelector
 from sma_plant.model import Actuator, Parameters, resistance, thermal_rates
 
 P = Parameters.thesis()

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import json
 
-from sma_controller import experiment
-from sma_controller.protocols_memory import cases, dither_table, run_one
+from sma_controller.experiments import runner as experiment
+from sma_controller.experiments.protocols_memory import cases, dither_table, run_one
 
 
 def test_cases_are_json_and_run_one_is_module_level():

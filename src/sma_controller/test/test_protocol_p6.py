@@ -10,15 +10,15 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from sma_controller import experiment
-from sma_controller import protocols_control as pc
-from sma_controller.pid import (
+from sma_controller.experiments import runner as experiment
+from sma_controller.experiments import protocols_control as pc
+from sma_controller.control.pid import (
     SwitchedController,
     VariablePid,
     VariablePidGains,
     VariablePidOptions,
 )
-from sma_controller.zones import THESIS_ZONE_SELECTOR, ControlZone, ZoneSelector
+from sma_controller.control.zones import THESIS_ZONE_SELECTOR, ControlZone, ZoneSelector
 from sma_plant.model import Actuator, Parameters
 
 P = Parameters.thesis()

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 from sma_plant.model import Parameters
 
-from sma_controller import experiment
-from sma_controller import protocols_robustness as rb
-from sma_controller.protocols_ekf import load_plant_overrides
+from sma_controller.experiments import runner as experiment
+from sma_controller.experiments import protocols_robustness as rb
+from sma_controller.experiments.protocols_ekf import load_plant_overrides
 
 P = Parameters.thesis()
 SHORT = dict(rb.NOMINAL_RUN, duration=24.0, delay=4.0, transient=8.0)

@@ -1,10 +1,10 @@
-"""Tests of sma_controller.reference (strain reference generators)."""
+"""Tests of sma_controller.control.reference (strain reference generators)."""
 
 import math
 import random
 
 import pytest
-from sma_controller.reference import (
+from sma_controller.control.reference import (
     Constant,
     CsvReference,
     RandomSteps,

@@ -7,10 +7,10 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from sma_controller.loop import ErrorController
-from sma_controller.node_inputs import EstimateView
-from sma_controller.pid import FixedPid, SwitchedController, VariablePid, VariablePidOptions
-from sma_controller.zones import ControlZone, reference_changed, strain_error
+from sma_controller.experiments.loop import ErrorController
+from sma_controller.nodes.inputs import EstimateView
+from sma_controller.control.pid import FixedPid, SwitchedController, VariablePid, VariablePidOptions
+from sma_controller.control.zones import ControlZone, reference_changed, strain_error
 from sma_plant.model import Parameters
 
 P = Parameters.thesis()

@@ -1,10 +1,10 @@
-"""Tests of sma_controller.zones: estimator zones and the control zone selector."""
+"""Tests of sma_controller.control.zones: estimator zones and the control zone selector."""
 
 import math
 
 import numpy as np
 import pytest
-from sma_controller.zones import (
+from sma_controller.control.zones import (
     THESIS_ZONE_SELECTOR,
     ControlZone,
     EstimatorZone,

@@ -1,4 +1,4 @@
-"""sma_ekf.adaptive (issue 14): resistance channel, parameter corrections, NIS monitor.
+"""sma_ekf.filter.adaptive (issue 14): resistance channel, parameter corrections, NIS monitor.
 Exact Jacobians (central differences), strain-only fallback, release of the eps_L
 correction after the rest, mismatch alarm."""
 
@@ -9,10 +9,10 @@ import random
 
 import numpy as np
 import pytest
-from sma_ekf.adaptive import AdaptiveEstimator, NisMonitor, chi2_mean_bounds
+from sma_ekf.filter.adaptive import AdaptiveEstimator, NisMonitor, chi2_mean_bounds
 from sma_ekf.filter import EST_ZONE_A, EST_ZONE_B, EST_ZONE_C, EST_ZONE_NONE, StateEstimator
 from sma_plant.model import Actuator, Memory, Parameters, strain
-from sma_plant.self_sensing import ResistanceSensor
+from sma_plant.model.self_sensing import ResistanceSensor
 
 P = Parameters.thesis()
 # states, voltages and memories per estimator zone (those of test_filter.py's Jacobian test)

@@ -13,12 +13,12 @@ pytest.importorskip("sma_msgs.msg")
 from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import ControlZone, EstimatedState, StrainMeasurement  # noqa: E402
 
-from sma_ekf.ekf_node import EkfNode  # noqa: E402
+from sma_ekf.nodes.ekf_node import EkfNode  # noqa: E402
 from sma_ekf.filter import StateEstimator  # noqa: E402
 from sma_plant.model import Actuator  # noqa: E402
-from sma_plant import testing  # noqa: E402
-from sma_plant.node_util import ParameterError  # noqa: E402
-from sma_plant.testing import Harness  # noqa: E402
+from sma_plant.ros import testing  # noqa: E402
+from sma_plant.ros.node_util import ParameterError  # noqa: E402
+from sma_plant.ros.testing import Harness  # noqa: E402
 
 
 ctx = testing.ctx  # the rclpy Context fixture
@@ -161,8 +161,8 @@ def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
     """Issue 14: samples with a resistance are fused (the same numbers as
     AdaptiveEstimator called directly), the correction is published, and a strain noise
     4x the model's raises a mismatch WARN on /diagnostics."""
-    from sma_ekf.adaptive import AdaptiveEstimator
-    from sma_plant.self_sensing import ResistanceSensor
+    from sma_ekf.filter.adaptive import AdaptiveEstimator
+    from sma_plant.model.self_sensing import ResistanceSensor
 
     node = EkfNode(context=ctx, parameter_overrides=[
         Parameter("clock", value="lockstep"), Parameter("adapt", value=["eps_L"]),

@@ -1,5 +1,5 @@
-"""Tests of the closed-loop composition (sma_controller.loop) and of the P3-P5 protocol
-tools (sma_controller.protocols_ekf) that the estimator's figures come from.
+"""Tests of the closed-loop composition (sma_controller.experiments.loop) and of the P3-P5 protocol
+tools (sma_controller.experiments.protocols_ekf) that the estimator's figures come from.
 
 They live with the estimator's tests because they check the estimator's timing contract
 (GRAPH.md: it predicts with voltage(k-1) and the zone of tick k-1, updates with strain(k));
@@ -13,9 +13,9 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
-from sma_controller.loop import ClosedLoop, ErrorController, TraceRecorder
-from sma_controller.pid import FixedPid
-from sma_controller.protocols_ekf import (
+from sma_controller.experiments.loop import ClosedLoop, ErrorController, TraceRecorder
+from sma_controller.control.pid import FixedPid
+from sma_controller.experiments.protocols_ekf import (
     _chi2_bounds_1,
     _chi2_bounds_mean,
     case_metrics,
@@ -24,8 +24,8 @@ from sma_controller.protocols_ekf import (
     pulse_schedule,
     run_cases,
 )
-from sma_controller.reference import Square
-from sma_controller.zones import ZoneSelector
+from sma_controller.control.reference import Square
+from sma_controller.control.zones import ZoneSelector
 from sma_ekf.filter import StateEstimator
 from sma_plant.model import Actuator, Parameters
 

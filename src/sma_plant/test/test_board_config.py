@@ -7,9 +7,9 @@ import pytest
 
 pytest.importorskip("serial")
 
-from sma_plant import board_config  # noqa: E402
-from sma_plant.emulator import BoardEmulator  # noqa: E402
-from sma_plant.serial_protocol import CONFIG_KEYS, Ack, ErrorReply  # noqa: E402
+from sma_plant.board import board_config  # noqa: E402
+from sma_plant.board.emulator import BoardEmulator  # noqa: E402
+from sma_plant.board.protocol import CONFIG_KEYS, Ack, ErrorReply  # noqa: E402
 
 
 def test_calibration_keys_and_ranges():

@@ -10,7 +10,7 @@ import pytest
 
 pytest.importorskip("rclpy")
 
-from sma_plant.node_util import DeadlineTicker  # noqa: E402
+from sma_plant.ros.node_util import DeadlineTicker  # noqa: E402
 
 PERIOD = 0.002
 

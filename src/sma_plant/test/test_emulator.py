@@ -1,4 +1,4 @@
-"""sma_plant.emulator: the protocol on a pty, the Actuator behind it, the board-side
+"""sma_plant.board.emulator: the protocol on a pty, the Actuator behind it, the board-side
 heartbeat fallback, fault injection, vanish / return by link path, and the CLI."""
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import pytest
 serial = pytest.importorskip("serial")
 
 from sma_plant.model import Actuator  # noqa: E402
-from sma_plant.serial_protocol import (  # noqa: E402
+from sma_plant.board.protocol import (  # noqa: E402
     FLAG_RESET,
     FLAG_RX_ERROR,
     FLAG_WATCHDOG,

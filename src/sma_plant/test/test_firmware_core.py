@@ -1,6 +1,6 @@
 """The board firmware's portable core (src/sma_plant/firmware/core), compiled with the
 host C compiler: its own unit tests (test/test_core.c) and cross-checks against the
-Python implementation of the protocol (sma_plant.serial_protocol) on the same inputs:
+Python implementation of the protocol (sma_plant.board.protocol) on the same inputs:
 CRC-8, number formatting, number parsing and host frame decoding. Also the AVR build
 and its flash / RAM budget (flash < 24 KB, RAM < 1.5 KB)."""
 
@@ -14,8 +14,8 @@ import subprocess
 
 import pytest
 
-from sma_plant import firmware_build, serial_protocol
-from sma_plant.serial_protocol import (
+from sma_plant.board import firmware_build, protocol as serial_protocol
+from sma_plant.board.protocol import (
     Config,
     Ping,
     ProtocolError,

@@ -24,7 +24,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from sma_plant.dither import (
+from sma_plant.model.dither import (
     INPUTS,
     dither_run,
     dither_voltage,

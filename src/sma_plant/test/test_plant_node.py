@@ -15,11 +15,11 @@ from sma_msgs.msg import ActuatorState as ActuatorStateMsg  # noqa: E402
 from sma_msgs.msg import StrainMeasurement, VoltageCommand  # noqa: E402
 
 from sma_plant.model import Actuator  # noqa: E402
-from sma_plant import testing  # noqa: E402
-from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
-from sma_plant.plant_node import PlantNode, profile_value  # noqa: E402
-from sma_plant.self_sensing import ResistanceSensor  # noqa: E402
-from sma_plant.testing import Harness, params  # noqa: E402
+from sma_plant.ros import testing  # noqa: E402
+from sma_plant.ros.node_util import ParameterError, control_qos  # noqa: E402
+from sma_plant.nodes.plant_node import PlantNode, profile_value  # noqa: E402
+from sma_plant.model.self_sensing import ResistanceSensor  # noqa: E402
+from sma_plant.ros.testing import Harness, params  # noqa: E402
 
 
 ctx = testing.ctx  # the rclpy Context fixture

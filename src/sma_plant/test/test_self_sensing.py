@@ -1,4 +1,4 @@
-"""sma_plant.self_sensing: resistance from V and I, its variance, refused samples."""
+"""sma_plant.model.self_sensing: resistance from V and I, its variance, refused samples."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sma_plant.self_sensing import (
+from sma_plant.model.self_sensing import (
     CURRENT_NOISE_STD,
     MIN_CURRENT_SIGMAS,
     ResistanceSensor,

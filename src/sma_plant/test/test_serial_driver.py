@@ -16,10 +16,10 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import StrainMeasurement, VoltageCommand  # noqa: E402
 
-from sma_plant import testing  # noqa: E402
-from sma_plant.node_util import ParameterError, control_qos  # noqa: E402
-from sma_plant.serial_driver_node import SerialDriverNode  # noqa: E402
-from sma_plant.testing import Harness, spin_until  # noqa: E402
+from sma_plant.ros import testing  # noqa: E402
+from sma_plant.ros.node_util import ParameterError, control_qos  # noqa: E402
+from sma_plant.board.driver_node import SerialDriverNode  # noqa: E402
+from sma_plant.ros.testing import Harness, spin_until  # noqa: E402
 
 WARN, ERROR = 1, 2  # DiagnosticStatus levels
 SPIN = 0.005  # spin_once timeout [s]

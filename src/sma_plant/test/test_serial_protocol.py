@@ -1,4 +1,4 @@
-"""sma_plant.serial_protocol: checksum, encode/decode, and the stream parser (fuzzed)."""
+"""sma_plant.board.protocol: checksum, encode/decode, and the stream parser (fuzzed)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sma_plant.serial_protocol import (
+from sma_plant.board.protocol import (
     FLAG_RESET,
     FLAG_WATCHDOG,
     MAX_LINE,

@@ -1,9 +1,9 @@
 # P3 open-loop estimator test (MODEL.md section 10, thesis 8.1.2), h = 15 W/(m^2 K):
 # 1 V pulses after 60 s, correct initial values. The pulse train is the offline runner's
-# (sma_controller.protocols_ekf.pulse_schedule: on until T1 >= A_F(sigma) + 5 degC, off
+# (sma_controller.experiments.protocols_ekf.pulse_schedule: on until T1 >= A_F(sigma) + 5 degC, off
 # until 5 degC below the end of the martensite transformation), computed by the bring-up
 # for the run's duration. h = 5 or 35: -p plant.h=5.0 -p estimator.h0=5.0.
-# Offline: python -m sma_controller.protocols_ekf p3 --h 15 --out DIR
+# Offline: python -m sma_controller.experiments.protocols_ekf p3 --h 15 --out DIR
 scenario:
   name: p3_h15
   description: "P3: open-loop 1 V pulse train after 60 s, h = 15, correct initial values"

@@ -1,7 +1,7 @@
 # P4 closed-loop estimator test (MODEL.md section 10, thesis 8.2.1), h = 5 W/(m^2 K):
 # the fixed PID on random steps in 1..3 % strain, 120 s each, after 120 s of conditioning,
 # correct initial values. h = 35: -p plant.h=35.0 -p estimator.h0=35.0.
-# Offline: python -m sma_controller.protocols_ekf p4 --h 5 --out DIR
+# Offline: python -m sma_controller.experiments.protocols_ekf p4 --h 5 --out DIR
 scenario:
   name: p4_h5
   description: "P4: fixed PID on random steps 1..3 %, 120 s each, h = 5"

@@ -11,7 +11,7 @@ scenario:
   name: p5_case3
   description: "P5 case 3: wrong initial h (5) and sigma (180 MPa), fixed PID, square 1..3 %"
   protocol: p5            # the report computes the metrics and plots of this protocol
-  case: p5_case3          # the offline case (sma_controller.protocols_ekf.p5_cases)
+  case: p5_case3          # the offline case (sma_controller.experiments.protocols_ekf.p5_cases)
   duration: 600.0         # [s] simulated: 120 s conditioning + 4 periods of 120 s
   clock: lockstep         # default of --clock
   controller: fixed       # P3-P5 use the fixed reference PID (MODEL.md 9)
@@ -30,7 +30,7 @@ estimator:                # sma_ekf ekf_node
   h0: 5.0                 # [W/(m^2 K)] initial estimate h0f = h0 - 10
   # p0: library defaults: variances 400 MPa^2 (sigma) and 225 (W/(m^2 K))^2 (h)
   use_zone: false         # the estimator picks its own zone, as the offline loop does
-                          # (sma_controller.loop.ESTIMATOR_ZONE_FROM_SELECTOR = False)
+                          # (sma_controller.experiments.loop.ESTIMATOR_ZONE_FROM_SELECTOR = False)
 zone_selector: {}
 controller: {}            # controller: fixed comes from scenario.controller / --controller
 reference:                # sma_controller reference_node

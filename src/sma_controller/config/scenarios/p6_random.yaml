@@ -33,7 +33,7 @@ controller:
   variable:
     a_kp: -5000.0
     hold_margin: 0.5
-    error_source: estimate          # sma_controller.pid.VariablePidOptions (P6_OPTIONS)
+    error_source: estimate          # sma_controller.control.pid.VariablePidOptions (P6_OPTIONS)
     approach: true
     approach_tolerance: 2.0e-05     # [strain fraction]
     contraction_overshoot: 8.0e-04  # [strain fraction]

@@ -12,7 +12,7 @@ scenario:
   name: p6_square
   description: "P6 square: variable vs fixed PID, square 1..3 %, period 60 s, 20 s at 3 %, h = 35"
   protocol: p6
-  case: square            # sma_controller.protocols_control case name
+  case: square            # sma_controller.experiments.protocols_control case name
   duration: 420.0         # [s] 120 s conditioning + 5 periods of 60 s
   clock: lockstep
   controller: variable
@@ -40,7 +40,7 @@ controller:               # the P6 tuning of the variable PID (protocols_control
   variable:
     a_kp: -5000.0         # [V]
     hold_margin: 0.5      # [degC]
-    error_source: estimate          # sma_controller.pid.VariablePidOptions (P6_OPTIONS)
+    error_source: estimate          # sma_controller.control.pid.VariablePidOptions (P6_OPTIONS)
     approach: true
     approach_tolerance: 2.0e-05     # [strain fraction]
     contraction_overshoot: 8.0e-04  # [strain fraction]

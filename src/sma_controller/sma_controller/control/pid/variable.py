@@ -1,0 +1,700 @@
+"""The variable PID (MODEL.md section 9): per-zone gains and options, the controller. (Part
+of the ``sma_controller.control.pid`` package.)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from typing import Any
+
+from sma_plant.model import resistance
+
+from sma_controller.control.zones import ControlZone, strain_error
+
+from sma_controller.control.pid.common import (
+    Estimate,
+    PidStatus,
+    _PidCore,
+    _ZONES,
+    _clamp,
+    _finite,
+    _gain,
+    _handover,
+    _is_number,
+    _positive,
+)
+
+# --------------------------------------------------------------------------------------
+# Variable PID (thesis 9.1)
+
+
+@dataclass(frozen=True)
+class VariablePidGains:
+    """Gains and limits of the variable PID (thesis 9.1, MODEL.md 9); all validated.
+
+    PID gains are on the strain error [V per unit strain, V/s, V s] and <= 0.
+
+    Zone a (austenite heating): Kp ``a_kp``; Ki from ``a_ki_low_h`` at h <= ``h_low`` to
+    ``a_ki_high_h`` at h >= ``h_high``, linear in between (thesis: -190 at low, -200 at
+    high convection); both multiplied by a T2 factor going linearly from
+    ``t2_factor_cold`` at T2 <= ``t2_cold`` to ``t2_factor_hot`` at T2 >= ``t2_hot``
+    (thesis: 3 at 20 degC, 1 at 90 degC).
+    Zones b, c: ``bc_*``; 0 V until e < 0 during the stay in b/c, then the PID.
+    Zone d: P only, ``d_kp`` = -10000 (full voltage for any error beyond 1e-4).
+    Zone e: ``e_*`` (thesis: as the reference PID).
+    Zone f: small gains ``f_kp``, ``f_ki`` (thesis: "smaller PID gains"); 0 V at T1 >= T_MAX.
+    Zone g: 0 V until the strain exceeds ``eps_max``, then P on the excess,
+    V = clamp(``g_kp`` (eps_max - eps)), to stop the elongation.
+    Zone h: temperature hold (see :class:`VariablePid`): ``hold_kt`` [W/K] proportional
+    gain on T1 (the thesis's K_T = 0.5 reused), ``hold_margin`` [degC] above the
+    temperature where cooling would start a martensite transformation,
+    ``hold_cooling_margin`` [degC] above the entry temperature when H is entered inside
+    the b band (after cooling), ``hold_ke`` [degC per unit strain] shift of the target
+    per unit of strain error beyond ``hold_deadband`` [fraction] (defaults 10000 and
+    1.5e-4, the "limits" tuning of issue 15; P6: 2000 and 3e-4, :meth:`p6`). The error is
+    the estimate's (std 8e-6) by default, so the dead zone need not cover the measurement
+    noise; on a wire whose transformation temperatures are 2 degC below the model's the
+    estimated T1 is ~2 degC high and drifts, the held wire creeps into the martensite band
+    and elongates, and the P6 values let it creep 5e-4 before acting, where the zone
+    selector's deadband throws the hold out to b (a step settled 27 s late in
+    control-bench, 200 MPa, h = 20); the "limits" values stop it at ~2e-4.
+    Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
+    ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
+    ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
+    Default 110 degC: above the end of the austenite transformation at the top of the
+    nominal 200-300 MPa range (A_F + sigma/C_A = 83.6 degC at 200 MPa, 97.1 at 300 MPa,
+    with the 5 degC band starting at 105 degC), so full contraction stays reachable, and
+    well below the temperatures that age NiTi (shape setting at 400-500 degC, thesis 4.1)
+    or degrade silicone rubber (~200 degC continuous).
+    ``eps_max`` [fraction] default 0.06: above the fully martensitic strain at the nominal
+    200 MPa (5.55 %, MODEL.md 6), so it never acts in the nominal 1-3 % range, and at
+    about the 6 % strain where NiTi wires start to accumulate plastic strain.
+
+    **Defaults: the P6 tuning** (measurements in ``sma_controller.experiments.protocols_control``,
+    "Tuning"). Two defaults depart from thesis 9.1 / MODEL.md 9; :meth:`thesis` gives the
+    thesis values:
+
+    * ``a_kp`` -5000 (thesis -1000): zone a saturated until 1e-4..2e-4 from its target
+      ("arrive quickly at the reference"). With -1000 the output falls below ~0.7 V,
+      where the wire stops heating, ~4e-4 short of the target and the contraction creeps
+      in on the integral: in P6 without the contraction overshoot the slowest transition
+      takes 2.1 (square) / 2.8 (random) times the bang-bang time, against 1.00 with
+      -5000. With the default ``VariablePidOptions.contraction_overshoot`` zone a is
+      saturated up to the entry into h with either gain (P6 is then the same with both);
+    * ``hold_margin`` 0.5 degC (2 before the tuning, after the thesis's "M_S - 2"): the hold
+      entered from a sits at T_cool + hold_margin; the estimated T1 is within 0.05 degC
+      of the truth, and each degC costs ~0.03 W at h = 35: in P6 without the contraction
+      overshoot 2 degC costs 7.4 J (2.3 %) on the square and 5.9 J on the random steps.
+      With the default contraction overshoot the hold after a contraction is below
+      T_cool (on the martensite branch, ``hold_cooling_margin``), where it does not act.
+    """
+
+    a_kp: float = -5000.0
+    a_ki_high_h: float = -200.0
+    a_ki_low_h: float = -190.0
+    a_kd: float = 0.0
+    h_low: float = 5.0
+    h_high: float = 35.0
+    t2_cold: float = 20.0
+    t2_hot: float = 90.0
+    t2_factor_cold: float = 3.0
+    t2_factor_hot: float = 1.0
+    bc_kp: float = -300.0
+    bc_ki: float = -20.0
+    bc_kd: float = 0.0
+    d_kp: float = -10000.0
+    e_kp: float = -200.0
+    e_ki: float = -20.0
+    e_kd: float = 0.0
+    f_kp: float = -100.0
+    f_ki: float = -10.0
+    g_kp: float = -1000.0
+    eps_max: float = 0.06
+    hold_kt: float = 0.5
+    hold_margin: float = 0.5
+    hold_cooling_margin: float = 0.5
+    hold_ke: float = 10000.0
+    hold_deadband: float = 1.5e-4
+    integral_min: float = 0.0
+    integral_max: float = 1.0
+    t_max: float = 110.0
+    t_max_band: float = 5.0
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    _GAINS = ("a_kp", "a_ki_high_h", "a_ki_low_h", "a_kd", "bc_kp", "bc_ki", "bc_kd",
+              "d_kp", "e_kp", "e_ki", "e_kd", "f_kp", "f_ki", "g_kp")
+
+    def validate(self) -> None:
+        """Raise ValueError naming the first bad field."""
+        for f in fields(self):
+            _finite(f.name, getattr(self, f.name))
+        for name in self._GAINS:
+            _gain(name, getattr(self, name))
+        if not self.h_low < self.h_high:
+            raise ValueError(f"h_low: must be < h_high, got {self.h_low} >= {self.h_high}")
+        if not self.t2_cold < self.t2_hot:
+            raise ValueError(f"t2_cold: must be < t2_hot, got {self.t2_cold} >= {self.t2_hot}")
+        for name in ("t2_factor_cold", "t2_factor_hot"):
+            _positive(name, getattr(self, name))
+        for name in ("hold_kt", "hold_margin", "hold_cooling_margin", "hold_ke",
+                     "hold_deadband", "t_max_band"):
+            if getattr(self, name) < 0.0:
+                raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not 0.0 < self.eps_max < 0.2:
+            raise ValueError(f"eps_max: a strain fraction in (0, 0.2) (0.06 = 6 %), "
+                             f"got {self.eps_max}")
+        if self.integral_min > self.integral_max:
+            raise ValueError(f"integral_min: must be <= integral_max, got "
+                             f"{self.integral_min} > {self.integral_max}")
+        if not self.t_max > self.t_max_band:
+            raise ValueError(f"t_max: must be > t_max_band, got {self.t_max}")
+
+    #: the fields whose defaults are the P6 tuning, at their thesis 9.1 values (class
+    #: docstring)
+    _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
+
+    #: the fields whose defaults are the "limits" tuning of issue 15, at their P6 values
+    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4))
+
+    @classmethod
+    def p6(cls) -> VariablePidGains:
+        """The P6 tuning of issue 5 (the defaults before issue 15): ``hold_ke`` 2000,
+        ``hold_deadband`` 3e-4."""
+        return cls().replace(**dict(cls._P6))
+
+    @classmethod
+    def thesis(cls, **changes: float) -> VariablePidGains:
+        """The gains of thesis 9.1 as implemented here before the P6 tuning: the P6 tuning
+        (:meth:`p6`) with ``a_kp`` -1000 and ``hold_margin`` 2 degC; ``changes`` as in
+        :meth:`replace`."""
+        return cls.p6().replace(**{**dict(cls._THESIS), **changes})
+
+    @classmethod
+    def field_names(cls) -> tuple[str, ...]:
+        return tuple(f.name for f in fields(cls))
+
+    def to_dict(self) -> dict[str, float]:
+        return {k: float(v) for k, v in asdict(self).items()}
+
+    def replace(self, **changes: float) -> VariablePidGains:
+        """A validated copy with ``changes``; unknown names raise ValueError."""
+        unknown = sorted(set(changes) - set(self.field_names()))
+        if unknown:
+            raise ValueError(f"unknown gain(s): {', '.join(unknown)}")
+        return replace(self, **changes)
+
+
+ERROR_SOURCES = ("measured", "estimate")
+
+
+@dataclass(frozen=True)
+class VariablePidOptions:
+    """Extensions of the variable PID beyond thesis 9.1, found while tuning protocol P6
+    (``sma_controller.experiments.protocols_control``, "Tuning", has the measurements). The defaults
+    are the P6 tuning: ``error_source`` "estimate", ``approach`` on, ``approach_tolerance``
+    2e-5, ``contraction_overshoot`` 8e-4. :meth:`thesis` switches them all off: the
+    controller is then exactly the one documented in :class:`VariablePid` (thesis 9.1).
+    One at a time, in P6 (square h = 35 / random h = 20, seed 1; defaults 324.0 / 328.1 J):
+    ``error_source`` "measured" leaves 3 of the 10 square steps short of r by more than
+    1e-4 (the stops are as noisy as the measurement); ``approach`` off costs 6.8 / 7.2 J
+    and leaves one step per case short; ``contraction_overshoot`` 0 costs 6.8 / 7.1 J
+    (2.1 %), 1e-3 saves ~1 J more but overshoots out of the 1e-3 settling band.
+
+    ``error_source``: ``"measured"`` (thesis 6.2: e = r - y, the measured strain) or
+    ``"estimate"`` (e = r - estimate.strain, the estimator's strain). In P6 the estimated
+    strain has an error std of 8e-6 against 8.8e-5 for the measurement (MODEL.md 7): the
+    high zone-a gain and the exact stops of the approach below need it. Only the variable
+    PID uses it; the zone selector keeps the measured error (``sma_controller.experiments.loop``).
+
+    ``approach``: complete in zone h the move that led there. The zone selector enters h
+    on the first sample at which the *measured* error reaches 0, which its noise makes
+    up to ~2e-4 early. With ``approach`` on, entering h from a heating zone with
+    e < ``contraction_overshoot`` - ``approach_tolerance`` keeps the ceiling voltage on
+    until e >= ``contraction_overshoot`` - ``approach_tolerance``; entering from b or c
+    (``ZoneSelector(hold_after_cooling=True)``) with e > ``approach_tolerance`` keeps 0 V
+    until e <= ``approach_tolerance``. Then the hold proper starts (class docstring).
+    ``approach_tolerance`` [strain fraction], default 2e-5 (2.5 std of the estimated
+    strain).
+
+    ``contraction_overshoot`` delta [strain fraction] (thesis 9.1, zone a: "arrive quickly
+    at the reference possibly with a little overshoot, this overshoot creates a small
+    excess of austenite ... it will be possible to reach the reference strain without
+    maintaining the wire in the transformation zone and saving up some energy"): with
+    ``approach`` on, zone a's PID acts on e - delta (it aims at r - delta) and a
+    contraction goes on to r - delta; then 0 V until the wire, cooling on the
+    stress-induced martensite branch (zone b), has elongated back to r, where it is held
+    at the temperature reached, below the martensite start. 0 disables it. Aiming zone a
+    beyond r also makes sure that the measured error crosses 0, which is what lets the
+    zone selector enter h: zone a's P action alone stalls short of its target (below
+    ~0.7 V the wire stops heating), by less than 1e-4 with ``a_kp`` = -5000, so without
+    measurement noise and with delta = 0 the wire could stay in a, held at ~81 degC.
+    With delta above the zone selector's ``error_deadband`` the selector leaves h for b
+    during the return; its ``hold_after_cooling`` then brings it back to h at r (without
+    it, zone b's PID stops the elongation late).
+
+    ``return_across_zones`` (issue 15; off in :meth:`p6` and :meth:`thesis`): with
+    ``approach``, the elongation that finishes a move (the return after the contraction
+    overshoot, or the rest of a cooling) goes on at 0 V and stops at r even when the zone
+    selector has meanwhile left h for b or c (it does when the b transformation starts
+    with |e| above its deadband, and its 0.1 s hold after the strain-rate reversal
+    delays the way back to h): the wire is then held at the temperature where r was
+    reached, as in h, until the selector is back in h (which keeps that entry
+    temperature). Without it zone b's PID acts in between, too weakly to stop the
+    elongation, which runs 80 ms (2.6e-4 strain at h = 35) past r before h takes over;
+    the hold then sits that far off r, inside ``hold_deadband``, and a noise excursion of
+    the measured error beyond the selector's deadband throws it out to b (measured:
+    control-bench, 200 MPa, h = 35, square, seed 1: a contraction settled 12.7 s after
+    twice its bang-bang time).
+
+    ``measured_guard`` g [strain fraction] (issue 15, default 1.5e-4, 1.7 standard
+    deviations of the measurement noise; 0 in :meth:`p6` and :meth:`thesis`): the
+    approach phases also end on the measured error e_m = r - y: the one at the ceiling
+    when e_m - g reaches its target, the one at 0 V when e_m + g does, whichever of the
+    estimate and the measurement says so first. On the nominal wire the estimate decides
+    (the measurement's noise ends an approach early by a few 1e-5 at most now and then:
+    harmless, the hold corrects it); on a wire whose transformation temperatures differ
+    from the model's the estimated strain lags the contraction by up to 1e-3 (measured:
+    transformation temperatures 2 degC warmer, 200 MPa, h = 5: overshoot 1.3e-3 and 2.5e-3
+    without the guard), and the measurement stops it in time. Needs the measured error
+    (``VariablePid.update(..., measured_error=...)``; ``SwitchedController`` passes it).
+    """
+
+    error_source: str = "estimate"
+    approach: bool = True
+    approach_tolerance: float = 2e-5
+    contraction_overshoot: float = 8e-4
+    return_across_zones: bool = True
+    measured_guard: float = 1.5e-4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.return_across_zones, bool):
+            raise ValueError(f"return_across_zones: must be a bool, got "
+                             f"{self.return_across_zones!r}")
+        if self.error_source not in ERROR_SOURCES:
+            raise ValueError(f"error_source: one of {', '.join(ERROR_SOURCES)}, "
+                             f"got {self.error_source!r}")
+        if not isinstance(self.approach, bool):
+            raise ValueError(f"approach: must be a bool, got {self.approach!r}")
+        for name in ("approach_tolerance", "contraction_overshoot", "measured_guard"):
+            v = _finite(name, getattr(self, name))
+            if not 0.0 <= v < 0.01:
+                raise ValueError(f"{name}: a strain fraction in [0, 0.01), got {v}")
+
+    @classmethod
+    def thesis(cls) -> VariablePidOptions:
+        """Every extension off: the controller of thesis 9.1 (measured error, no
+        approach, no contraction overshoot)."""
+        return cls(error_source="measured", approach=False, contraction_overshoot=0.0,
+                   return_across_zones=False, measured_guard=0.0)
+
+    @classmethod
+    def p6(cls) -> VariablePidOptions:
+        """The P6 tuning of issue 5 (the defaults before issue 15): no
+        ``return_across_zones``, no ``measured_guard``."""
+        return cls(return_across_zones=False, measured_guard=0.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class VariablePid:
+    """Zone-scheduled PID of thesis 9.1 (MODEL.md 9); output always in [0, V_SAT].
+
+    ``update(zone, error, estimate)`` applies the law of the control zone (a ControlZone
+    code, from :class:`sma_controller.control.zones.ZoneSelector`):
+
+    * A: PID with Kp, Ki modulated by h and T2 (:meth:`zone_gains`);
+    * B, C: 0 V until the error is < 0 for the first time since entering b/c, then the
+      PID (a latch, so that the voltage rises gradually from 0 and does not drop back to
+      0 when e crosses 0 again). While idle the PID integrates the positive error, which
+      drains the integral term to its 0 V floor: the PID starts from a clean state;
+    * D: P only with Kp = -10000 (full voltage), integrator held;
+    * E: PID (as the reference PID);
+    * F: PID with small gains; 0 V when the estimated T1 >= T_MAX;
+    * G: 0 V while the strain is <= eps_MAX, then P on the excess strain;
+    * H: temperature hold. The wire is partly austenitic and must stay so at the least
+      power. Cooling starts martensite at T_cool(sigma) = max(M_S, M_S + (sigma -
+      sigma_S_cr)/C_M) (zone b start, 71.4 degC at 200 MPa; ``Parameters.
+      martensite_window``) and heating contracts the wire only above the austenite start
+      A_S + sigma/C_A (76.4 degC): in between the position holds by itself (hysteresis).
+      The lowest safe temperature is T_cool + ``hold_margin`` when H is entered from a
+      (the wire is above T_cool), or, when H is entered inside the b band after a cooling
+      (ZoneSelector ``hold_after_cooling``), the entry temperature T1_in +
+      ``hold_cooling_margin``: there any further cooling restarts b. So the target is
+      T* = min(T1_in + hold_cooling_margin, T_cool(sigma) + hold_margin)
+      - ``hold_ke`` dz(e), at most T_MAX - band, with dz the dead zone of half-width
+      ``hold_deadband`` (dz(e) = e - d above d, e + d below -d, else 0). When the wire is
+      too long (e < -d) the target rises and, past the austenite start, contracts it
+      again; when it is too short (e > d, an overshoot of zone a) the target falls below
+      T_cool, b starts, the ZoneSelector leaves H and the wire elongates back (with
+      ``hold_after_cooling`` it is then held inside the b band, colder). The power is
+      the feedforward that keeps dT1/dt = 0 at T* plus a proportional term,
+      P = (T* - T2)/R_t1 + K_T (T* - T1) with K_T = ``hold_kt`` [W/K], and
+      V = sqrt(P R_el): the T1 loop is first order with time constant
+      m1 c1 / (K_T + 1/R_t1) = 0.31 s and has no steady-state offset (up to the estimate's
+      errors). No integral or derivative action (thesis 9.1). The thesis's own law (zone
+      a's Kp times a factor inversely proportional to T_aust - (M_S - 2), K_T = 0.5) is a
+      P law on the strain error with that intent (M_S - 2 = 45 degC is near the T_aust of
+      the b start at 200 MPa, 44.3 degC) but gives no voltage while e >= 0, so it cannot
+      keep T1 above the b start by itself; the temperature loop states the intent
+      directly and is valid at any stress. :class:`VariablePidOptions` (on by default,
+      the P6 tuning; off with ``VariablePidOptions.thesis()``) make h first finish the
+      move that led there (``approach``) and zone a aim past the reference
+      (``contraction_overshoot``);
+    * UNKNOWN: 0 V.
+
+    The integrator is shared by all zones (bumpless across gain changes, module
+    docstring) and only moves in the PID zones. In every zone the ceiling is V_SAT
+    derated linearly to 0 between T_MAX - band and T_MAX (estimated T1), so the estimated
+    T1 approaches T_MAX smoothly from below.
+
+    ``params``: :class:`sma_plant.model.Parameters` (V_SAT, t_s, R_t1, the transformation
+    temperatures and slopes). ``conditional_integration``: see the module docstring.
+    ``options``: :class:`VariablePidOptions` (extensions; None: the defaults, the P6
+    tuning). ``VariablePid(params, VariablePidGains.thesis(),
+    options=VariablePidOptions.thesis())`` is the controller of thesis 9.1.
+    """
+
+    def __init__(self, params: Any, gains: VariablePidGains | None = None,
+                 dt: float | None = None, conditional_integration: bool = True,
+                 options: VariablePidOptions | None = None) -> None:
+        self.options = options if options is not None else VariablePidOptions()
+        if not isinstance(self.options, VariablePidOptions):
+            raise ValueError("options: must be a VariablePidOptions")
+        self.params = params
+        self.v_sat = _positive("V_SAT", params.V_SAT)
+        self.dt = _positive("dt", params.t_s if dt is None else dt)
+        self._gains = gains if gains is not None else VariablePidGains()
+        if not isinstance(self._gains, VariablePidGains):
+            raise ValueError("gains: must be a VariablePidGains")
+        g = self._gains
+        self._core = _PidCore(g.integral_min, g.integral_max, bool(conditional_integration))
+        self.reset()
+
+    # ---- gains -----------------------------------------------------------------------
+    @property
+    def gains(self) -> VariablePidGains:
+        return self._gains
+
+    def set_gains(self, gains: VariablePidGains | None = None,
+                  **changes: float) -> VariablePidGains:
+        """Replace the gains (a whole VariablePidGains, or named fields), validated and
+        applied all at once; the integrator state is kept (bumpless)."""
+        new = gains if gains is not None else self._gains
+        if not isinstance(new, VariablePidGains):
+            raise ValueError("gains: must be a VariablePidGains")
+        if changes:
+            new = new.replace(**changes)
+        self._core.integrator.set_bounds(new.integral_min, new.integral_max)
+        self._gains = new
+        return new
+
+    def reset(self) -> None:
+        self._core.reset()
+        self._status = PidStatus(0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, False,
+                                 False, False, "off")
+        self._last_zone = ControlZone.UNKNOWN
+        self._bc_armed = False
+        self._h_entry_T1 = math.inf
+        self._h_phase = "hold"
+        self._carry = "none"  # return_across_zones: "return" (0 V to r), "held", "none"
+        self._em: float | None = None  # measured error of the tick (measured_guard)
+
+    def handover(self, integral_term: float) -> None:
+        """Take over from another controller (a run-time switch, see
+        :class:`SwitchedController`): the integral term [V] becomes ``integral_term``
+        clamped to [integral_min, integral_max] (0 if not finite); the derivative memory
+        and the zone memories (the b/c latch, the H entry temperature) are cleared, as on
+        entering a zone. Gains are unchanged."""
+        _handover(self._core, integral_term)
+        self._last_zone = ControlZone.UNKNOWN
+        self._bc_armed = False
+        self._h_entry_T1 = math.inf
+        self._h_phase = "hold"
+        self._carry = "none"
+
+    def set_options(self, options: VariablePidOptions) -> None:
+        """Replace the options (at run time: the next tick uses them). The integrator and
+        the zone memories are kept; switching ``approach`` off ends an approach phase of
+        zone h at once (the hold proper goes on)."""
+        if not isinstance(options, VariablePidOptions):
+            raise ValueError("options: must be a VariablePidOptions")
+        self.options = options
+        if not options.approach:
+            self._h_phase = "hold"
+
+    def strain_for(self, strain: float, estimate: Any) -> float:
+        """The strain [fraction] this controller compares with the reference: the measured
+        ``strain``, or ``estimate.strain`` with ``options.error_source == "estimate"``
+        (NaN if the estimate has no finite strain: the tick then gives 0 V)."""
+        if self.options.error_source == "estimate":
+            s = getattr(estimate, "strain", math.nan)
+            return float(s) if _is_number(s) else math.nan
+        return strain
+
+    def error_for(self, reference: float, strain: float, estimate: Any) -> float:
+        """The strain error [fraction] this controller acts on:
+        r - :meth:`strain_for` (strain, estimate), i.e. r - y with the measured strain, or
+        r - estimate.strain with ``options.error_source == "estimate"``."""
+        return strain_error(reference, self.strain_for(strain, estimate))
+
+    @property
+    def voltage(self) -> float:
+        return self._status.voltage
+
+    @property
+    def integral_term(self) -> float:
+        return self._core.integrator.value
+
+    @property
+    def fault(self) -> bool:
+        return self._status.fault
+
+    @property
+    def saturated(self) -> bool:
+        return self._status.saturated
+
+    def status(self) -> PidStatus:
+        return self._status
+
+    # ---- scheduling ------------------------------------------------------------------
+    def t2_factor(self, T2: float) -> float:
+        """Zone a gain factor: t2_factor_cold at T2 <= t2_cold .. t2_factor_hot at T2 >=
+        t2_hot, linear in between (thesis 9.1: 3 at 20 degC, 1 at 90 degC)."""
+        g = self._gains
+        r = _clamp((T2 - g.t2_cold) / (g.t2_hot - g.t2_cold), 0.0, 1.0)
+        return g.t2_factor_cold + r * (g.t2_factor_hot - g.t2_factor_cold)
+
+    def a_ki(self, h: float) -> float:
+        """Zone a Ki before the T2 factor: a_ki_low_h at h <= h_low .. a_ki_high_h at
+        h >= h_high, linear in h (thesis 9.1: -190 .. -200)."""
+        g = self._gains
+        r = _clamp((h - g.h_low) / (g.h_high - g.h_low), 0.0, 1.0)
+        return g.a_ki_low_h + r * (g.a_ki_high_h - g.a_ki_low_h)
+
+    def zone_gains(self, zone: int, estimate: Estimate) -> tuple[float, float, float]:
+        """(kp, ki, kd) that the PID part of ``zone`` uses for ``estimate`` (0 for the
+        parts that are not a PID)."""
+        g = self._gains
+        z = int(zone)
+        if z == ControlZone.A:
+            m = self.t2_factor(estimate.T2)
+            return g.a_kp * m, self.a_ki(estimate.h) * m, g.a_kd * m
+        if z in (ControlZone.B, ControlZone.C):
+            return g.bc_kp, g.bc_ki, g.bc_kd
+        if z == ControlZone.D:
+            return g.d_kp, 0.0, 0.0
+        if z == ControlZone.E:
+            return g.e_kp, g.e_ki, g.e_kd
+        if z == ControlZone.F:
+            return g.f_kp, g.f_ki, 0.0
+        if z == ControlZone.G:
+            return g.g_kp, 0.0, 0.0
+        return 0.0, 0.0, 0.0
+
+    def ceiling(self, T1: float) -> float:
+        """Voltage ceiling [V] at the estimated T1: V_SAT derated to 0 at T_MAX."""
+        g = self._gains
+        if g.t_max_band > 0.0:
+            return self.v_sat * _clamp((g.t_max - T1) / g.t_max_band, 0.0, 1.0)
+        return 0.0 if T1 >= g.t_max else self.v_sat
+
+    def hold_target(self, sigma: float, error: float, t1_entry: float = math.inf) -> float:
+        """Zone h target temperature T* [degC] for the load ``sigma`` [MPa], the error and
+        the T1 at the entry into H (class docstring)."""
+        p = self.params
+        g = self._gains
+        t_cool = max(p.M_S, p.martensite_window(sigma)[0])
+        base = min(t1_entry + g.hold_cooling_margin, t_cool + g.hold_margin)
+        d = g.hold_deadband
+        dz = error - d if error > d else error + d if error < -d else 0.0
+        return min(base - g.hold_ke * dz, g.t_max - g.t_max_band)
+
+    def _r_el(self, estimate: Estimate) -> float:
+        for name in ("R_el", "r_el"):
+            r = getattr(estimate, name, None)
+            if _is_number(r) and r > 0.0:
+                return float(r)
+        return resistance(self.params, estimate.strain, estimate.xi)
+
+    # ---- one tick --------------------------------------------------------------------
+    def update(self, zone: int, error: float, estimate: Estimate, dt: float | None = None,
+               strain: float | None = None, measured_error: float | None = None) -> float:
+        """One tick: the voltage [V] in [0, V_SAT].
+
+        ``zone``: ControlZone code; ``error`` = eps_ref - eps [fraction]; ``estimate``:
+        see :class:`Estimate`; ``dt`` [s]; ``strain`` [fraction]: the strain compared with
+        eps_MAX in zone g (default: ``estimate.strain``); ``measured_error`` [fraction]:
+        r - the measured strain, for ``VariablePidOptions.measured_guard`` (None, or not
+        finite: not used).
+        """
+        self._em = float(measured_error) if _is_number(measured_error) else None
+        if dt is None:
+            dt = self.dt
+        try:
+            T1, T2 = estimate.T1, estimate.T2
+            vals = (error, dt, T1, T2, estimate.sigma, estimate.h, estimate.xi,
+                    estimate.strain, estimate.strain if strain is None else strain)
+        except AttributeError:
+            vals = (math.nan,)
+        try:
+            z = int(zone)
+        except (TypeError, ValueError):
+            z = -1
+        if z not in _ZONES or not all(_is_number(v) for v in vals) or not dt > 0.0:
+            return self._fail(z)
+        eps = float(estimate.strain if strain is None else strain)
+        e = float(error)
+        g = self._gains
+        zone_e = ControlZone(z)
+        v_max = self.ceiling(T1)
+        limited = v_max < self.v_sat
+        kp, ki, kd = self.zone_gains(zone_e, estimate)
+        core = self._core
+        mode = "pid"
+        v: float | None
+        entering_bc = zone_e in (ControlZone.B, ControlZone.C) and self._last_zone not in (
+            ControlZone.B, ControlZone.C)
+        if entering_bc:
+            self._bc_armed = False
+        o = self.options
+        carry = (o.approach and o.return_across_zones and self._carry != "none"
+                 and zone_e in (ControlZone.B, ControlZone.C))
+
+        if carry:
+            v = self._carry_return(e, estimate, v_max)
+            mode = "approach" if self._carry == "return" else "hold"
+            kp, ki, kd = 0.0, 0.0, 0.0
+        elif zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
+            # zone f's "0 V above T_MAX" is the global ceiling, 0 at T1 >= T_MAX
+            o = self.options
+            if zone_e == ControlZone.A and o.approach:
+                e -= o.contraction_overshoot  # zone a aims at r - delta (VariablePidOptions)
+            v = core.step(kp, ki, kd, e, dt, v_max)
+        elif zone_e in (ControlZone.B, ControlZone.C):
+            if e < 0.0:
+                self._bc_armed = True
+            v = core.step(kp, ki, kd, e, dt, v_max)
+            if not self._bc_armed and v is not None:
+                v, mode = 0.0, "idle"
+        elif zone_e == ControlZone.D:
+            v = self._p_only(kp, e, v_max)
+            mode = "full"
+        elif zone_e == ControlZone.G:
+            if eps > g.eps_max:
+                v = self._p_only(kp, g.eps_max - eps, v_max)
+                mode = "limit"
+            else:
+                v = self._p_only(0.0, 0.0, v_max)
+                mode = "off"
+        elif zone_e == ControlZone.H:
+            v = self._hold(e, estimate, v_max)
+            mode = "hold" if self._h_phase == "hold" else "approach"
+            kp, ki, kd = 0.0, 0.0, 0.0
+        else:  # UNKNOWN
+            v = self._p_only(0.0, 0.0, v_max)
+            mode = "off"
+
+        if v is None or not math.isfinite(v):
+            return self._fail(z)
+        v = _clamp(v, 0.0, v_max)
+        if zone_e == ControlZone.H:
+            self._carry = "return" if self._h_phase in ("cool", "return") else "none"
+        elif not carry:
+            self._carry = "none"
+        self._last_zone = zone_e
+        i_term = core.integrator.value
+        self._status = PidStatus(
+            z, kp, ki, kd, i_term / ki if ki != 0.0 else 0.0, i_term, core.p_term,
+            core.d_term, core.unclamped, v, v != core.unclamped or mode == "idle", False,
+            limited, mode)
+        return v
+
+    def _p_only(self, kp: float, e: float, v_max: float) -> float | None:
+        """P law without touching the integrator; the status terms show it."""
+        c = self._core
+        p = kp * e
+        if not math.isfinite(p):
+            return None
+        c.p_term, c.d_term, c.unclamped = p, 0.0, p
+        c.prev_error = None
+        return _clamp(p, 0.0, v_max)
+
+    def _hold(self, e: float, est: Estimate, v_max: float) -> float | None:
+        o = self.options
+        tol = o.approach_tolerance
+        if self._last_zone != ControlZone.H and self._carry == "held":
+            self._h_phase = "hold"  # the return finished in b/c: keep its temperature
+        elif self._last_zone != ControlZone.H:
+            self._h_entry_T1 = float(est.T1)
+            self._h_phase = "hold"
+            if o.approach:
+                if self._last_zone in (ControlZone.B, ControlZone.C):
+                    if self._cool_error(e) > tol:
+                        self._h_phase = "cool"
+                elif self._heat_error(e) < o.contraction_overshoot - tol:
+                    self._h_phase = "heat"
+                elif o.contraction_overshoot > 0.0:
+                    self._h_phase = "return"
+        # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
+        if self._h_phase == "heat":
+            if self._heat_error(e) < o.contraction_overshoot - tol:
+                c = self._core
+                c.p_term, c.d_term, c.unclamped = 0.0, 0.0, v_max
+                c.prev_error = None
+                return v_max
+            self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
+        if self._h_phase in ("cool", "return"):
+            if self._cool_error(e) > tol:
+                return self._p_only(0.0, 0.0, v_max)
+            self._h_phase = "hold"
+            self._h_entry_T1 = float(est.T1)  # held where the elongation reached r
+        return self._hold_power(e, est, v_max)
+
+    def _carry_return(self, e: float, est: Estimate, v_max: float) -> float | None:
+        """``return_across_zones`` in b or c (VariablePidOptions): 0 V until e <=
+        approach_tolerance, then the hold of zone h at the temperature reached."""
+        if self._carry == "return":
+            if self._cool_error(e) > self.options.approach_tolerance:
+                return self._p_only(0.0, 0.0, v_max)
+            self._carry = "held"
+            self._h_entry_T1 = float(est.T1)
+        return self._hold_power(e, est, v_max)
+
+    def _heat_error(self, e: float) -> float:
+        """The error that ends an approach at the ceiling: e, or the measured error less
+        ``measured_guard`` when that is larger (VariablePidOptions)."""
+        em, g = self._em, self.options.measured_guard
+        return e if em is None or g <= 0.0 else max(e, em - g)
+
+    def _cool_error(self, e: float) -> float:
+        """The error that ends an approach at 0 V: e, or the measured error plus
+        ``measured_guard`` when that is smaller (VariablePidOptions)."""
+        em, g = self._em, self.options.measured_guard
+        return e if em is None or g <= 0.0 else min(e, em + g)
+
+    def _hold_power(self, e: float, est: Estimate, v_max: float) -> float | None:
+        """The hold law of zone h (class docstring) around ``_h_entry_T1``."""
+        p = self.params
+        g = self._gains
+        target = self.hold_target(est.sigma, e, self._h_entry_T1)
+        r_t1 = p.R_t1
+        feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0
+        power = max(0.0, feed + g.hold_kt * (target - est.T1))
+        r_el = self._r_el(est)
+        if not (math.isfinite(power) and math.isfinite(r_el)) or r_el <= 0.0:
+            return None
+        v = math.sqrt(power * r_el)
+        c = self._core
+        c.p_term, c.d_term, c.unclamped = v, 0.0, v
+        c.prev_error = None
+        return _clamp(v, 0.0, v_max)
+
+    def _fail(self, z: int) -> float:
+        i_term = self._core.integrator.value
+        self._status = PidStatus(z if z in _ZONES else 0, 0.0, 0.0, 0.0, 0.0, i_term, 0.0,
+                                 0.0, 0.0, 0.0, False, True, False, "fault")
+        return 0.0

@@ -1,0 +1,390 @@
+"""controller_node: the fixed and the variable PID as a ROS 2 node (thin wrapper of
+:class:`sma_controller.control.pid.SwitchedController`, MODEL.md section 9, thesis 6.2 and 9.1).
+
+Subscribes ``strain`` (sma_msgs/StrainMeasurement), ``estimate`` (sma_msgs/EstimatedState),
+``zone`` (sma_msgs/ControlZone) and ``reference`` (sma_msgs/StrainReference); once the four
+messages of tick k are in (:class:`~sma_plant.ros.node_util.TickSync`, both clocks) it
+publishes ``voltage_cmd`` (sma_msgs/VoltageCommand, tick k, V in [0, V_SAT], never NaN)
+and ``controller/status`` (sma_msgs/ControllerStatus), both with the strain sample's
+header.
+
+One tick, the decision in this order:
+
+1. strain or reference value non-finite: 0 V, the controller is not stepped (its state is
+   kept), counted (``rejected_nonfinite_strain`` / ``_reference``), a warning;
+2. reference not active (its initial delay): 0 V, the controller is not stepped and keeps
+   its state, exactly as the offline loop (:mod:`sma_controller.experiments.loop`);
+3. variable PID only (the fixed PID uses no estimate): a non-finite estimate (counted
+   ``rejected_nonfinite_estimate``), a stale estimate (``EstimatedState.stale``, a
+   predict-only step: counted ``stale_estimates``) or a zone code outside 0..8 (counted
+   ``invalid_zone``): 0 V, the controller not stepped. 0 V is the safe output of a
+   heating actuator; the next good tick continues from the kept state;
+4. else the call of the offline loop, with the same arguments:
+   ``controller.command(k * t_s, r, y, zone, estimate)``, y = strain.strain (measured),
+   r = reference.strain, zone = zone.zone, estimate = the EstimatedState seen as
+   ``sma_ekf.filter.Estimate`` (:class:`~sma_controller.nodes.inputs.EstimateView`). The
+   fixed PID acts on r - y; the variable PID, with the default
+   ``variable.error_source: estimate``, on r - estimate.strain (else r - y).
+   After a gap of lost ticks (real time only) dt = gap * sample_time is passed.
+
+The output is checked once more (non-finite -> 0 V, outside [0, V_SAT] -> clamped, both
+counted; the cores never produce either). ``controller/status`` has the zone (the zone
+selector's, for both controllers), reference, the strain the acting controller compared
+with it and the error e = r - strain (``SwitchedController.strain_used``: y, or the
+estimated strain with ``variable.error_source: estimate``), the gains, integral,
+integral term and saturation of the acting controller, the voltage and the power
+V^2 / R_el with the estimated R_el (NaN when the estimate has none and V > 0). When the
+controller is not stepped (cases 1-3) the status shows 0 V, gains 0 and the kept
+integral term.
+
+A message for the tick already answered (the lockstep re-send) makes the node re-publish
+that tick's voltage_cmd (not the status: one status per tick in the bags). A strain tick
+below the last one means a new run: both controllers are reset.
+
+Parameters (all changeable at run time unless read-only; validated, an invalid change is
+refused with the reason and the old values kept; gains take effect at the next tick,
+bumpless, see :mod:`sma_controller.control.pid`):
+
+* ``controller``: variable | fixed. A switch hands the integral term [V] over to the new
+  controller (clamped into its bounds) and clears its derivative and zone memories;
+  nothing else is reset (:class:`~sma_controller.control.pid.SwitchedController`);
+* fixed PID: ``kp`` [V], ``ki`` [V/s], ``kd`` [V s] (per unit strain error, <= 0),
+  ``integral_min``, ``integral_max`` [strain s] (the clamp of the integral of e);
+* variable PID: every field of :class:`~sma_controller.control.pid.VariablePidGains` as
+  ``variable.<field>`` (e.g. ``variable.a_kp``), validated together;
+  ``variable.conditional_integration`` (read-only); the
+  :class:`~sma_controller.control.pid.VariablePidOptions` as ``variable.error_source``
+  (estimate | measured), ``variable.approach`` (bool), ``variable.approach_tolerance``
+  and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01],
+  ``variable.return_across_zones`` (bool), ``variable.measured_guard`` [strain
+  fraction]. The defaults are the library's, i.e. the
+  "limits" tuning (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of
+  issue
+  5 is the same with ``variable.return_across_zones: false``,
+  ``variable.measured_guard: 0.0``); thesis
+  9.1 as implemented before it: ``variable.a_kp: -1000.0``, ``variable.hold_margin:
+  2.0``, ``variable.error_source: measured``, ``variable.approach: false``,
+  ``variable.contraction_overshoot: 0.0``, ``variable.return_across_zones: false``,
+  ``variable.measured_guard: 0.0``
+  (``VariablePidGains.thesis()``,
+  ``VariablePidOptions.thesis()``; the zone selector's thesis values are in
+  ``zone_selector_node``);
+* ``sample_time`` (the controllers' dt; ``model.t_s`` is not used), ``model.*`` (V_SAT and
+  the variable PID's model quantities; they should equal the estimator's).
+
+There is no ``clock`` parameter: the behaviour is the same in both clocks.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import fields
+from typing import Any
+
+from sma_msgs.msg import ControllerStatus, EstimatedState, StrainMeasurement, VoltageCommand
+from sma_msgs.msg import ControlZone as ControlZoneMsg
+from sma_msgs.msg import StrainReference
+
+from sma_controller.nodes.inputs import EstimateView, TickInputsNode
+from sma_controller.control.pid import (
+    CONTROLLER_KINDS,
+    ERROR_SOURCES,
+    FixedPid,
+    SwitchedController,
+    VariablePid,
+    VariablePidGains,
+    VariablePidOptions,
+)
+from sma_controller.control.zones import ControlZone, strain_error
+from sma_plant.ros.node_util import (
+    Diagnostics,
+    LoopNode,
+    ParamSpec,
+    TickSync,
+    loop_specs,
+    model_from_values,
+    model_param_specs,
+    spin,
+    validator,
+)
+
+VARIABLE_PREFIX = "variable."
+FIXED_KEYS = ("kp", "ki", "kd", "integral_min", "integral_max")
+
+# unit and description of every VariablePidGains field (pid.VariablePidGains docstring)
+_GAIN_DOC: dict[str, tuple[str, str]] = {
+    "a_kp": ("V", "zone a: Kp (per unit strain error, <= 0)"),
+    "a_ki_high_h": ("V/s", "zone a: Ki at h >= h_high"),
+    "a_ki_low_h": ("V/s", "zone a: Ki at h <= h_low"),
+    "a_kd": ("V s", "zone a: Kd"),
+    "h_low": ("W/(m^2 K)", "zone a: h of a_ki_low_h"),
+    "h_high": ("W/(m^2 K)", "zone a: h of a_ki_high_h"),
+    "t2_cold": ("degC", "zone a: T2 of t2_factor_cold"),
+    "t2_hot": ("degC", "zone a: T2 of t2_factor_hot"),
+    "t2_factor_cold": ("-", "zone a: gain factor at T2 <= t2_cold"),
+    "t2_factor_hot": ("-", "zone a: gain factor at T2 >= t2_hot"),
+    "bc_kp": ("V", "zones b, c: Kp"),
+    "bc_ki": ("V/s", "zones b, c: Ki"),
+    "bc_kd": ("V s", "zones b, c: Kd"),
+    "d_kp": ("V", "zone d: Kp (P only, full voltage)"),
+    "e_kp": ("V", "zone e: Kp"),
+    "e_ki": ("V/s", "zone e: Ki"),
+    "e_kd": ("V s", "zone e: Kd"),
+    "f_kp": ("V", "zone f: Kp"),
+    "f_ki": ("V/s", "zone f: Ki"),
+    "g_kp": ("V", "zone g: Kp on the strain beyond eps_max"),
+    "eps_max": ("strain fraction", "zone g: strain limit eps_MAX (0 < eps_max < 0.2)"),
+    "hold_kt": ("W/K", "zone h: proportional gain on T1"),
+    "hold_margin": ("degC", "zone h: margin above the martensite start on cooling"),
+    "hold_cooling_margin": ("degC", "zone h: margin above the entry T1 after a cooling"),
+    "hold_ke": ("degC", "zone h: target shift per unit strain error beyond the deadband"),
+    "hold_deadband": ("strain fraction", "zone h: strain error dead zone half-width"),
+    "integral_min": ("V", "lower clamp of the integral term"),
+    "integral_max": ("V", "upper clamp of the integral term"),
+    "t_max": ("degC", "T_MAX: the estimated T1 must not exceed it"),
+    "t_max_band": ("degC", "voltage ceiling falls from V_SAT to 0 over this band below "
+                   "T_MAX"),
+}
+_GAIN_FIELDS = frozenset(VariablePidGains._GAINS)
+
+# unit, description, range and choices of every VariablePidOptions field (its docstring)
+_OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ...] | None]] = {
+    "error_source": ("", "the strain compared with the reference: estimate (the "
+                     "estimator's, P6 tuning) or measured (thesis 6.2)", None, None,
+                     ERROR_SOURCES),
+    "approach": ("", "zone h first finishes the move that led there, at the ceiling or "
+                 "0 V, to within approach_tolerance (P6 tuning; false: thesis 9.1)", None,
+                 None, None),
+    "approach_tolerance": ("strain fraction", "error at which an approach of zone h is "
+                           "complete (< 0.01)", 0.0, 0.01, None),
+    "contraction_overshoot": ("strain fraction", "with approach: a contraction aims at "
+                              "r - this, then elongates back to r on the martensite "
+                              "branch (P6 tuning 8e-4; 0: none; < 0.01)", 0.0, 0.01, None),
+    "return_across_zones": ("", "with approach: the elongation that finishes a move stops "
+                            "at r also while the zone selector is in b or c, then holds "
+                            "(issue 15; false: P6 tuning and thesis 9.1)", None, None, None),
+    "measured_guard": ("strain fraction", "with approach: the approach phases also end on "
+                       "the measured error, shifted by this margin (issue 15: 1.5e-4; 0: "
+                       "off, P6 tuning and thesis 9.1; < 0.01)", 0.0, 0.01, None),
+}
+OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
+assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"
+
+
+def _variable_specs() -> list[ParamSpec]:
+    defaults = VariablePidGains()
+    specs = []
+    for f in fields(VariablePidGains):
+        unit, text = _GAIN_DOC.get(f.name, ("", f.name))
+        high = 0.0 if f.name in _GAIN_FIELDS else None
+        low = 0.0 if f.name not in _GAIN_FIELDS and f.name not in (
+            "t2_cold", "t2_hot", "integral_min", "integral_max") else None
+        specs.append(ParamSpec(VARIABLE_PREFIX + f.name, float(getattr(defaults, f.name)),
+                               "variable PID " + text, unit, low, high))
+    specs.append(ParamSpec(VARIABLE_PREFIX + "conditional_integration", True,
+                           "variable PID: anti-windup by conditional integration at the "
+                           "ceiling", read_only=True))
+    opts = VariablePidOptions()
+    for name, (unit, text, low, high, choices) in _OPTION_DOC.items():
+        specs.append(ParamSpec(VARIABLE_PREFIX + name, getattr(opts, name),
+                               "variable PID option: " + text, unit, low, high, choices))
+    return specs
+
+
+CONTROLLER_SPECS = [
+    ParamSpec("controller", "variable", "acting controller: variable (zone-scheduled PID, "
+              "thesis 9.1) or fixed (reference PID, thesis 6.2)", choices=CONTROLLER_KINDS),
+    ParamSpec("kp", -200.0, "fixed PID: Kp (per unit strain error, <= 0)", "V", None, 0.0),
+    ParamSpec("ki", -20.0, "fixed PID: Ki (<= 0)", "V/s", None, 0.0),
+    ParamSpec("kd", 0.0, "fixed PID: Kd (<= 0)", "V s", None, 0.0),
+    ParamSpec("integral_min", -0.08, "fixed PID: lower clamp of the integral of e",
+              "strain s"),
+    ParamSpec("integral_max", 0.0, "fixed PID: upper clamp of the integral of e",
+              "strain s"),
+    *_variable_specs(),
+    *loop_specs("tick period t_s (the controllers' dt)"),
+] + model_param_specs()
+
+_ZONES = frozenset(int(z) for z in ControlZone)
+
+
+def fixed_gains(values: dict[str, Any]) -> dict[str, float]:
+    return {k: float(values[k]) for k in FIXED_KEYS}
+
+
+def variable_gains(values: dict[str, Any]) -> VariablePidGains:
+    """VariablePidGains from the ``variable.*`` values (ValueError with the reason)."""
+    return VariablePidGains(**{f.name: float(values[VARIABLE_PREFIX + f.name])
+                               for f in fields(VariablePidGains)})
+
+
+def variable_options(values: dict[str, Any]) -> VariablePidOptions:
+    """VariablePidOptions from the ``variable.*`` values (ValueError with the reason)."""
+    return VariablePidOptions(**{k: values[VARIABLE_PREFIX + k] for k in OPTION_KEYS})
+
+
+def make_controller(values: dict[str, Any]) -> SwitchedController:
+    """The SwitchedController the parameter values describe (ValueError with the reason)."""
+    model = model_from_values(values)
+    dt = float(values["sample_time"])
+    fixed = FixedPid(v_sat=model.V_SAT, dt=dt, **fixed_gains(values))
+    variable = VariablePid(model, variable_gains(values), dt=dt, conditional_integration=bool(
+        values[VARIABLE_PREFIX + "conditional_integration"]),
+        options=variable_options(values))
+    return SwitchedController(model, values["controller"], fixed, variable)
+
+
+class ControllerNode(TickInputsNode, LoopNode):
+    """See the module docstring."""
+
+    RESET_TEXT = "controllers reset"
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("controller", CONTROLLER_SPECS, on_change=self._on_change,
+                         validate_all=validator(make_controller), **kwargs)
+        self.controller = make_controller(self.params.values)
+        self._last_status: ControllerStatus | None = None
+        self.pub_cmd = self.loop_publisher(VoltageCommand, "voltage_cmd")
+        self.pub_status = self.loop_publisher(ControllerStatus, "controller/status")
+        self._subscribe_inputs((("strain", StrainMeasurement), ("estimate", EstimatedState),
+                                ("zone", ControlZoneMsg), ("reference", StrainReference)),
+                               TickSync)
+        self.diag = Diagnostics(self, "controller", values=self._diag_values)
+        self.get_logger().info(f"controller: {self.controller.kind}, V_SAT="
+                               f"{self.controller.params.V_SAT} V, t_s={self.dt} s")
+
+    # ---- parameters --------------------------------------------------------------
+    def _on_change(self, changed: dict[str, Any]) -> str | None:
+        new = changed["__all__"]
+        keys = set(changed) - {"__all__"}
+        ctrl = self.controller
+        try:  # validated by make_controller already: these cannot fail
+            if any(k.startswith("model.") for k in keys):
+                ctrl.set_model(model_from_values(new))
+            if keys & set(FIXED_KEYS):
+                ctrl.fixed.set_gains(**fixed_gains(new))
+            if any(k.startswith(VARIABLE_PREFIX) for k in keys):
+                ctrl.variable.set_gains(variable_gains(new))
+                options = variable_options(new)
+                if options != ctrl.variable.options:
+                    ctrl.variable.set_options(options)
+        except ValueError as exc:
+            return str(exc)
+        if "controller" in keys and ctrl.select(new["controller"]):
+            self.get_logger().info(f"controller switched to {ctrl.kind}")
+            self.diag.count("controller_switches")
+        self.diag.count("parameter_changes")
+        return None
+
+    # ---- inputs (the rest in TickInputsNode) ------------------------------------
+    def _reset_run(self) -> None:
+        self.controller.reset()
+
+    # ---- one tick ----------------------------------------------------------------
+    def _on_tick(self, tick: int, msgs: dict[str, Any]) -> None:
+        strain_msg: StrainMeasurement = msgs["strain"]
+        ref: StrainReference = msgs["reference"]
+        zone = int(msgs["zone"].zone)
+        est = EstimateView(msgs["estimate"])
+        dt = self._tick_dt(tick)
+        y = float(strain_msg.strain)
+        r = float(ref.strain)
+        ctrl = self.controller
+        problem = self._problem(est, y, r, zone)
+        stepped = False
+        if problem is not None:
+            voltage = 0.0
+        elif not ref.active:
+            voltage = 0.0  # the offline loop does not call the controller either
+        else:
+            voltage = ctrl.command(tick * self.dt, r, y, zone, est, dt)
+            stepped = True
+        voltage = self._sanitize(voltage)
+        self._report_fault(tick, None if problem is None else f"tick {tick}: {problem}: 0 V")
+
+        cmd = self._output_message(VoltageCommand)  # every field set below
+        cmd.header = strain_msg.header
+        cmd.tick = tick
+        cmd.voltage = voltage
+        self._publish_output(self.pub_cmd, cmd)  # re-published for a duplicate of the tick
+        self._last_status = self._status(strain_msg, tick, zone, r, y, est, voltage, stepped)
+        self.pub_status.publish(self._last_status)
+
+    def _problem(self, est: EstimateView, y: float, r: float, zone: int) -> str | None:
+        """Why this tick gets 0 V without stepping the controller (None: no reason)."""
+        if not math.isfinite(y):
+            self.diag.count("rejected_nonfinite_strain")
+            return "non-finite strain"
+        if not math.isfinite(r):
+            self.diag.count("rejected_nonfinite_reference")
+            return "non-finite reference"
+        if self.controller.kind == "variable":
+            bad = est.bad_fields()
+            if bad:
+                self.diag.count("rejected_nonfinite_estimate")
+                return "non-finite estimate (" + ", ".join(bad) + ")"
+            if est.stale:
+                self.diag.count("stale_estimates")
+                return "stale estimate"
+            if zone not in _ZONES:
+                self.diag.count("invalid_zone")
+                return f"invalid zone code {zone}"
+        return None
+
+    def _sanitize(self, voltage: float) -> float:
+        v_sat = float(self.controller.params.V_SAT)
+        if not math.isfinite(voltage):
+            self.diag.count("nonfinite_output")
+            self.diag.error("controller gave a non-finite voltage: 0 V")
+            return 0.0
+        if voltage < 0.0 or voltage > v_sat:
+            self.diag.count("clamped_output")
+            return min(max(voltage, 0.0), v_sat)
+        return voltage
+
+    def _status(self, strain_msg: StrainMeasurement, tick: int, zone: int, r: float, y: float,
+                est: EstimateView, voltage: float, stepped: bool) -> ControllerStatus:
+        s = self.controller.status()
+        m = self._output_message(ControllerStatus)  # every field set below
+        m.header = strain_msg.header
+        m.tick = tick
+        m.controller = self.controller.kind
+        m.zone = zone if 0 <= zone <= 255 else 0
+        m.reference = r
+        used = self.controller.strain_used(y, est)
+        m.strain = used
+        m.error = strain_error(r, used)
+        if stepped:
+            m.kp, m.ki, m.kd = float(s.kp), float(s.ki), float(s.kd)
+            m.integral = float(s.integral)
+            m.saturated = bool(s.saturated)
+        else:  # no control law acted: no gains (PidStatus convention: integral 0 at ki 0)
+            m.kp = m.ki = m.kd = 0.0
+            m.integral = 0.0
+            m.saturated = False
+        m.integral_term = float(self.controller.active.integral_term)
+        m.voltage = voltage
+        r_el = est.r_el
+        if voltage == 0.0:
+            m.power = 0.0
+        elif math.isfinite(r_el) and r_el > 0.0:
+            m.power = voltage * voltage / r_el
+        else:
+            m.power = math.nan
+        return m
+
+    def _diag_values(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"controller": self.controller.kind, **self._input_counts()}
+        s = self._last_status
+        if s is not None:
+            out.update({"tick": s.tick, "zone": s.zone, "voltage [V]": s.voltage,
+                        "error": s.error, "integral_term [V]": s.integral_term})
+        return out
+
+
+def main(args: list[str] | None = None) -> int:
+    return spin(ControllerNode, args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -28,7 +28,7 @@ def firmware_dir() -> Path:
     """``src/sma_plant/firmware`` (found from this module's real path: the symlink install
     points back at the sources)."""
     here = Path(os.path.realpath(__file__)).parent
-    fw = here.parent / "firmware"
+    fw = here.parent.parent / "firmware"  # sma_plant/board/ -> src/sma_plant/firmware
     if not (fw / "Makefile").is_file():
         raise ToolchainMissing(f"firmware sources not found at {fw} (not a source checkout)")
     return fw

@@ -164,11 +164,15 @@ class Proc:
 
 
 class Emulator:
-    """``python -m sma_plant.emulator --control`` with a line protocol on stdin/stdout."""
+    """``python -m sma_plant.emulator --control`` with a line protocol on stdin/stdout
+    (``module``: test_hil_board drives the HIL bridge, which speaks the same protocol)."""
+
+    module = "sma_plant.emulator"
+    name = "emulator"
 
     def __init__(self, link: Path, *args: str) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sma_plant.emulator", "--link", str(link), "--control",
+            [sys.executable, "-m", self.module, "--link", str(link), "--control",
              *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
             env=dict(os.environ, PYTHONUNBUFFERED="1"))
         self.lines: queue.Queue[str] = queue.Queue()
@@ -191,7 +195,7 @@ class Emulator:
         while True:
             left = end - time.monotonic()
             if left <= 0:
-                raise AssertionError(f"emulator: no {prefix!r}")
+                raise AssertionError(f"{self.name}: no {prefix!r}")
             try:
                 line = self.lines.get(timeout=left)
             except queue.Empty:

@@ -21,11 +21,8 @@ from __future__ import annotations
 
 import math
 import os
-import queue
 import signal
-import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -35,7 +32,13 @@ pytest.importorskip("rclpy")
 pytest.importorskip("serial")
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_hardware_faults import Listener, Proc, _fake_controller, _steady_at  # noqa: E402
+from test_hardware_faults import (  # noqa: E402
+    Emulator,
+    Listener,
+    Proc,
+    _fake_controller,
+    _steady_at,
+)
 
 from sma_plant.board import firmware_build  # noqa: E402
 from sma_plant.board.hil import SENSOR_GAIN, SENSOR_V0, calibration  # noqa: E402
@@ -62,57 +65,16 @@ SUPPLY = 2.0
 DRIVER = "plant: serial driver"
 
 
-class Board:
-    """``python -m sma_plant.hil --control`` and its line protocol on stdin/stdout."""
+class Board(Emulator):
+    """``python -m sma_plant.hil --control``: the same line protocol on stdin/stdout as the
+    board emulator's (test_hardware_faults.Emulator)."""
+
+    module = "sma_plant.hil"
+    name = "hil bridge"
 
     def __init__(self, link: Path, tap: Path) -> None:
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "sma_plant.hil", "--link", str(link), "--control",
-             "--supply", str(SUPPLY), "--tap", str(tap), "--seed", "4"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
-            env=dict(os.environ, PYTHONUNBUFFERED="1"))
-        self.lines: queue.Queue[str] = queue.Queue()
-        first = self.proc.stdout.readline().strip()
-        assert first == f"port {link}", first
-        self.path = str(link)
+        super().__init__(link, "--supply", str(SUPPLY), "--tap", str(tap), "--seed", "4")
         self.tap = tap
-        threading.Thread(target=self._read, daemon=True).start()
-
-    def _read(self) -> None:
-        for line in self.proc.stdout:
-            self.lines.put(line.strip())
-
-    def _expect(self, prefix: str, timeout: float = 5.0) -> str:
-        end = time.monotonic() + timeout
-        while time.monotonic() < end:
-            try:
-                line = self.lines.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if line.startswith(prefix):
-                return line
-        raise AssertionError(f"hil bridge: no {prefix!r}")
-
-    def command(self, text: str) -> None:
-        self.proc.stdin.write(text + "\n")
-        self.proc.stdin.flush()
-        self._expect(f"ok {text}")
-
-    def status(self) -> dict[str, float]:
-        self.proc.stdin.write("status\n")
-        self.proc.stdin.flush()
-        line = self._expect("status ")
-        return {k: float(v) for k, v in (w.split("=") for w in line.split()[1:])}
-
-    def stop(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.proc.stdin.write("quit\n")
-                self.proc.stdin.flush()
-                self.proc.wait(5)
-            except (OSError, subprocess.TimeoutExpired):
-                self.proc.kill()
-                self.proc.wait()
 
 
 class Host:

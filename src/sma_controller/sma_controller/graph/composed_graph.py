@@ -2,7 +2,8 @@
 or one process"), as a ROS 2 component container runs components.
 
     composed_graph [--namespace NS] [--executor events|single] [--plant sim|serial]
-        [--wait-matched S] ROLE=PARAMS_FILE [ROLE=PARAMS_FILE ...] [--ros-args ...]
+        [--wait-matched S] [--no-intra-process]
+        ROLE=PARAMS_FILE [ROLE=PARAMS_FILE ...] [--ros-args ...]
     ros2 run sma_controller composed_graph ...            (the installed executable)
     python -m sma_controller.bringup SCENARIO --compose   (writes the params files)
     ros2 launch sma_controller closed_loop.launch.py compose:=true
@@ -16,6 +17,14 @@ parameters (and parameter services), topics, QoS and /diagnostics: ``ros2 node l
 ``ros2 topic info -v``, a recorder or a remote node see the graph of the separate
 processes. Only the process is shared: one DDS participant, one executor thread (plus the
 plant's real-time ticker thread), no inter-process hops.
+
+Intra-process delivery (default; ``--no-intra-process``: DDS only): a message that one node
+publishes is handed to the callbacks of the other nodes' subscriptions in this process
+directly, and published on DDS for everyone else
+(:class:`sma_plant.ros.intra_process.IntraProcessBus`, as rclcpp's intra-process comms); the
+local subscriptions drop their own process's DDS copies and take the samples of other
+processes' publishers from DDS as usual. The nodes' /clock subscriptions (rclpy's
+TimeSource, ``use_sim_time``) are taken onto the bus as well.
 
 Why not a C++ component container: on Jazzy, ``rclcpp_components`` containers load C++
 classes only; rclpy nodes cannot be loaded into them (there is no Python component
@@ -93,6 +102,9 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ap.add_argument("--wait-matched", type=float, default=0.0, metavar="S",
                     help="before the plant: wait up to S s until every loop output has a "
                          "matched subscription (a recorder); 0: do not wait")
+    ap.add_argument("--intra-process", action=argparse.BooleanOptionalAction, default=True,
+                    help="deliver messages between the nodes of this process directly "
+                         "(and on DDS for the others; default: on)")
     ap.add_argument("--drain", type=float, default=0.5, metavar="S",
                     help="spin S s after the plant stopped, so the last tick is answered")
     ns = ap.parse_args(argv)
@@ -120,7 +132,9 @@ class ComposedGraph:
     or ``stop`` is set; :meth:`close` closes and destroys every node (plant first)."""
 
     def __init__(self, nodes: list[tuple[str, str]], namespace: str = "/sma",
-                 executor: str = "events", plant: str = "sim") -> None:
+                 executor: str = "events", plant: str = "sim",
+                 intra_process: bool = True) -> None:
+        from sma_plant.ros.intra_process import IntraProcessBus
         from sma_plant.ros.node_util import make_executor
 
         self.specs = list(nodes)
@@ -128,12 +142,21 @@ class ComposedGraph:
         self.plant_kind = plant
         self.nodes: dict[str, Any] = {}
         self.executor = make_executor(executor)
+        self.bus = IntraProcessBus(self.executor) if intra_process else None
         self.stop = threading.Event()
 
     def _make(self, role: str, params_file: str) -> Any:
         cls = node_class(role, self.plant_kind)
+        from sma_plant.ros import intra_process
+
         kw: dict[str, Any] = {"cli_args": node_arguments(params_file, self.namespace)}
-        node = cls(**kw)
+        intra_process.install(self.bus)
+        try:
+            node = cls(**kw)
+        finally:
+            intra_process.install(None)
+        if self.bus is not None:
+            self.bus.adopt_clock(node)
         self.nodes[role] = node
         self.executor.add_node(node)
         return node
@@ -202,6 +225,8 @@ class ComposedGraph:
             if closer is not None:
                 closer()
         for role in order:
+            if self.bus is not None:
+                self.bus.remove_node(self.nodes[role])
             self.executor.remove_node(self.nodes[role])
             self.nodes[role].destroy_node()
         self.nodes.clear()
@@ -217,7 +242,7 @@ def main(args: list[str] | None = None) -> int:
     ns, ros_args = parse_args(argv)
     rclpy.init(args=["composed_graph", *ros_args],
                signal_handler_options=SignalHandlerOptions.NO)
-    graph = ComposedGraph(ns.nodes, ns.namespace, ns.executor, ns.plant)
+    graph = ComposedGraph(ns.nodes, ns.namespace, ns.executor, ns.plant, ns.intra_process)
     previous = {s: signal.signal(s, lambda *_: graph.stop.set())
                 for s in (signal.SIGINT, signal.SIGTERM)}
     try:

@@ -137,7 +137,11 @@ class LastOutput:
         pub.publish(msg)
 
     def _output_message(self, msg_type: Any) -> Any:
-        """The node's reused message of ``msg_type`` (class docstring)."""
+        """The node's reused message of ``msg_type`` (class docstring); a new one per
+        call in a composed graph with intra-process delivery (the subscribers get the
+        object itself)."""
+        if getattr(self, "intra_process", None) is not None:
+            return msg_type()
         cache = self.__dict__.setdefault("_out_messages", {})
         msg = cache.get(msg_type)
         if msg is None:

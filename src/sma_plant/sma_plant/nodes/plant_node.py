@@ -156,7 +156,8 @@ class PlantNode(LoopNode):
         self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
         self.pub_state = self.loop_publisher(ActuatorStateMsg, "plant/state")
         self.sub_cmd = self.loop_subscription(VoltageCommand, "voltage_cmd", self._on_command)
-        self.pub_clock = (self.create_publisher(Clock, "/clock", clock_qos())
+        self.pub_clock = (self.local_publisher(self.create_publisher(Clock, "/clock",
+                                                                     clock_qos()))
                           if self.lockstep else None)
         # command state
         self._cmd_voltage = 0.0

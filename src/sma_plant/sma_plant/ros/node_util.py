@@ -46,6 +46,8 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
 
+from sma_plant.ros import intra_process
+
 # -------------------------------------------------------------------------------------
 # QoS
 
@@ -741,12 +743,23 @@ class LoopNode(Node):
         self.loop_qos = control_qos(int(v["qos_depth"]))
         self.shutdown_requested = False
         self.exit_code = 0
+        # composed graph: the process's intra-process delivery (None: DDS only)
+        self.intra_process = intra_process.current()
 
     def loop_publisher(self, msg_type: Any, topic: str) -> Any:
-        return self.create_publisher(msg_type, topic, self.loop_qos,
-                                     qos_overriding_options=qos_overrides())
+        pub = self.create_publisher(msg_type, topic, self.loop_qos,
+                                    qos_overriding_options=qos_overrides())
+        return self.local_publisher(pub)
+
+    def local_publisher(self, pub: Any) -> Any:
+        """``pub`` through the intra-process bus of a composed graph (else ``pub``)."""
+        return pub if self.intra_process is None else self.intra_process.publisher(pub)
 
     def loop_subscription(self, msg_type: Any, topic: str,
                           callback: Callable[[Any], None]) -> Any:
+        if self.intra_process is not None:
+            return self.intra_process.subscription(self, msg_type, topic, callback,
+                                                   self.loop_qos,
+                                                   qos_overriding_options=qos_overrides())
         return self.create_subscription(msg_type, topic, callback, self.loop_qos,
                                         qos_overriding_options=qos_overrides())

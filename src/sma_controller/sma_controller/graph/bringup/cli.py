@@ -87,6 +87,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "and QoS")
     ap.add_argument("--executor", choices=("events", "single"), default="events",
                     help="--compose: the executor of the one process (default events)")
+    ap.add_argument("--no-intra-process", dest="intra_process", action="store_false",
+                    help="--compose: DDS only between the nodes of the one process (default: "
+                         "intra-process delivery, composed_graph's docstring)")
     ap.add_argument("--dry-run", action="store_true",
                     help="resolve executables, write the params files, print the commands")
     ap.add_argument("--quiet", action="store_true", help="no progress and summary")
@@ -127,7 +130,7 @@ def options_from_args(ns: argparse.Namespace) -> RunOptions:
         settle=(ns.settle if ns.settle is not None
                 else 1.0 if clock == "realtime" else 0.0),
         priority=parse_priority(ns.priority, clock), compose=ns.compose,
-        executor=ns.executor)
+        executor=ns.executor, intra_process=ns.intra_process)
 
 
 def main(argv: list[str] | None = None) -> int:

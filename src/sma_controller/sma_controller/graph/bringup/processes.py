@@ -326,6 +326,7 @@ class RunOptions:
     quiet: bool = False
     compose: bool = False
     executor: str = "events"
+    intra_process: bool = True  # --compose: composed_graph's intra-process delivery
 
 
 #: the role of the one process of a composed graph
@@ -421,6 +422,8 @@ class Bringup:
         args = [f"{c.role}={c.params_file}" for c in nodes]
         args += ["--namespace", self.o.namespace, "--plant", self.o.plant,
                  "--executor", self.o.executor]
+        if not self.o.intra_process:
+            args.append("--no-intra-process")
         if rec:
             # the recorder must have matched every loop output before the first tick
             args += ["--wait-matched", f"{self.o.start_timeout:g}"]

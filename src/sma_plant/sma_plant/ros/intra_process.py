@@ -1,0 +1,266 @@
+"""Intra-process delivery of a composed graph (issue 16), as rclcpp's intra-process comms.
+
+In a composed graph (:mod:`sma_controller.graph.composed_graph`) every node lives in one
+process; a message that one node publishes and another node of the same process
+subscribes need not go through DDS, its serialisation, the DDS reader's history, an
+executor event and a deserialisation into a new Python message per subscriber.
+:class:`IntraProcessBus` hands the published message object itself to the local
+subscribers' callbacks, and still publishes it on DDS for everyone else (a recorder,
+``ros2 topic echo``, a remote node), so the graph seen from outside is unchanged: the
+same nodes, publishers, subscriptions, topics, types and QoS.
+
+How the local subscriptions ignore their own process's DDS copies: a subscription made
+through the bus is a DDS subscription of its node like any other, but ``raw`` (it takes
+the serialised bytes, without building a message); the bus's publisher serialises the
+message once (:func:`rclpy.serialization.serialize_message`), publishes those bytes
+(``publish_raw``: what DDS carries is the same), and notes them as expected at each
+local subscription of the topic. A DDS sample whose bytes a subscription expects is its
+own process's copy and is dropped; any other sample (another process's publisher) is
+deserialised and given to the callback, as without the bus. (rclpy Jazzy gives no
+publisher GID in the message info, hence the bytes; an outside publisher sending the
+very same bytes as a local one at the same moment would be taken for the local copy:
+it is a duplicate of a message already delivered.) Expectations that never meet their
+copy (a KEEP_LAST reader history that overflowed while the executor was busy) are
+dropped oldest first beyond :data:`MAX_EXPECTED`.
+
+Nobody outside: a publication on a VOLATILE topic (the loop's QoS) whose matched DDS
+subscriptions are all local ones is not written to DDS at all (nobody else would get it;
+a late joiner gets no history of a volatile topic anyway), as rclcpp's intra-process
+publisher does; as soon as a subscription of another process matches (a recorder,
+``ros2 topic echo``), every publication goes to DDS too. A topic whose QoS is overridden
+to TRANSIENT_LOCAL is always written to DDS.
+
+Threads: local delivery happens on the executor's thread only. A message published from
+another thread (the plant's real-time ticker) goes through DDS alone, and the local
+subscriptions take it from DDS as usual; so every callback still runs on the one executor
+thread. The local callbacks run from a queue, in publication order, in an executor task
+(never inside the publisher's ``publish``: a publisher may hold a lock there); a task
+runs at most :data:`BUDGET_S` of callbacks, then hands the rest to a new task, so that
+timers, services and DDS samples are served in between (a lockstep run is one endless
+chain of callbacks).
+
+QoS: a local pair is delivered locally only when DDS would match it (a RELIABLE
+subscription does not take a BEST_EFFORT publisher); the history depth of the local
+queue is unbounded (the callbacks keep up: they run in the publishing thread's
+executor).
+
+A message delivered locally is the publisher's object, shared by its subscribers: the
+subscribers must not modify it, and the publisher must not reuse it for a later message
+(:meth:`IntraProcessBus.fresh_messages`: the nodes build a new output message per tick
+when the bus is active).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+
+#: the longest run of local callbacks in one executor task [s]
+BUDGET_S = 0.002
+#: expected own copies kept per local subscription (oldest dropped beyond)
+MAX_EXPECTED = 1000
+
+_current: IntraProcessBus | None = None
+
+
+def current() -> IntraProcessBus | None:
+    """The bus installed for the nodes built now (:func:`install`), or None."""
+    return _current
+
+
+def install(bus: IntraProcessBus | None) -> None:
+    """Make ``bus`` the one the nodes built from now on use (None: none)."""
+    global _current
+    _current = bus
+
+
+def _compatible(pub_qos: Any, sub_qos: Any) -> bool:
+    """Whether DDS matches a publisher and a subscription on reliability (the policy that
+    decides delivery here; durability and history do not matter to a live sample)."""
+    return not (sub_qos.reliability == ReliabilityPolicy.RELIABLE
+                and pub_qos.reliability == ReliabilityPolicy.BEST_EFFORT)
+
+
+class LocalSubscription:
+    """One local subscription: its DDS (raw) subscription, the user callback, and the
+    bytes of its own process's copies still to come."""
+
+    __slots__ = ("topic", "msg_type", "callback", "qos", "expected", "dds", "dropped_own",
+                 "from_dds")
+
+    def __init__(self, topic: str, msg_type: Any, callback: Callable[[Any], None],
+                 qos: Any) -> None:
+        self.topic = topic
+        self.msg_type = msg_type
+        self.callback = callback
+        self.qos = qos
+        self.expected: dict[bytes, int] = {}
+        self.dds: Any = None
+        self.dropped_own = 0  # own copies dropped
+        self.from_dds = 0  # samples of other processes delivered
+
+    def expect(self, data: bytes) -> None:
+        exp = self.expected
+        exp[data] = exp.get(data, 0) + 1
+        if len(exp) > MAX_EXPECTED:
+            del exp[next(iter(exp))]
+
+    def on_dds(self, data: bytes) -> None:
+        """A DDS sample (serialised): the own copy is dropped, another's delivered."""
+        n = self.expected.get(data)
+        if n is not None:
+            if n > 1:
+                self.expected[data] = n - 1
+            else:
+                del self.expected[data]
+            self.dropped_own += 1
+            return
+        self.from_dds += 1
+        self.callback(deserialize_message(data, self.msg_type))
+
+
+class IntraProcessPublisher:
+    """A node's publisher through the bus: :meth:`publish` publishes on DDS and queues
+    the message for the local subscriptions of its topic; everything else is the rclpy
+    publisher's (``topic_name``, ``get_subscription_count``, ``wait_for_all_acked``...)."""
+
+    def __init__(self, bus: IntraProcessBus, publisher: Any) -> None:
+        self._bus = bus
+        self.publisher = publisher
+        self.topic = publisher.topic_name
+        self._version = -1
+        self._locals: list[LocalSubscription] = []
+        # a volatile topic has no history for late joiners: nobody outside, no DDS sample
+        self._volatile = publisher.qos_profile.durability == DurabilityPolicy.VOLATILE
+        self.dds_skipped = 0  # publications that no subscription outside wanted
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.publisher, name)
+
+    def local_subscriptions(self) -> list[LocalSubscription]:
+        bus = self._bus
+        if self._version != bus.version:
+            qos = self.publisher.qos_profile
+            self._locals = [s for s in bus.subscriptions.get(self.topic, ())
+                            if _compatible(qos, s.qos)]
+            self._version = bus.version
+        return self._locals
+
+    def outside_subscriptions(self) -> int:
+        """Matched DDS subscriptions that are not this process's local ones."""
+        return self.publisher.get_subscription_count() - len(self.local_subscriptions())
+
+    def publish(self, msg: Any) -> None:
+        bus = self._bus
+        pub = self.publisher
+        if threading.get_ident() != bus.thread:
+            pub.publish(msg)  # not the executor's thread: DDS only (module docstring)
+            return
+        subs = self.local_subscriptions()
+        if self._volatile and pub.get_subscription_count() <= len(subs):
+            self.dds_skipped += 1  # nobody outside this process (rclcpp does the same)
+        elif subs:
+            data = serialize_message(msg)
+            for s in subs:
+                s.expect(data)
+            pub.publish(data)  # rclpy: bytes are published raw
+        else:
+            pub.publish(msg)
+        if subs:
+            bus.deliver(subs, msg)
+
+
+class IntraProcessBus:
+    """The local delivery of one process (module docstring). ``executor`` runs the
+    delivery tasks (``create_task``); the thread that builds the bus is the executor's."""
+
+    def __init__(self, executor: Any, budget_s: float = BUDGET_S) -> None:
+        self.executor = executor
+        self.budget_s = float(budget_s)
+        self.thread = threading.get_ident()
+        self.subscriptions: dict[str, list[LocalSubscription]] = {}
+        self.version = 0
+        self._queue: deque[tuple[Callable[[Any], None], Any]] = deque()
+        self._scheduled = False
+        self.delivered = 0  # local deliveries
+        self.tasks = 0  # executor tasks that ran deliveries
+
+    # ---- building --------------------------------------------------------------
+    def publisher(self, publisher: Any) -> IntraProcessPublisher:
+        """Wrap an rclpy publisher of a node of this process."""
+        return IntraProcessPublisher(self, publisher)
+
+    def subscription(self, node: Any, msg_type: Any, topic: str,
+                     callback: Callable[[Any], None], qos: Any, **kwargs: Any) -> Any:
+        """``node.create_subscription(msg_type, topic, ...)`` as seen from outside (same
+        topic, type, QoS and options), taking local messages from the bus. Returns the
+        rclpy subscription."""
+        local = LocalSubscription("", msg_type, callback, qos)
+        sub = node.create_subscription(msg_type, topic, local.on_dds, qos, raw=True, **kwargs)
+        local.topic = sub.topic_name
+        local.qos = sub.qos_profile
+        local.dds = sub
+        self.subscriptions.setdefault(local.topic, []).append(local)
+        self.version += 1
+        return sub
+
+    def adopt_clock(self, node: Any) -> bool:
+        """Take ``node``'s /clock subscription (rclpy's TimeSource, with use_sim_time) onto
+        the bus: the same subscription (topic, type, QoS) remade raw, its callback the
+        TimeSource's. Returns True if there was one."""
+        ts = getattr(node, "_time_source", None)
+        sub = getattr(ts, "_clock_sub", None)
+        if sub is None:
+            return False
+        topic, msg_type, qos = sub.topic_name, sub.msg_type, sub.qos_profile
+        node.destroy_subscription(sub)
+        ts._clock_sub = self.subscription(node, msg_type, topic, ts.clock_callback, qos)
+        return True
+
+    def remove_node(self, node: Any) -> None:
+        """Forget the local subscriptions of ``node`` (before it is destroyed)."""
+        subs = {id(s) for s in getattr(node, "subscriptions", [])}
+        for topic, lst in list(self.subscriptions.items()):
+            self.subscriptions[topic] = [s for s in lst if id(s.dds) not in subs]
+        self.version += 1
+
+    @staticmethod
+    def fresh_messages() -> bool:
+        """True: a publisher must build a new message for every publication."""
+        return True
+
+    # ---- delivery --------------------------------------------------------------
+    def deliver(self, subs: list[LocalSubscription], msg: Any) -> None:
+        q = self._queue
+        for s in subs:
+            q.append((s.callback, msg))
+        if not self._scheduled:
+            self._scheduled = True
+            self.executor.create_task(self._run)
+
+    def _run(self) -> None:
+        """One task: the queued callbacks, for at most ``budget_s``."""
+        self.tasks += 1
+        q = self._queue
+        end = time.monotonic() + self.budget_s
+        try:
+            while q:
+                callback, msg = q.popleft()
+                self.delivered += 1
+                callback(msg)
+                if time.monotonic() > end:
+                    break
+        finally:
+            if q:
+                self.executor.create_task(self._run)
+            else:
+                self._scheduled = False
+
+    def pending(self) -> int:
+        return len(self._queue)

@@ -182,3 +182,23 @@ def test_install_and_current():
     finally:
         intra_process.install(None)
     assert intra_process.current() is None
+
+
+def test_has_readers_skips_only_a_volatile_topic_nobody_reads(ctx):
+    from rclpy.qos import DurabilityPolicy
+
+    from sma_plant.ros.node_util import has_readers
+
+    node = rclpy.create_node("w", namespace="/t", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    try:
+        vol = node.create_publisher(Int64, "v", control_qos())
+        latched = node.create_publisher(Int64, "l", QoSProfile(
+            depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        assert not has_readers(vol)
+        assert has_readers(latched)  # a late joiner would get its history
+        node.create_subscription(Int64, "v", lambda m: None, control_qos())
+        assert spin_both([ex], lambda: has_readers(vol))
+    finally:
+        node.destroy_node()

@@ -387,10 +387,11 @@ def run_bench(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float
               priority: tuple[str, int] | None, dom: int, workdir: Path, *,
               plant: str = "sim", port: str = "", controller: str | None = None,
               stages: bool = False, warmup: float = 1.0, compose: bool = False,
-              quiet: bool = False) -> tuple[int, dict[str, Any]]:
+              quiet: bool = False, intra_process: bool = True) -> tuple[int, dict[str, Any]]:
     """One real-time run of the graph with the probe, the stall monitor and the CPU
-    windows (module docstring); ``compose``: the composed graph (one process). Returns
-    (exit code, the report of :func:`print_report`)."""
+    windows (module docstring); ``compose``: the composed graph (one process; with
+    ``intra_process=False`` DDS only between its nodes). Returns (exit code, the report
+    of :func:`print_report`)."""
     overrides = {r: dict(v) for r, v in overrides.items()}
     # the plant (or driver) holds its first tick until the probe is matched too
     n_down = len([r for r in sc.graph if r != "plant"])
@@ -417,7 +418,8 @@ def run_bench(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float
                       controller=controller or sc.controller, duration=float(seconds),
                       plant=plant, port=port, log_dir=workdir, domain_id=dom,
                       overrides=overrides, settle=1.0, priority=priority,
-                      progress_every=max(2.0, seconds / 10.0), compose=compose, quiet=quiet)
+                      progress_every=max(2.0, seconds / 10.0), compose=compose, quiet=quiet,
+                      intra_process=intra_process)
     try:
         b = Bringup(opts)
         b.plan()
@@ -441,7 +443,8 @@ def run_bench(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float
         probe.close()
     res = b.result if b is not None else {}
     report = {"scenario": sc.name, "plant": plant, "port": port,
-              "mode": "composed" if compose else "processes",
+              "mode": ("composed" if intra_process else "composed-dds") if compose
+              else "processes",
               "scheduling": priority_text(priority),
               "seconds": seconds, "domain_id": dom, "exit_code": code,
               "probe": fig, "machine_stalls": stalls.figures(),

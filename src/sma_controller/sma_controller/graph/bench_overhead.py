@@ -11,7 +11,8 @@ On the same scenario and machine, one after the other in this command:
    :func:`sma_controller.experiments.protocols_control.run_controller`'s set-up) ticked for the
    lockstep duration, no trace recording: simulated seconds per wall second;
 2. **lockstep**, per mode (``processes``: one process per node, ``composed``: every node
-   in one process, ``bringup --compose``): the bring-up's lockstep run (no bag) of the
+   in one process, ``bringup --compose``; ``composed-dds``: the same without intra-process
+   delivery, to compare): the bring-up's lockstep run (no bag) of the
    same simulated time, its speed (simulated time / wall time of the ticking, from the
    plant's log) and the **ratio to the offline loop**, and the CPU of the graph;
 3. **real time**, per mode: :func:`sma_controller.graph.bench.run_bench` (200 Hz, the
@@ -51,9 +52,15 @@ from sma_controller.graph.bringup import (
     priority_text,
 )
 
-MODES = ("processes", "composed")
+MODES = ("processes", "composed", "composed-dds")
+#: the modes run by default (composed-dds: composed without intra-process delivery, to
+#: compare)
+DEFAULT_MODES = ("processes", "composed")
+#: mode -> (compose, intra_process)
+MODE_OPTIONS = {"processes": (False, True), "composed": (True, True),
+                "composed-dds": (True, False)}
 #: the issue's targets (ratios to the offline loop; real time composed)
-TARGET_LOCKSTEP = {"composed": 0.35, "processes": 0.15}
+TARGET_LOCKSTEP = {"composed": 0.35, "processes": 0.15, "composed-dds": 0.35}
 TARGET_RT_CPU = 35.0  # [% of one core], composed
 TARGET_RT_P99_MS = 2.0
 
@@ -99,11 +106,12 @@ def offline_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controller
 
 def lockstep_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controller: str,
                    seconds: float, dom: int, workdir: Path, compose: bool,
-                   executor: str = "events") -> dict[str, Any]:
+                   executor: str = "events", intra_process: bool = True) -> dict[str, Any]:
     """One lockstep bring-up (no bag) of ``seconds`` simulated: its speed and CPU."""
     opts = RunOptions(scenario=sc, clock="lockstep", controller=controller,
                       duration=float(seconds), log_dir=workdir, domain_id=dom,
-                      overrides=overrides, compose=compose, executor=executor, quiet=True)
+                      overrides=overrides, compose=compose, executor=executor, quiet=True,
+                      intra_process=intra_process)
     b = Bringup(opts)
     b.plan()
     code = b.run()
@@ -155,7 +163,7 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
                          f"{ms['period_ms']:g} ms thread, later than 5 ms {ms['over_5ms']}, "
                          f"2.5 ms {ms['over_2_5ms']}, 1 ms {ms['over_1ms']}; p99 "
                          f"{ms['p99_ms']:.3f} ms, max {ms['max_ms']:.3f} ms")
-        if mode == "composed":
+        if mode.startswith("composed"):
             ok_cpu = cpu < TARGET_RT_CPU
             ok_lat = p["latency_p99_ms"] < TARGET_RT_P99_MS
             lines.append(f"  targets: CPU < {TARGET_RT_CPU:g} % {'met' if ok_cpu else 'NOT met'}"
@@ -177,8 +185,10 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--reference-delay", type=float, default=5.0, metavar="S",
                     help="reference start [s] (the scenario's conditioning is shortened "
                          "to this, so a short run is closed-loop control; default 5)")
-    ap.add_argument("--modes", default=",".join(MODES),
-                    help="graph modes, comma separated: processes, composed (default both)")
+    ap.add_argument("--modes", default=",".join(DEFAULT_MODES),
+                    help="graph modes, comma separated: processes, composed, composed-dds "
+                         "(composed without intra-process delivery; default: processes,"
+                         "composed)")
     ap.add_argument("--priority", default="normal", metavar="normal|nice:N|rt:N|auto",
                     help="scheduling of the real-time runs (default normal: the target's)")
     ap.add_argument("--param", "-p", action="append", default=[], metavar="ROLE.NAME=VALUE")
@@ -202,7 +212,7 @@ def main(argv: list[str] | None = None) -> int:
         modes = [m.strip() for m in ns.modes.split(",") if m.strip()]
         bad = [m for m in modes if m not in MODES]
         if bad or not modes:
-            raise BringupError(f"--modes {ns.modes!r}: processes and/or composed")
+            raise BringupError(f"--modes {ns.modes!r}: processes, composed, composed-dds")
         if not ns.lockstep_seconds > 0 or ns.realtime_seconds < 0:
             raise BringupError("--lockstep-seconds must be > 0, --realtime-seconds >= 0")
     except BringupError as exc:
@@ -220,17 +230,19 @@ def main(argv: list[str] | None = None) -> int:
     report["offline"] = offline_speed(sc, overrides, controller, ns.lockstep_seconds)
     for mode in modes:
         print(f"[overhead] lockstep, {mode}", flush=True)
+        compose, intra = MODE_OPTIONS[mode]
         ls = lockstep_speed(sc, overrides, controller, ns.lockstep_seconds, dom,
-                            workdir / f"lockstep_{mode}", mode == "composed")
+                            workdir / f"lockstep_{mode}", compose, intra_process=intra)
         ls["ratio"] = ratio(ls["speed_factor"], report["offline"]["speed_factor"])
         report["lockstep"][mode] = ls
         code = code or ls["exit_code"]
     if ns.realtime_seconds > 0:
         for mode in modes:
             print(f"[overhead] real time, {mode}, {ns.realtime_seconds:g} s", flush=True)
+            compose, intra = MODE_OPTIONS[mode]
             c, rt = run_bench(sc, overrides, ns.realtime_seconds, priority, dom,
                               workdir / f"realtime_{mode}", controller=controller,
-                              compose=mode == "composed", quiet=True)
+                              compose=compose, quiet=True, intra_process=intra)
             print_report(rt)
             report["realtime"][mode] = rt
             code = code or c

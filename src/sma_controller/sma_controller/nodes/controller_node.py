@@ -101,6 +101,7 @@ from sma_plant.ros.node_util import (
     LoopNode,
     ParamSpec,
     TickSync,
+    has_readers,
     loop_specs,
     model_from_values,
     model_param_specs,
@@ -308,7 +309,8 @@ class ControllerNode(TickInputsNode, LoopNode):
         cmd.voltage = voltage
         self._publish_output(self.pub_cmd, cmd)  # re-published for a duplicate of the tick
         self._last_status = self._status(strain_msg, tick, zone, r, y, est, voltage, stepped)
-        self.pub_status.publish(self._last_status)
+        if has_readers(self.pub_status):  # nobody reads it (no bag): nothing written
+            self.pub_status.publish(self._last_status)
 
     def _problem(self, est: EstimateView, y: float, r: float, zone: int) -> str | None:
         """Why this tick gets 0 V without stepping the controller (None: no reason)."""

@@ -325,8 +325,6 @@ class PlantNode(LoopNode):
     def _publish(self, s: ActuatorState) -> None:
         stamp = self._stamp(s.tick)
         frame = self.params["frame_id"]
-        if self.pub_clock is not None:
-            self.pub_clock.publish(Clock(clock=stamp))
         m = StrainMeasurement()
         m.header.stamp = stamp
         m.header.frame_id = frame
@@ -342,6 +340,11 @@ class PlantNode(LoopNode):
                                                                               s.r_el))
         m.resistance, m.resistance_variance = self._resistance_sample[1]
         self.pub_strain.publish(m)
+        # /clock after strain: the tick's chain (estimator, zone selector, controller)
+        # starts before the four /clock samples are written (no node's lockstep logic
+        # reads the ROS time; measured: 1.3-1.5x the lockstep speed of separate processes)
+        if self.pub_clock is not None:
+            self.pub_clock.publish(Clock(clock=stamp))
         # nobody to read the ground truth (no recorder): not built nor serialised
         if self.params["publish_state"] and self.pub_state.get_subscription_count() > 0:
             g = ActuatorStateMsg()

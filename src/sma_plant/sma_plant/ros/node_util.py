@@ -408,6 +408,15 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
+def has_readers(pub: Any) -> bool:
+    """Whether a publication of ``pub`` can reach anyone: False for a VOLATILE publisher
+    (the loop's QoS) without a matched subscription (a late joiner gets no volatile
+    sample, so skipping it changes nothing anybody sees); True otherwise."""
+    if pub.qos_profile.durability != DurabilityPolicy.VOLATILE:
+        return True
+    return pub.get_subscription_count() > 0
+
+
 # -------------------------------------------------------------------------------------
 # Tick synchronisation
 

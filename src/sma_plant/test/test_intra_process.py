@@ -202,3 +202,21 @@ def test_has_readers_skips_only_a_volatile_topic_nobody_reads(ctx):
         assert spin_both([ex], lambda: has_readers(vol))
     finally:
         node.destroy_node()
+
+
+def test_a_failing_callback_stops_the_delivery_and_is_kept_for_the_owner(ctx):
+    p = Process(ctx)
+
+    def fail(msg: Int64) -> None:
+        raise ValueError(f"bad {msg.data}")
+
+    p.bus.subscription(p.b, Int64, "x", fail, control_qos(100))
+    try:
+        p.pub.publish(Int64(data=1))
+        assert spin_both([p.ex], lambda: p.bus.error is not None)
+        assert str(p.bus.error) == "bad 1"
+        p.pub.publish(Int64(data=2))  # nothing more is delivered locally
+        testing.spin_for(p.ex, 0.1)
+        assert p.bus.pending() == 0 and [m.data for m in p.got] in ([], [1])
+    finally:
+        p.destroy()

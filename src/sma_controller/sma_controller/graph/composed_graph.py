@@ -206,8 +206,12 @@ class ComposedGraph:
 
         from sma_plant.ros.node_util import spin_until
 
+        bus = self.bus
         spin_until(self.executor, self.nodes["plant"],
-                   lambda: self.stop.is_set() or self.plant_done())
+                   lambda: self.stop.is_set() or self.plant_done()
+                   or (bus is not None and bus.error is not None))
+        if bus is not None and bus.error is not None:
+            raise bus.error  # a node's callback failed (as in its own process)
         if self.plant_done() and not self.stop.is_set():
             end = time.monotonic() + drain_s
             while rclpy.ok() and time.monotonic() < end:

@@ -189,6 +189,7 @@ class IntraProcessBus:
         self._queue: deque[tuple[Callable[[Any], None], Any]] = deque()
         self._scheduled = False
         self.delivered = 0  # local deliveries
+        self.error: Exception | None = None  # a local callback's exception (see _run)
         self.tasks = 0  # executor tasks that ran deliveries
 
     # ---- building --------------------------------------------------------------
@@ -237,6 +238,8 @@ class IntraProcessBus:
 
     # ---- delivery --------------------------------------------------------------
     def deliver(self, subs: list[LocalSubscription], msg: Any) -> None:
+        if self.error is not None:
+            return  # a callback failed: the owner stops the process
         q = self._queue
         for s in subs:
             q.append((s.callback, msg))
@@ -245,7 +248,10 @@ class IntraProcessBus:
             self.executor.create_task(self._run)
 
     def _run(self) -> None:
-        """One task: the queued callbacks, for at most ``budget_s``."""
+        """One task: the queued callbacks, for at most ``budget_s``. A callback's
+        exception stops the delivery and is kept in ``error`` (the owner re-raises it
+        after spinning, as an exception in a DDS callback ends ``spin``): raised in a
+        task, it crashes rclpy 7.1's EventsExecutor (a segmentation fault, tried)."""
         self.tasks += 1
         q = self._queue
         end = time.monotonic() + self.budget_s
@@ -256,11 +262,14 @@ class IntraProcessBus:
                 callback(msg)
                 if time.monotonic() > end:
                     break
-        finally:
-            if q:
-                self.executor.create_task(self._run)
-            else:
-                self._scheduled = False
+        except Exception as exc:  # noqa: BLE001 - kept and re-raised by the owner
+            self.error = exc
+            q.clear()
+            return
+        if q:
+            self.executor.create_task(self._run)
+        else:
+            self._scheduled = False
 
     def pending(self) -> int:
         return len(self._queue)

@@ -127,16 +127,20 @@ def test_samples_of_another_process_still_reach_a_local_subscription(ctx):
         p.destroy()
 
 
-def test_a_publication_from_another_thread_goes_through_dds(ctx):
+def test_a_publication_from_another_thread_is_delivered_on_the_executor_thread(ctx):
     p = Process(ctx)
+    threads: list[int] = []
+    p.bus.subscription(p.b, Int64, "x", lambda m: threads.append(threading.get_ident()),
+                       control_qos(100))
     try:
-        assert spin_both([p.ex], lambda: p.pub.get_subscription_count() >= 1)
-        t = threading.Thread(target=lambda: p.pub.publish(Int64(data=3)))
+        assert spin_both([p.ex], lambda: p.pub.get_subscription_count() >= 2)
+        t = threading.Thread(target=lambda: [p.pub.publish(Int64(data=i)) for i in range(50)])
         t.start()
         t.join()
-        assert p.bus.pending() == 0  # nothing queued locally from that thread
-        assert spin_both([p.ex], lambda: len(p.got) == 1)
-        assert p.got[0].data == 3 and p.bus.subscriptions["/t/x"][0].from_dds == 1
+        assert spin_both([p.ex], lambda: len(p.got) == 50)
+        assert [m.data for m in p.got] == list(range(50))
+        assert set(threads) == {threading.get_ident()}  # the executor's (this) thread
+        assert p.bus.subscriptions["/t/x"][0].from_dds == 0
     finally:
         p.destroy()
 

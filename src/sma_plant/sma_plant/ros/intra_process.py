@@ -30,19 +30,18 @@ publisher does; as soon as a subscription of another process matches (a recorder
 ``ros2 topic echo``), every publication goes to DDS too. A topic whose QoS is overridden
 to TRANSIENT_LOCAL is always written to DDS.
 
-Threads: local delivery happens on the executor's thread only. A message published from
-another thread (the plant's real-time ticker) goes through DDS alone, and the local
-subscriptions take it from DDS as usual; so every callback still runs on the one executor
-thread. The local callbacks run from a queue, in publication order, in an executor task
-(never inside the publisher's ``publish``: a publisher may hold a lock there); a task
-runs at most :data:`BUDGET_S` of callbacks, then hands the rest to a new task, so that
-timers, services and DDS samples are served in between (a lockstep run is one endless
-chain of callbacks).
+Threads: the local callbacks run from a queue, in publication order, in an executor task
+(``create_task``), so always on the executor's thread, whichever thread published (the
+plant's real-time ticker publishes from its own thread), and never inside the
+publisher's ``publish`` (a publisher may hold a lock there); a task runs at most
+:data:`BUDGET_S` of callbacks, then hands the rest to a new task, so that timers,
+services and DDS samples are served in between (a lockstep run is one endless chain of
+callbacks).
 
 QoS: a local pair is delivered locally only when DDS would match it (a RELIABLE
 subscription does not take a BEST_EFFORT publisher); the history depth of the local
-queue is unbounded (the callbacks keep up: they run in the publishing thread's
-executor).
+queue is unbounded (the callbacks keep up: a lockstep publisher waits for its answer; in
+real time one tick's messages are a few per 5 ms).
 
 A message delivered locally is the publisher's object, shared by its subscribers: the
 subscribers must not modify it, and the publisher must not reuse it for a later message
@@ -159,9 +158,6 @@ class IntraProcessPublisher:
     def publish(self, msg: Any) -> None:
         bus = self._bus
         pub = self.publisher
-        if threading.get_ident() != bus.thread:
-            pub.publish(msg)  # not the executor's thread: DDS only (module docstring)
-            return
         subs = self.local_subscriptions()
         if self._volatile and pub.get_subscription_count() <= len(subs):
             self.dds_skipped += 1  # nobody outside this process (rclcpp does the same)
@@ -178,16 +174,16 @@ class IntraProcessPublisher:
 
 class IntraProcessBus:
     """The local delivery of one process (module docstring). ``executor`` runs the
-    delivery tasks (``create_task``); the thread that builds the bus is the executor's."""
+    delivery tasks (``create_task``, which may be called from any thread)."""
 
     def __init__(self, executor: Any, budget_s: float = BUDGET_S) -> None:
         self.executor = executor
         self.budget_s = float(budget_s)
-        self.thread = threading.get_ident()
         self.subscriptions: dict[str, list[LocalSubscription]] = {}
         self.version = 0
         self._queue: deque[tuple[Callable[[Any], None], Any]] = deque()
-        self._scheduled = False
+        self._scheduled = False  # a task is queued or running (guarded by _lock)
+        self._lock = threading.Lock()
         self.delivered = 0  # local deliveries
         self.error: Exception | None = None  # a local callback's exception (see _run)
         self.tasks = 0  # executor tasks that ran deliveries
@@ -243,9 +239,11 @@ class IntraProcessBus:
         q = self._queue
         for s in subs:
             q.append((s.callback, msg))
-        if not self._scheduled:
+        with self._lock:
+            if self._scheduled:
+                return
             self._scheduled = True
-            self.executor.create_task(self._run)
+        self.executor.create_task(self._run)
 
     def _run(self) -> None:
         """One task: the queued callbacks, for at most ``budget_s``. A callback's
@@ -266,10 +264,11 @@ class IntraProcessBus:
             self.error = exc
             q.clear()
             return
-        if q:
-            self.executor.create_task(self._run)
-        else:
-            self._scheduled = False
+        with self._lock:
+            if not q:
+                self._scheduled = False
+                return
+        self.executor.create_task(self._run)
 
     def pending(self) -> int:
         return len(self._queue)

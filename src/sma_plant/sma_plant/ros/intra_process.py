@@ -60,6 +60,8 @@ from typing import Any
 from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
+from sma_plant.ros import fast_cdr
+
 #: the longest run of local callbacks in one executor task [s]
 BUDGET_S = 0.002
 #: expected own copies kept per local subscription (oldest dropped beyond)
@@ -91,7 +93,7 @@ class LocalSubscription:
     bytes of its own process's copies still to come."""
 
     __slots__ = ("topic", "msg_type", "callback", "qos", "expected", "dds", "dropped_own",
-                 "from_dds")
+                 "from_dds", "decode")
 
     def __init__(self, topic: str, msg_type: Any, callback: Callable[[Any], None],
                  qos: Any) -> None:
@@ -101,6 +103,8 @@ class LocalSubscription:
         self.qos = qos
         self.expected: dict[bytes, int] = {}
         self.dds: Any = None
+        self.decode = fast_cdr.decoder(msg_type) or (
+            lambda data: deserialize_message(data, msg_type))
         self.dropped_own = 0  # own copies dropped
         self.from_dds = 0  # samples of other processes delivered
 
@@ -121,7 +125,7 @@ class LocalSubscription:
             self.dropped_own += 1
             return
         self.from_dds += 1
-        self.callback(deserialize_message(data, self.msg_type))
+        self.callback(self.decode(data))
 
 
 class IntraProcessPublisher:

@@ -46,7 +46,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.qos_overriding_options import QoSOverridingOptions, QoSPolicyKind
 
-from sma_plant.ros import intra_process
+from sma_plant.ros import fast_cdr, intra_process
 
 # -------------------------------------------------------------------------------------
 # QoS
@@ -754,6 +754,8 @@ class LoopNode(Node):
         self.exit_code = 0
         # composed graph: the process's intra-process delivery (None: DDS only)
         self.intra_process = intra_process.current()
+        if self.intra_process is None:
+            fast_cdr.adopt_clock(self)  # /clock decoded without rclpy's message build
 
     def loop_publisher(self, msg_type: Any, topic: str) -> Any:
         pub = self.create_publisher(msg_type, topic, self.loop_qos,
@@ -770,5 +772,5 @@ class LoopNode(Node):
             return self.intra_process.subscription(self, msg_type, topic, callback,
                                                    self.loop_qos,
                                                    qos_overriding_options=qos_overrides())
-        return self.create_subscription(msg_type, topic, callback, self.loop_qos,
-                                        qos_overriding_options=qos_overrides())
+        return fast_cdr.subscription(self, msg_type, topic, callback, self.loop_qos,
+                                     qos_overriding_options=qos_overrides())

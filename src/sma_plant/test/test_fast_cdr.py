@@ -1,0 +1,124 @@
+"""fast_cdr: the decoded message equals rclpy's deserialisation field by field (the same
+types, floats bitwise, NaN and infinities included, numpy arrays of the same dtype),
+on random messages of every type the loop's nodes subscribe; a type it does not cover has
+no decoder; a fast subscription is the same subscription seen from outside."""
+
+from __future__ import annotations
+
+import math
+import struct
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.serialization import deserialize_message, serialize_message
+from rosgraph_msgs.msg import Clock
+from sma_msgs.msg import (
+    ControlZone,
+    EstimatedState,
+    StrainMeasurement,
+    StrainReference,
+    VoltageCommand,
+)
+
+from sma_plant.ros import fast_cdr, testing
+from sma_plant.ros.node_util import control_qos
+
+ctx = testing.ctx
+LOOP_TYPES = (StrainMeasurement, EstimatedState, ControlZone, StrainReference,
+              VoltageCommand, Clock)
+
+
+def same(a, b) -> bool:
+    """Equal field by field: same types, floats bitwise, arrays by dtype and bytes."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, float):
+        return struct.pack("<d", a) == struct.pack("<d", b)
+    if isinstance(a, np.ndarray):
+        return a.dtype == b.dtype and a.shape == b.shape and a.tobytes() == b.tobytes()
+    if hasattr(a, "get_fields_and_field_types"):
+        return all(same(getattr(a, f), getattr(b, f)) for f in a.get_fields_and_field_types())
+    return a == b
+
+
+floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@st.composite
+def messages(draw, msg_type):
+    m = msg_type()
+    if hasattr(m, "header"):
+        m.header.stamp.sec = draw(st.integers(-2 ** 31, 2 ** 31 - 1))
+        m.header.stamp.nanosec = draw(st.integers(0, 2 ** 32 - 1))
+        m.header.frame_id = draw(st.text(max_size=12))
+    for name, typ in msg_type.get_fields_and_field_types().items():
+        if name == "header":
+            continue
+        if typ == "double":
+            setattr(m, name, draw(floats))
+        elif typ == "uint64":
+            setattr(m, name, draw(st.integers(0, 2 ** 64 - 1)))
+        elif typ == "uint32":
+            setattr(m, name, draw(st.integers(0, 2 ** 32 - 1)))
+        elif typ == "uint8":
+            setattr(m, name, draw(st.integers(0, 255)))
+        elif typ == "boolean":
+            setattr(m, name, draw(st.booleans()))
+        elif typ == "double[81]":
+            setattr(m, name, np.array(draw(st.lists(floats, min_size=81, max_size=81))))
+        elif typ == "builtin_interfaces/Time":
+            getattr(m, name).sec = draw(st.integers(-2 ** 31, 2 ** 31 - 1))
+            getattr(m, name).nanosec = draw(st.integers(0, 2 ** 32 - 1))
+        else:
+            raise AssertionError(f"add {typ} to the test")
+    return m
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.sampled_from(LOOP_TYPES).flatmap(messages))
+def test_decoded_message_equals_rclpy_deserialisation(msg):
+    data = serialize_message(msg)
+    ours = fast_cdr.decoder(type(msg))(data)
+    theirs = deserialize_message(data, type(msg))
+    assert same(ours, theirs)
+    # and it serialises back to the same message (not the same bytes: CDR padding
+    # bytes are whatever the serialiser's buffer held)
+    assert same(deserialize_message(serialize_message(ours), type(msg)), theirs)
+
+
+def test_the_decoded_message_is_an_ordinary_message():
+    m = StrainMeasurement(tick=7, strain=0.01)
+    ours = fast_cdr.decoder(StrainMeasurement)(serialize_message(m))
+    ours.strain = 0.02  # setters work
+    ours.header.frame_id = "x"
+    assert ours.tick == 7 and ours.strain == 0.02 and isinstance(ours.header.stamp.sec, int)
+    e = fast_cdr.decoder(EstimatedState)(serialize_message(EstimatedState()))
+    e.covariance[0] = 1.0  # a writeable array of its own
+    assert e.covariance.dtype == np.float64 and math.isclose(e.covariance[0], 1.0)
+
+
+def test_a_type_with_a_sequence_has_no_fast_decoder():
+    assert fast_cdr.decoder(DiagnosticArray) is None
+
+
+def test_a_fast_subscription_is_the_same_subscription(ctx):
+    node = rclpy.create_node("f", namespace="/t", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    got = []
+    try:
+        sub = fast_cdr.subscription(node, StrainMeasurement, "s", got.append, control_qos())
+        assert sub.msg_type is StrainMeasurement and sub.topic_name == "/t/s"
+        pub = node.create_publisher(StrainMeasurement, "s", control_qos())
+        assert testing.spin_until(ex, lambda: pub.get_subscription_count() == 1, 5.0)
+        info = node.get_subscriptions_info_by_topic("/t/s")
+        assert len(info) == 1 and info[0].topic_type == "sma_msgs/msg/StrainMeasurement"
+        pub.publish(StrainMeasurement(tick=3, strain=0.5))
+        assert testing.spin_until(ex, lambda: got, 5.0)
+        assert isinstance(got[0], StrainMeasurement) and got[0].tick == 3
+    finally:
+        node.destroy_node()

@@ -245,6 +245,7 @@ class ControllerNode(TickInputsNode, LoopNode):
                          validate_all=validator(make_controller), **kwargs)
         self.controller = make_controller(self.params.values)
         self._last_status: ControllerStatus | None = None
+        self._status_args: tuple | None = None  # the last tick's inputs of _status
         self.pub_cmd = self.loop_publisher(VoltageCommand, "voltage_cmd")
         self.pub_status = self.loop_publisher(ControllerStatus, "controller/status")
         self._subscribe_inputs((("strain", StrainMeasurement), ("estimate", EstimatedState),
@@ -308,9 +309,18 @@ class ControllerNode(TickInputsNode, LoopNode):
         cmd.tick = tick
         cmd.voltage = voltage
         self._publish_output(self.pub_cmd, cmd)  # re-published for a duplicate of the tick
-        self._last_status = self._status(strain_msg, tick, zone, r, y, est, voltage, stepped)
-        if has_readers(self.pub_status):  # nobody reads it (no bag): nothing written
-            self.pub_status.publish(self._last_status)
+        # the tick's status, built when it is wanted (published, or on /diagnostics):
+        # nobody reads controller/status without a bag, and nothing is written then
+        self._last_status = None
+        self._status_args = (strain_msg, tick, zone, r, y, est, voltage, stepped)
+        if has_readers(self.pub_status):
+            self.pub_status.publish(self._current_status())
+
+    def _current_status(self) -> ControllerStatus | None:
+        """The ControllerStatus of the last tick (None before the first), built once."""
+        if self._last_status is None and self._status_args is not None:
+            self._last_status = self._status(*self._status_args)
+        return self._last_status
 
     def _problem(self, est: EstimateView, y: float, r: float, zone: int) -> str | None:
         """Why this tick gets 0 V without stepping the controller (None: no reason)."""
@@ -377,7 +387,7 @@ class ControllerNode(TickInputsNode, LoopNode):
 
     def _diag_values(self) -> dict[str, Any]:
         out: dict[str, Any] = {"controller": self.controller.kind, **self._input_counts()}
-        s = self._last_status
+        s = self._current_status()
         if s is not None:
             out.update({"tick": s.tick, "zone": s.zone, "voltage [V]": s.voltage,
                         "error": s.error, "integral_term [V]": s.integral_term})

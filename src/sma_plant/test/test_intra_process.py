@@ -224,3 +224,17 @@ def test_a_failing_callback_stops_the_delivery_and_is_kept_for_the_owner(ctx):
         assert p.bus.pending() == 0 and [m.data for m in p.got] in ([], [1])
     finally:
         p.destroy()
+
+
+def test_waiting_local_messages_are_kept_to_the_subscription_depth(ctx):
+    p = Process(ctx, sub_qos=control_qos(3))
+    try:
+        for i in range(10):  # published while the executor does not run: a stall
+            p.pub.publish(Int64(data=i))
+        assert p.bus.pending() == 3
+        assert spin_both([p.ex], lambda: len(p.got) == 3)
+        testing.spin_for(p.ex, 0.1)
+        assert [m.data for m in p.got] == [7, 8, 9]  # the freshest, as a KEEP_LAST reader
+        assert p.bus.subscriptions["/t/x"][0].overwritten == 7
+    finally:
+        p.destroy()

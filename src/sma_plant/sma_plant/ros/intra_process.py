@@ -39,9 +39,11 @@ services and DDS samples are served in between (a lockstep run is one endless ch
 callbacks).
 
 QoS: a local pair is delivered locally only when DDS would match it (a RELIABLE
-subscription does not take a BEST_EFFORT publisher); the history depth of the local
-queue is unbounded (the callbacks keep up: a lockstep publisher waits for its answer; in
-real time one tick's messages are a few per 5 ms).
+subscription does not take a BEST_EFFORT publisher); the messages waiting for a local
+subscription's callback are kept to its KEEP_LAST depth, the oldest dropped beyond
+(counted ``overwritten``), as its DDS reader keeps them: after a stall of the process
+in real time the callbacks take the freshest samples, not a backlog of stale ticks
+(in lockstep at most one tick's messages wait).
 
 A message delivered locally is the publisher's object, shared by its subscribers: the
 subscribers must not modify it, and the publisher must not reuse it for a later message
@@ -57,7 +59,7 @@ from collections import deque
 from collections.abc import Callable
 from typing import Any
 
-from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
 
 from sma_plant.ros import fast_cdr
@@ -93,7 +95,7 @@ class LocalSubscription:
     bytes of its own process's copies still to come."""
 
     __slots__ = ("topic", "msg_type", "callback", "qos", "expected", "dds", "dropped_own",
-                 "from_dds", "decode")
+                 "from_dds", "decode", "queue", "overwritten")
 
     def __init__(self, topic: str, msg_type: Any, callback: Callable[[Any], None],
                  qos: Any) -> None:
@@ -105,6 +107,8 @@ class LocalSubscription:
         self.dds: Any = None
         self.decode = fast_cdr.decoder(msg_type) or (
             lambda data: deserialize_message(data, msg_type))
+        self.queue: deque[Any] = deque()  # local messages not yet delivered
+        self.overwritten = 0  # local messages dropped by the KEEP_LAST depth
         self.dropped_own = 0  # own copies dropped
         self.from_dds = 0  # samples of other processes delivered
 
@@ -185,7 +189,9 @@ class IntraProcessBus:
         self.budget_s = float(budget_s)
         self.subscriptions: dict[str, list[LocalSubscription]] = {}
         self.version = 0
-        self._queue: deque[tuple[Callable[[Any], None], Any]] = deque()
+        # the order of the deliveries (one entry per message and subscription); the
+        # messages wait in each subscription's own bounded queue (its KEEP_LAST depth)
+        self._queue: deque[LocalSubscription] = deque()
         self._scheduled = False  # a task is queued or running (guarded by _lock)
         self._lock = threading.Lock()
         self.delivered = 0  # local deliveries
@@ -206,6 +212,8 @@ class IntraProcessBus:
         sub = node.create_subscription(msg_type, topic, local.on_dds, qos, raw=True, **kwargs)
         local.topic = sub.topic_name
         local.qos = sub.qos_profile
+        if local.qos.history == HistoryPolicy.KEEP_LAST:
+            local.queue = deque(maxlen=max(1, int(local.qos.depth)))
         local.dds = sub
         self.subscriptions.setdefault(local.topic, []).append(local)
         self.version += 1
@@ -242,7 +250,10 @@ class IntraProcessBus:
             return  # a callback failed: the owner stops the process
         q = self._queue
         for s in subs:
-            q.append((s.callback, msg))
+            if len(s.queue) == s.queue.maxlen:
+                s.overwritten += 1  # the oldest is dropped, as a KEEP_LAST reader does
+            s.queue.append(msg)
+            q.append(s)
         with self._lock:
             if self._scheduled:
                 return
@@ -259,9 +270,11 @@ class IntraProcessBus:
         end = time.monotonic() + self.budget_s
         try:
             while q:
-                callback, msg = q.popleft()
+                sub = q.popleft()
+                if not sub.queue:
+                    continue  # its message was overwritten by a newer one
                 self.delivered += 1
-                callback(msg)
+                sub.callback(sub.queue.popleft())
                 if time.monotonic() > end:
                     break
         except Exception as exc:  # noqa: BLE001 - kept and re-raised by the owner
@@ -275,4 +288,5 @@ class IntraProcessBus:
         self.executor.create_task(self._run)
 
     def pending(self) -> int:
-        return len(self._queue)
+        """Messages waiting for their local callbacks."""
+        return sum(len(s.queue) for lst in self.subscriptions.values() for s in lst)

@@ -15,6 +15,8 @@
     noise_variance: 5.0e-8     # [strain^2] strain noise before the low-pass (MODEL.md 7)
     noise_cutoff_hz: 10.0      # [Hz] noise low-pass (0 = white noise model)
     discretisation: heun       # heun (the plant's scheme) | euler (thesis)
+    underweighting: 3.0        # beta of the measurement underweighting (0 = plain EKF update)
+    underweighting_ratio: 0.1  # S_x / S_n above which it applies
     use_zone: false            # true: predict with the zone selector's zone(k-1); false: own zone
     voltage_source: applied    # applied (StrainMeasurement.voltage_applied) | command (voltage_cmd)
     strain_timeout: 0.05       # [s] realtime: coast when strain is missing this long

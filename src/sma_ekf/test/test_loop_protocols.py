@@ -198,3 +198,24 @@ def test_case_metrics_on_synthetic_traces():
     assert m["T1_err_zone_a_max_abs"] == pytest.approx(2.0)
     assert m["T2_err_zone_a_max_abs"] == pytest.approx(0.25)
     assert m["zone_agreement"] == 1.0
+
+
+def test_wrong_start_at_low_h_stays_consistent_with_the_underweighting():
+    """The P5 sweep case 200 MPa, h 5 started at h 20 / 220 MPa (noise seed 1), through
+    the first actuation (120 s conditioning, then the square): with the plain EKF update
+    h converged 6.7 standard deviations off after the first transformation and the
+    silicone temperature error reached 0.53 K (the thesis: 0.38 K in zone a); the
+    underweighting (the default) keeps h inside 3 standard deviations and T2 within the
+    thesis there. (170 s of the 600 s case.)"""
+    from sma_controller.experiments.protocols_ekf import run_case, sweep_cases
+
+    spec = [c for c in sweep_cases(sigmas=(200.0,), hs=(5.0,))
+            if c.name == "sweep_s200_h5_h+15_s+20"][0]
+    spec.duration = 170.0
+    a = run_case(spec, P)
+    w = (a["t"] >= 140.0) & (a["t"] <= 170.0)
+    z_h = np.abs(a["est_h"] - a["true_h"])[w] / np.sqrt(a["var_h"][w])
+    assert z_h.max() < 3.0
+    zone_a = w & (a["true_zone"] == 1)
+    assert zone_a.any()
+    assert np.abs(a["est_T2"] - a["true_T2"])[zone_a].max() < 0.38

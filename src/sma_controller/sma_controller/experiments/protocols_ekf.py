@@ -757,6 +757,8 @@ def _run(name: str, args: argparse.Namespace | None, kw: dict[str, Any]) -> dict
         if getattr(args, "plant_params", None):
             extra["plant_params"] = load_plant_overrides(args.plant_params,
                                                          extra["params"])
+        if getattr(args, "underweighting", None) is not None:
+            extra["estimator_kwargs"] = {"underweighting": float(args.underweighting)}
     else:
         opts = {k: kw.pop(k, None) for k in _CASE_OPTIONS}
         sweep = bool(kw.pop("sweep", False))
@@ -805,6 +807,9 @@ def _add_case_options(parser: argparse.ArgumentParser, name: str) -> None:
                    help="pulse start (p3) or conditioning delay (p4, p5) [s]")
     g.add_argument("--duration", type=float, default=None, help="run length [s]")
     add_plant_params_argument(g)
+    g.add_argument("--underweighting", type=float, default=None, metavar="BETA",
+                   help="the estimator's measurement underweighting beta (default: "
+                        "sma_ekf's, 3; 0 = the plain EKF update of the thesis)")
     if name == "p5":
         g.add_argument("--sweep", action="store_true",
                        help="loads 150/200/250 MPa x h 5/15/35 x wrong initial values "
@@ -854,6 +859,8 @@ def _cli(name: str):
         extra = {}
         if ns.plant_params:
             extra["plant_params"] = load_plant_overrides(ns.plant_params)
+        if ns.underweighting is not None:
+            extra["estimator_kwargs"] = {"underweighting": float(ns.underweighting)}
         return RUNNERS[name](out=ns.out, plots=not ns.no_plots,
                              sweep=getattr(ns, "sweep", False), jobs=ns.jobs, dask=ns.dask,
                              **opts, **extra)

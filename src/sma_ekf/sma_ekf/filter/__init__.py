@@ -146,6 +146,18 @@ Alternatives measured on the same runs (P3 h = 5, P4, P5 cases 1-4):
 For speed the scalar-measurement case is computed directly (no matrix inverse); with
 ``use_filterpy_update=True`` filterpy's own update runs instead (same numbers, tested).
 
+**Underweighting** (``underweighting`` beta = 3, ``underweighting_ratio`` 0.1; beta 0 is
+the plain EKF update of the thesis). Where the state's share S_x = H_x P_xx H_x^T of the
+innovation variance exceeds 0.1 of the rest S_n (the strain noise and its state), the
+gain and the Joseph form use R + beta S_x instead of R (Lear's underweighting, Zanetti
+and D'Souza, JGCD 33(5), 2010): a large prior (sigma's (20 MPa)^2 at the start, h after
+a wrong start) meets the nonlinear model, and a full linearised update takes more than
+the linearisation holds. Measured on the P5 sweep case 200 MPa, h 5 started at h 20 /
+220 MPa, 300 s, tuning noise seeds 2, 3, 5 (beta 0 -> 3): silicone temperature error max
+in zone a 0.15 / 0.25 / 0.38 -> 0.08 / 0.22 / 0.20 K, h error std 0.060 / 0.085 / 0.189
+-> 0.025 / 0.088 / 0.110; beta 1 gave about half of that. Elsewhere S_x << S_n and the
+update is the plain one. The NIS keeps S = H P H^T + R.
+
 **Consistency and guards.** NIS = innovation^2 / S with S = H P^- H^T + R.
 P symmetrised and repaired if it ever loses positive definiteness;
 fractions clamped to 0 <= xi_s, xi_t, xi_s + xi_t <= 1; h >= ``h_floor``; non-finite
@@ -186,6 +198,8 @@ from sma_ekf.filter.state import (
     DEFAULT_Q_NONE,
     DEFAULT_P0,
     DEFAULT_R_WHITE,
+    DEFAULT_UNDERWEIGHTING,
+    DEFAULT_UNDERWEIGHTING_RATIO,
 )
 from sma_ekf.filter.estimator import (
     EstimatorDivergence,
@@ -216,6 +230,8 @@ __all__ = [
     "DEFAULT_Q_NONE",
     "DEFAULT_P0",
     "DEFAULT_R_WHITE",
+    "DEFAULT_UNDERWEIGHTING",
+    "DEFAULT_UNDERWEIGHTING_RATIO",
     "EstimatorDivergence",
     "Estimate",
     "StateEstimator",

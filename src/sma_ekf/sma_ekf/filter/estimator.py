@@ -37,6 +37,8 @@ from sma_ekf.filter.state import (
     DEFAULT_Q,
     DEFAULT_Q_NONE,
     DEFAULT_R_WHITE,
+    DEFAULT_UNDERWEIGHTING,
+    DEFAULT_UNDERWEIGHTING_RATIO,
     INTERNAL_STATE,
     I_H,
     I_N,
@@ -179,7 +181,9 @@ class StateEstimator:
     ``use_filterpy_update``: run filterpy's general update instead of the scalar one;
     ``memory``: the memory rule of MODEL.md 6 on the estimate's own trajectory
     (``"return_point"``, default, or the thesis's ``"zone_entry"``), see the module
-    docstring.
+    docstring; ``underweighting``, ``underweighting_ratio``: beta and the threshold of
+    the measurement underweighting (:meth:`_underweighted_r`; beta 0 = the plain EKF
+    update of the thesis).
     """
 
     def __init__(self, params: Parameters | None = None, sigma0: float = 200.0,
@@ -188,7 +192,9 @@ class StateEstimator:
                  noise_variance: float = 5e-8, noise_cutoff_hz: float | None = 10.0,
                  discretisation: str = "heun", q_none: Any = None,
                  h_floor: float = 0.5, use_filterpy_update: bool = False,
-                 zone_noise_hold: float = 1.0, memory: str = DEFAULT_MEMORY) -> None:
+                 zone_noise_hold: float = 1.0, memory: str = DEFAULT_MEMORY,
+                 underweighting: float = DEFAULT_UNDERWEIGHTING,
+                 underweighting_ratio: float = DEFAULT_UNDERWEIGHTING_RATIO) -> None:
         self.params = params or Parameters.thesis()
         p = self.params
         self.memory_rule = check_memory(memory)
@@ -210,6 +216,12 @@ class StateEstimator:
             raise ValueError(f"discretisation: 'heun' or 'euler', got {discretisation!r}")
         self.discretisation = discretisation
         self.use_filterpy_update = bool(use_filterpy_update)
+        self.underweighting = _check_number("underweighting", underweighting)
+        self.underweighting_ratio = _check_number("underweighting_ratio",
+                                                  underweighting_ratio)
+        if self.underweighting < 0.0 or self.underweighting_ratio < 0.0:
+            raise ValueError("underweighting, underweighting_ratio: must be >= 0, got "
+                             f"{underweighting}, {underweighting_ratio}")
         self.zone_noise_hold = _check_number("zone_noise_hold", zone_noise_hold)
         if self.zone_noise_hold < 0.0:
             raise ValueError("zone_noise_hold: must be >= 0")
@@ -720,19 +732,52 @@ class StateEstimator:
         y_pred, H = self.measurement(kf.x, self.memory)
         innov = y - y_pred
         if self.use_filterpy_update:
+            # filterpy's gain and Joseph form with the (underweighted) measurement variance
+            r = self._underweighted_r(float(H[0] @ kf.P @ H[0]) + self.R, H[0], kf.P)
+            kf.R = np.array([[r]])
             kf.update(np.array([y]), lambda _x: H, lambda _x: np.array([y_pred]))
-            return innov, float(kf.S[0, 0])
+            kf.R = np.array([[self.R]])
+            return innov, float(kf.S[0, 0]) - r + self.R
         P = kf.P
         PHt = P @ H[0]
         S = float(H[0] @ PHt) + self.R
-        K = PHt / S
+        r = self._underweighted_r(S, H[0], P)
+        K = PHt / (S - self.R + r)
         kf.x = kf.x + K * innov
         A = self._I - K[:, None] * H
-        kf.P = A @ P @ A.T + (K[:, None] * K) * self.R
+        kf.P = A @ P @ A.T + (K[:, None] * K) * r
         kf.K = K.reshape(-1, 1)
         kf.S = np.array([[S]])
         kf.y = np.array([innov])
         return innov, S
+
+    def _underweighted_r(self, S: float, h: np.ndarray, P: np.ndarray) -> float:
+        """The measurement variance of the gain and of the Joseph form: R, raised by the
+        underweighting of a measurement whose predicted variance the state's uncertainty
+        dominates (Lear's underweighting, as in Zanetti and D'Souza, "Underweighting
+        nonlinear measurements", JGCD 33(5), 2010): R + beta S_x when
+        S_x > ``underweighting_ratio`` S_n, with S_x = H_x P_xx H_x^T the part of
+        H P H^T from the physical states alone and S_n = S - S_x the rest (R, the noise
+        state and its correlation with the states: the measurement's own noise); else
+        R. A large prior (sigma's (20 MPa)^2 at the start, h's after a wrong start) meets
+        a nonlinear model there, and a full linearised update takes more than the
+        linearisation holds: the estimate converges overconfident (in the
+        P5 sweep at h 5 started at h 20, h settled 6 standard deviations off and the
+        silicone temperature followed). ``underweighting`` = beta (0 = the plain EKF
+        update). The reported S (NIS) stays H P H^T + R."""
+        beta = self.underweighting
+        if beta <= 0.0:
+            return self.R
+        if self.coloured:
+            hx = h.copy()
+            hx[I_N] = 0.0
+            s_x = float(hx @ P @ hx)
+        else:
+            s_x = S - self.R
+        s_n = S - s_x
+        if s_x > self.underweighting_ratio * s_n:
+            return self.R + beta * s_x
+        return self.R
 
     def predict_only(self, voltage: float, zone: int | None = None) -> Estimate:
         """Prediction without a measurement (missing strain): the estimate is ``stale``,

@@ -50,6 +50,10 @@ DEFAULT_P0 = {
     "h": 225.0,  # (15 W/(m^2 K))^2: the wrong initial h of P5
     "noise": 0.0,  # replaced by the stationary noise variance
 }
+#: measurement underweighting (StateEstimator._underweighted_r): beta and the ratio S_x / S_n
+#: above which it applies; beta 0 = the plain EKF update
+DEFAULT_UNDERWEIGHTING = 3.0
+DEFAULT_UNDERWEIGHTING_RATIO = 0.1
 #: white part of the measurement noise [strain^2] when the coloured noise is a state
 DEFAULT_R_WHITE = 1e-12
 

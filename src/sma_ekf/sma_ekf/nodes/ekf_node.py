@@ -54,7 +54,8 @@ from sma_plant.ros.node_util import (
 )
 
 from sma_ekf.filter.adaptive import ADAPTABLE, AdaptiveEstimator
-from sma_ekf.filter import INTERNAL_STATE, EstimatorDivergence, StateEstimator
+from sma_ekf.filter import (DEFAULT_UNDERWEIGHTING, DEFAULT_UNDERWEIGHTING_RATIO,
+                            INTERNAL_STATE, EstimatorDivergence, StateEstimator)
 
 # chi-square(1) quantiles: a scalar NIS lies in [0.000982, 5.024] with probability 95 %
 NIS_LOW = 0.000982
@@ -101,6 +102,13 @@ EKF_SPECS = [
               "as white)", "Hz", 0.0, 1000.0, read_only=True),
     ParamSpec("discretisation", "heun", "prediction scheme", choices=("heun", "euler"),
               read_only=True),
+    ParamSpec("underweighting", DEFAULT_UNDERWEIGHTING, "beta of the measurement "
+              "underweighting: the gain and covariance use R + beta S_x where the state's "
+              "part S_x of the innovation variance exceeds underweighting_ratio times the "
+              "noise's (sma_ekf.filter.StateEstimator); 0 = the plain EKF update", "1",
+              0.0, 100.0, read_only=True),
+    ParamSpec("underweighting_ratio", DEFAULT_UNDERWEIGHTING_RATIO, "S_x / S_n above "
+              "which the underweighting applies", "1", 0.0, 1e6, read_only=True),
     ParamSpec("use_zone", False, "predict with the zone selector's transformation zone of "
               "tick k-1 (thesis 7.1); false: the estimator decides the zone of [k-1, k) "
               "itself with voltage(k-1), the default of sma_controller.experiments.loop (see "
@@ -185,7 +193,9 @@ class EkfNode(LoopNode):
             q=list(v["q"]) or None, r=float(v["r"]) or None, p0=list(v["p0"]) or None,
             noise_variance=float(v["noise_variance"]),
             noise_cutoff_hz=cutoff if cutoff > 0.0 else None,
-            discretisation=str(v["discretisation"]), memory=memory_from_values(v))
+            discretisation=str(v["discretisation"]), memory=memory_from_values(v),
+            underweighting=float(v["underweighting"]),
+            underweighting_ratio=float(v["underweighting_ratio"]))
 
     # ---- inputs -----------------------------------------------------------------------
     def _on_command(self, msg: VoltageCommand) -> None:

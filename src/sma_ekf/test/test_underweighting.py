@@ -51,7 +51,8 @@ def test_update_by_hand(beta):
     est._kf.x, est._kf.P = x_pred.copy(), P_pred.copy()
     innov, S_ret = est._update(y)
     assert np.allclose(est._kf.x, x_pred + K * (y - y_pred), rtol=1e-12, atol=1e-15)
-    assert np.allclose(est._kf.P, A @ P_pred @ A.T + np.outer(K, K) * r, rtol=1e-9,
+    # Joseph form with the true R: the covariance of the update with the gain used
+    assert np.allclose(est._kf.P, A @ P_pred @ A.T + np.outer(K, K) * est.R, rtol=1e-9,
                        atol=1e-22)
     # the NIS keeps the true innovation variance
     assert innov == pytest.approx(y - y_pred, rel=1e-12)
@@ -91,6 +92,7 @@ def test_filterpy_path_underweights_the_same():
         v = 1.0 if k * P.t_s >= 2.0 else 0.0
         plant.step(v)
     assert np.allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
+    assert np.allclose(a.P, b.P, rtol=1e-6, atol=1e-18)
     assert ea.innovation_variance == pytest.approx(eb.innovation_variance, rel=1e-6)
     assert b.R == a.R and float(b._kf.R[0, 0]) == a.R  # filterpy's R restored
 

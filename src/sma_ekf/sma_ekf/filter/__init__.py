@@ -149,14 +149,13 @@ For speed the scalar-measurement case is computed directly (no matrix inverse); 
 **Underweighting** (``underweighting`` beta = 3, ``underweighting_ratio`` 0.1; beta 0 is
 the plain EKF update of the thesis). Where the state's share S_x = H_x P_xx H_x^T of the
 innovation variance exceeds 0.1 of the rest S_n (the strain noise and its state), the
-gain and the Joseph form use R + beta S_x instead of R (Lear's underweighting, Zanetti
-and D'Souza, JGCD 33(5), 2010): a large prior (sigma's (20 MPa)^2 at the start, h after
-a wrong start) meets the nonlinear model, and a full linearised update takes more than
-the linearisation holds. Measured on the P5 sweep case 200 MPa, h 5 started at h 20 /
-220 MPa, 300 s, tuning noise seeds 2, 3, 5 (beta 0 -> 3): silicone temperature error max
-in zone a 0.15 / 0.25 / 0.38 -> 0.08 / 0.22 / 0.20 K, h error std 0.060 / 0.085 / 0.189
--> 0.025 / 0.088 / 0.110; beta 1 gave about half of that. Elsewhere S_x << S_n and the
-update is the plain one. The NIS keeps S = H P H^T + R.
+gain is computed with R + beta S_x instead of R (Lear's underweighting, Zanetti and
+D'Souza, JGCD 33(5), 2010), and the Joseph form with the true R gives the covariance of
+that smaller gain: a large prior (sigma's (20 MPa)^2 at the start, h after a wrong start)
+meets the nonlinear model, and a full linearised update takes more than the
+linearisation holds (the estimate converges overconfident). Tuned on the P5 sweep case
+200 MPa, h 5 started at h 20 / 220 MPa with noise seeds 2, 3, 5 (figures: README).
+Elsewhere S_x << S_n and the update is the plain one. The NIS keeps S = H P H^T + R.
 
 **Consistency and guards.** NIS = innovation^2 / S with S = H P^- H^T + R.
 P symmetrised and repaired if it ever loses positive definiteness;

@@ -732,11 +732,15 @@ class StateEstimator:
         y_pred, H = self.measurement(kf.x, self.memory)
         innov = y - y_pred
         if self.use_filterpy_update:
-            # filterpy's gain and Joseph form with the (underweighted) measurement variance
+            # filterpy's gain with the underweighted measurement variance r; its Joseph
+            # form then holds K r K^T, of which K (r - R) K^T is not noise: taken out
             r = self._underweighted_r(float(H[0] @ kf.P @ H[0]) + self.R, H[0], kf.P)
             kf.R = np.array([[r]])
             kf.update(np.array([y]), lambda _x: H, lambda _x: np.array([y_pred]))
             kf.R = np.array([[self.R]])
+            if r != self.R:
+                K = kf.K[:, 0]
+                kf.P = kf.P - np.outer(K, K) * (r - self.R)
             return innov, float(kf.S[0, 0]) - r + self.R
         P = kf.P
         PHt = P @ H[0]
@@ -745,14 +749,14 @@ class StateEstimator:
         K = PHt / (S - self.R + r)
         kf.x = kf.x + K * innov
         A = self._I - K[:, None] * H
-        kf.P = A @ P @ A.T + (K[:, None] * K) * r
+        kf.P = A @ P @ A.T + (K[:, None] * K) * self.R
         kf.K = K.reshape(-1, 1)
         kf.S = np.array([[S]])
         kf.y = np.array([innov])
         return innov, S
 
     def _underweighted_r(self, S: float, h: np.ndarray, P: np.ndarray) -> float:
-        """The measurement variance of the gain and of the Joseph form: R, raised by the
+        """The measurement variance the gain is computed with: R, raised by the
         underweighting of a measurement whose predicted variance the state's uncertainty
         dominates (Lear's underweighting, as in Zanetti and D'Souza, "Underweighting
         nonlinear measurements", JGCD 33(5), 2010): R + beta S_x when
@@ -764,7 +768,11 @@ class StateEstimator:
         linearisation holds: the estimate converges overconfident (in the
         P5 sweep at h 5 started at h 20, h settled 6 standard deviations off and the
         silicone temperature followed). ``underweighting`` = beta (0 = the plain EKF
-        update). The reported S (NIS) stays H P H^T + R."""
+        update). The Joseph form keeps the true R, so that P is the covariance of the
+        update with the smaller gain (it holds for any gain); the reported S (NIS) stays
+        H P H^T + R. (With R + beta S_x in the Joseph form too, P came out conservative:
+        the 1 s NIS means of P5 case 3 inside their bounds on 84 % of the windows
+        instead of 94 %; with the true R 93 %.)"""
         beta = self.underweighting
         if beta <= 0.0:
             return self.R

@@ -103,7 +103,7 @@ EKF_SPECS = [
     ParamSpec("discretisation", "heun", "prediction scheme", choices=("heun", "euler"),
               read_only=True),
     ParamSpec("underweighting", DEFAULT_UNDERWEIGHTING, "beta of the measurement "
-              "underweighting: the gain and covariance use R + beta S_x where the state's "
+              "underweighting: the gain uses R + beta S_x where the state's "
               "part S_x of the innovation variance exceeds underweighting_ratio times the "
               "noise's (sma_ekf.filter.StateEstimator); 0 = the plain EKF update", "1",
               0.0, 100.0, read_only=True),

@@ -17,10 +17,11 @@
     executor: events            # events | single (read-only)
     # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.experiments.protocols_control):
     # sma_controller.control.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
-    # is the same with return_across_zones false, measured_guard 0, hold_ke 2000, hold_deadband 3e-4. Thesis 9.1 as implemented before the tuning
+    # is the same with contraction_overshoot 8e-4, return_across_zones false, measured_guard 0, measured_clamp 0, hold_ke 2000,
+    # hold_deadband 3e-4. Thesis 9.1 as implemented before the tuning
     # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
     # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false,
-    # measured_guard 0.0;
+    # measured_guard 0.0, measured_clamp 0.0;
     # the zone selector's thesis values are in zone_selector.yaml.
     variable:
       a_kp:                 -5000.0   # [V] zone a: Kp (per unit strain error, <= 0); thesis -1000
@@ -58,8 +59,9 @@
       error_source:         estimate  # estimate (r - estimated strain) | measured (r - y, thesis 6.2)
       approach:             true      # zone h first finishes the move (ceiling or 0 V); false: thesis
       approach_tolerance:   2.0e-05   # [strain fraction] error at which the approach is complete
-      contraction_overshoot: 0.0008   # [strain fraction] a contraction aims at r - this (needs approach)
+      contraction_overshoot: 0.0006   # [strain fraction] a contraction aims at r - this (needs approach; P6: 8e-4)
       return_across_zones:  true      # the finishing elongation stops at r in b/c too (issue 15; P6 tuning: false)
       measured_guard:       1.5e-04   # [strain fraction] approaches also end on the measured error +- this (issue 15; P6: 0)
+      measured_clamp:       4.0e-04   # [strain fraction] the error acted on stays within this of the measured error (issue 15; P6: 0)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

@@ -3,6 +3,8 @@ estimator, the beat check, and their use in P6 (issue 15)."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from sma_controller.control import ideal
@@ -156,7 +158,42 @@ def test_measured_guard_ends_the_approach_when_the_estimate_lags():
 
     assert heat_after(VariablePidOptions(), 3e-4) == P.V_SAT  # both agree: go on
     assert heat_after(VariablePidOptions(), 1.2e-3) < P.V_SAT  # measured past: stop
-    assert heat_after(VariablePidOptions(measured_guard=0.0), 1.2e-3) == P.V_SAT
+    assert heat_after(VariablePidOptions(measured_guard=0.0, measured_clamp=0.0),
+                      1.2e-3) == P.V_SAT
     assert heat_after(VariablePidOptions.p6(), 1.2e-3) == P.V_SAT
     with pytest.raises(ValueError, match="measured_guard"):
         VariablePidOptions(measured_guard=-1e-4)
+
+
+def test_measured_clamp_keeps_the_error_within_g_of_the_measurement():
+    # issue 15: a warm wire's estimate lags a fast contraction; in the hold the lagging
+    # estimate says "too long" (e < 0) while the measurement says past r (e_m > 0)
+    est = type("E", (), dict(T1=72.0, T2=60.0, sigma=200.0, h=5.0, xi=0.2, strain=0.0105,
+                             r_el=0.29))
+    H = ControlZone.H
+
+    def hold(options, e, em):
+        pid = VariablePid(P, options=options)
+        pid.update(ControlZone.B, 0.0, est, measured_error=em)  # h entered from b, at r
+        pid.update(H, 0.0, est, measured_error=0.0)
+        return pid, pid.update(H, e, est, measured_error=em)
+
+    off = VariablePidOptions(measured_clamp=0.0)
+    on = VariablePidOptions()
+    assert on.measured_clamp == 4e-4
+    pid_off, v_off = hold(off, -1e-3, 1e-3)
+    pid_on, v_on = hold(on, -1e-3, 1e-3)
+    assert v_off > 0.5  # the lagging estimate heats the wire on
+    assert v_on < v_off and v_on < 0.2  # clamped to e_m - G = +6e-4: too short, cool
+    assert pid_on._clamped_error(-1e-3) == pytest.approx(1e-3 - 4e-4)
+    assert pid_on._clamped_error(2e-3) == pytest.approx(1e-3 + 4e-4)
+    # within G of the measurement (the nominal wire): the estimate's error, unchanged
+    assert hold(on, -1e-4, 1e-4)[1] == hold(off, -1e-4, 1e-4)[1]
+    # no measured error (or a non-finite one): no clamp
+    pid = VariablePid(P, options=on)
+    pid.update(H, -1e-3, est, measured_error=math.nan)
+    assert pid._clamped_error(-1e-3) == -1e-3
+    assert VariablePidOptions.p6().measured_clamp == 0.0
+    assert VariablePidOptions.thesis().measured_clamp == 0.0
+    with pytest.raises(ValueError, match="measured_clamp"):
+        VariablePidOptions(measured_clamp=-1e-4)

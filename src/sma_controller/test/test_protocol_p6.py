@@ -124,12 +124,12 @@ def est(T1=72.0, T2=60.0, sigma=200.0, h=35.0, xi=0.1, strain=0.01):
 def test_options_validation_and_defaults():
     # the defaults are the "limits" tuning (issue 15), p6() the P6 tuning of issue 5;
     # thesis() switches every extension off
-    assert VariablePidOptions() == VariablePidOptions("estimate", True, 2e-5, 8e-4, True,
-                                                      1.5e-4)
+    assert VariablePidOptions() == VariablePidOptions("estimate", True, 2e-5, 6e-4, True,
+                                                      1.5e-4, 4e-4)
     assert VariablePidOptions.p6() == VariablePidOptions("estimate", True, 2e-5, 8e-4, False,
-                                                         0.0)
+                                                         0.0, 0.0)
     assert VariablePidOptions.thesis() == VariablePidOptions("measured", False, 2e-5, 0.0,
-                                                             False, 0.0)
+                                                             False, 0.0, 0.0)
     for bad in (dict(error_source="truth"), dict(approach=1), dict(approach_tolerance=-1e-5),
                 dict(return_across_zones=1),
                 dict(contraction_overshoot=0.03), dict(contraction_overshoot=math.nan)):
@@ -230,9 +230,11 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
                                         "approach_tolerance": 2e-5,
                                         "contraction_overshoot": 8e-4,
                                         "return_across_zones": False,
-                                        "measured_guard": 0.0}}
+                                        "measured_guard": 0.0, "measured_clamp": 0.0}}
     assert pc.tuning()["name"] == "limits"
     assert pc.tuning()["variable_options"]["return_across_zones"] is True
+    assert pc.tuning()["variable_options"]["contraction_overshoot"] == 6e-4
+    assert pc.tuning()["variable_options"]["measured_clamp"] == 4e-4
     rec = pc.tuning("thesis")
     assert rec["zone_selector"] == {"hold_after_cooling": False, "error_deadband": 0.0}
     assert rec["variable_gains_changed"] == {}

@@ -97,7 +97,7 @@ def test_switch_hands_the_integral_term_over_and_resets_nothing_else():
     ref.handover(i_fixed)
     est = _est(70.0)
     assert sc.command(0.0, 0.02, 0.021, Z.E, est) == ref.update(
-        Z.E, ref.error_for(0.02, 0.021, est), est)
+        Z.E, ref.error_for(0.02, 0.021, est), est, measured_error=0.02 - 0.021)
     assert sc.fixed.status() == frozen  # the one left is frozen, untouched
     assert sc.select("variable") is False
     with pytest.raises(ValueError, match="controller"):

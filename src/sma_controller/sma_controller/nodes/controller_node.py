@@ -56,16 +56,17 @@ bumpless, see :mod:`sma_controller.control.pid`):
   :class:`~sma_controller.control.pid.VariablePidOptions` as ``variable.error_source``
   (estimate | measured), ``variable.approach`` (bool), ``variable.approach_tolerance``
   and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01],
-  ``variable.return_across_zones`` (bool), ``variable.measured_guard`` [strain
-  fraction]. The defaults are the library's, i.e. the
+  ``variable.return_across_zones`` (bool), ``variable.measured_guard`` and
+  ``variable.measured_clamp`` [strain fraction]. The defaults are the library's, i.e. the
   "limits" tuning (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of
   issue
-  5 is the same with ``variable.return_across_zones: false``,
-  ``variable.measured_guard: 0.0``); thesis
+  5 is the same with ``variable.contraction_overshoot: 8.0e-4``,
+  ``variable.return_across_zones: false``, ``variable.measured_guard: 0.0``,
+  ``variable.measured_clamp: 0.0``); thesis
   9.1 as implemented before it: ``variable.a_kp: -1000.0``, ``variable.hold_margin:
   2.0``, ``variable.error_source: measured``, ``variable.approach: false``,
   ``variable.contraction_overshoot: 0.0``, ``variable.return_across_zones: false``,
-  ``variable.measured_guard: 0.0``
+  ``variable.measured_guard: 0.0``, ``variable.measured_clamp: 0.0``
   (``VariablePidGains.thesis()``,
   ``VariablePidOptions.thesis()``; the zone selector's thesis values are in
   ``zone_selector_node``);
@@ -159,13 +160,17 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
                            "complete (< 0.01)", 0.0, 0.01, None),
     "contraction_overshoot": ("strain fraction", "with approach: a contraction aims at "
                               "r - this, then elongates back to r on the martensite "
-                              "branch (P6 tuning 8e-4; 0: none; < 0.01)", 0.0, 0.01, None),
+                              "branch (issue 15: 6e-4; P6 tuning 8e-4; 0: none; < 0.01)",
+                              0.0, 0.01, None),
     "return_across_zones": ("", "with approach: the elongation that finishes a move stops "
                             "at r also while the zone selector is in b or c, then holds "
                             "(issue 15; false: P6 tuning and thesis 9.1)", None, None, None),
     "measured_guard": ("strain fraction", "with approach: the approach phases also end on "
                        "the measured error, shifted by this margin (issue 15: 1.5e-4; 0: "
                        "off, P6 tuning and thesis 9.1; < 0.01)", 0.0, 0.01, None),
+    "measured_clamp": ("strain fraction", "the error acted on is kept within this of the "
+                       "measured error (issue 15: 4e-4; 0: off, P6 tuning and thesis 9.1; "
+                       "< 0.01)", 0.0, 0.01, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

@@ -194,8 +194,11 @@ ERROR_SOURCES = ("measured", "estimate")
 class VariablePidOptions:
     """Extensions of the variable PID beyond thesis 9.1, found while tuning protocol P6
     (``sma_controller.experiments.protocols_control``, "Tuning", has the measurements). The defaults
-    are the P6 tuning: ``error_source`` "estimate", ``approach`` on, ``approach_tolerance``
-    2e-5, ``contraction_overshoot`` 8e-4. :meth:`thesis` switches them all off: the
+    are the "limits" tuning of issue 15: ``error_source`` "estimate", ``approach`` on,
+    ``approach_tolerance`` 2e-5, ``contraction_overshoot`` 6e-4, ``return_across_zones``,
+    ``measured_guard`` 1.5e-4, ``measured_clamp`` 4e-4; :meth:`p6` is the P6 tuning of
+    issue 5 (``contraction_overshoot`` 8e-4, the issue-15 options off). :meth:`thesis`
+    switches them all off: the
     controller is then exactly the one documented in :class:`VariablePid` (thesis 9.1).
     One at a time, in P6 (square h = 35 / random h = 20, seed 1; defaults 324.0 / 328.1 J):
     ``error_source`` "measured" leaves 3 of the 10 square steps short of r by more than
@@ -233,7 +236,13 @@ class VariablePidOptions:
     measurement noise and with delta = 0 the wire could stay in a, held at ~81 degC.
     With delta above the zone selector's ``error_deadband`` the selector leaves h for b
     during the return; its ``hold_after_cooling`` then brings it back to h at r (without
-    it, zone b's PID stops the elongation late).
+    it, zone b's PID stops the elongation late). Default 6e-4 (issue 15; 8e-4 in :meth:`p6`):
+    the stop of a fast contraction comes up to ~3e-4 after its target on a wire whose
+    transformation temperatures differ from the model's (the measured guard, the noise
+    of the measurement at the stop and one tick of 8e-5 at h = 5), so 8e-4 overshot the
+    1e-3 target there (tuning seeds 101-103, 2 degC warmer, 200 MPa, h = 5: 1.03, 1.02,
+    1.13e-3, the last one settled 8.3 s after twice its bang-bang time); 6e-4: at most
+    0.91e-3, every step settled in time.
 
     ``return_across_zones`` (issue 15; off in :meth:`p6` and :meth:`thesis`): with
     ``approach``, the elongation that finishes a move (the return after the contraction
@@ -260,14 +269,29 @@ class VariablePidOptions:
     transformation temperatures 2 degC warmer, 200 MPa, h = 5: overshoot 1.3e-3 and 2.5e-3
     without the guard), and the measurement stops it in time. Needs the measured error
     (``VariablePid.update(..., measured_error=...)``; ``SwitchedController`` passes it).
+
+    ``measured_clamp`` G [strain fraction] (issue 15, default 4e-4, 4.5 standard deviations
+    of the measurement noise; 0 in :meth:`p6` and :meth:`thesis`): with
+    ``error_source`` "estimate", the error the controller acts on is clamped to within G
+    of the measured error e_m, e <- min(max(e, e_m - G), e_m + G), in every zone. On the
+    nominal wire the estimated and measured errors differ by the measurement noise
+    (8.8e-5 std), so the clamp almost never acts; on a wire whose transformation
+    temperatures differ from the model's, the estimated strain can lag a fast
+    contraction by several 1e-3 (measured: 2 degC warmer, 200 MPa, h = 5, random seed
+    101: 3e-3 while the measurement had already crossed r). The measured guard then
+    ends the approach in time, but the hold read the lagging estimate as "still too
+    long" and heated on: overshoot 2.0e-3, settled 27 s after twice the bang-bang time.
+    With the clamp the hold sees the wire too short by at least e_m - G and lets it
+    cool back. Needs the measured error, as ``measured_guard``.
     """
 
     error_source: str = "estimate"
     approach: bool = True
     approach_tolerance: float = 2e-5
-    contraction_overshoot: float = 8e-4
+    contraction_overshoot: float = 6e-4
     return_across_zones: bool = True
     measured_guard: float = 1.5e-4
+    measured_clamp: float = 4e-4
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
@@ -278,7 +302,8 @@ class VariablePidOptions:
                              f"got {self.error_source!r}")
         if not isinstance(self.approach, bool):
             raise ValueError(f"approach: must be a bool, got {self.approach!r}")
-        for name in ("approach_tolerance", "contraction_overshoot", "measured_guard"):
+        for name in ("approach_tolerance", "contraction_overshoot", "measured_guard",
+                     "measured_clamp"):
             v = _finite(name, getattr(self, name))
             if not 0.0 <= v < 0.01:
                 raise ValueError(f"{name}: a strain fraction in [0, 0.01), got {v}")
@@ -288,13 +313,15 @@ class VariablePidOptions:
         """Every extension off: the controller of thesis 9.1 (measured error, no
         approach, no contraction overshoot)."""
         return cls(error_source="measured", approach=False, contraction_overshoot=0.0,
-                   return_across_zones=False, measured_guard=0.0)
+                   return_across_zones=False, measured_guard=0.0, measured_clamp=0.0)
 
     @classmethod
     def p6(cls) -> VariablePidOptions:
         """The P6 tuning of issue 5 (the defaults before issue 15): no
-        ``return_across_zones``, no ``measured_guard``."""
-        return cls(return_across_zones=False, measured_guard=0.0)
+        ``return_across_zones``, no ``measured_guard``, no ``measured_clamp``,
+        ``contraction_overshoot`` 8e-4."""
+        return cls(contraction_overshoot=8e-4, return_across_zones=False, measured_guard=0.0,
+                   measured_clamp=0.0)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -547,7 +574,7 @@ class VariablePid:
         if z not in _ZONES or not all(_is_number(v) for v in vals) or not dt > 0.0:
             return self._fail(z)
         eps = float(estimate.strain if strain is None else strain)
-        e = float(error)
+        e = self._clamped_error(float(error))
         g = self._gains
         zone_e = ControlZone(z)
         v_max = self.ceiling(T1)
@@ -663,6 +690,14 @@ class VariablePid:
             self._carry = "held"
             self._h_entry_T1 = float(est.T1)
         return self._hold_power(e, est, v_max)
+
+    def _clamped_error(self, e: float) -> float:
+        """``measured_clamp`` (VariablePidOptions): ``e`` within G of the measured error of
+        the tick (unchanged when G is 0 or there is no measured error)."""
+        em, g = self._em, self.options.measured_clamp
+        if em is None or g <= 0.0:
+            return e
+        return min(max(e, em - g), em + g)
 
     def _heat_error(self, e: float) -> float:
         """The error that ends an approach at the ceiling: e, or the measured error less

@@ -98,3 +98,27 @@ def test_plant_params_file(tmp_path):
     with pytest.raises(SystemExit, match="A_Z"):
         cb.load_wires(str(f))
     assert cb.load_wires(None) == cb.PERTURBED_WIRES
+
+
+def test_metrics_recorder_and_the_bang_bang_time_from_the_ideal_run():
+    # the benchmark's cheaper run (record="metrics", the bang-bang time taken from the ideal
+    # run) gives the same metrics as the full recorder and the separate bang-bang run
+    from sma_controller.control.reference import Square
+    from sma_controller.experiments import protocols_control as pc
+    from sma_plant.model import Parameters
+
+    p = Parameters.thesis()
+    ref = Square(period=16.0, time_high=8.0, low=pc.LOW, high=pc.HIGH, delay=2.0)
+    kw = dict(sigma=200.0, estimator="truth")
+    full = pc.run_controller("fixed", ref, 35.0, 18.0, p, 3, ideal=True, **kw)
+    lean = pc.run_controller("fixed", ref, 35.0, 18.0, p, 3, ideal=True, record="metrics",
+                             **kw)
+    alone = pc.run_controller("fixed", ref, 35.0, 18.0, p, 3, ideal=False, record="metrics",
+                              **kw)
+    assert set(lean["traces"]) == set(pc.METRICS_COLUMNS)
+    assert pc.controller_metrics(full, 2.0, p) == pc.controller_metrics(lean, 2.0, p)
+    bb = [s["bang_bang_s"] for s in lean["steps"]]
+    assert len(bb) == 2 and all(b is not None and b > 0.0 for b in bb)
+    assert bb == [s["bang_bang_s"] for s in alone["steps"]]
+    with pytest.raises(ValueError, match="record"):
+        pc.run_controller("fixed", ref, 35.0, 1.0, p, 3, record="some", **kw)

@@ -391,6 +391,38 @@ def step_ticks(reference: Reference, n: int, dt: float) -> list[int]:
     return out
 
 
+#: the trace columns :func:`controller_metrics` reads (``run_controller(record="metrics")``)
+METRICS_COLUMNS = ("t", "reference", "voltage", "true_strain", "true_zone", "true_T1",
+                   "true_T2", "est_T1")
+
+
+class MetricsRecorder:
+    """A ``loop.TraceRecorder`` of :data:`METRICS_COLUMNS` only (the same values, as
+    numpy arrays from :meth:`arrays`): what :func:`controller_metrics` needs, without
+    the ~60 other columns and the covariance diagonal of every tick (the control
+    benchmark's runs; profiled: the full recorder is ~10 % of a fixed-PID run)."""
+
+    def __init__(self) -> None:
+        self._cols: dict[str, list] = {c: [] for c in METRICS_COLUMNS}
+
+    def add(self, r: Any) -> None:
+        c = self._cols
+        c["t"].append(r.t)
+        c["reference"].append(r.reference)
+        c["voltage"].append(r.voltage)
+        c["true_strain"].append(r.truth.strain)
+        c["true_zone"].append(r.truth.zone)
+        c["true_T1"].append(r.truth.T1)
+        c["true_T2"].append(r.truth.T2)
+        c["est_T1"].append(r.estimate.T1)
+
+    def __len__(self) -> int:
+        return len(self._cols["t"])
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        return {k: np.asarray(v) for k, v in self._cols.items()}
+
+
 def run_controller(kind: str, reference: Reference, h: float, duration: float,
                    params: Parameters | None = None, seed: int = 1,
                    gains: VariablePidGains | None = None,
@@ -399,7 +431,7 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
                    bang_bang: bool = True, noise: bool = True, sigma: float = SIGMA,
                    ideal: bool = False, estimator: str = "ekf",
                    plant_params: Parameters | None = None,
-                   memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
+                   memory: str = DEFAULT_MEMORY, record: str = "full") -> dict[str, Any]:
     """One closed-loop run. Returns ``{"traces": TraceRecorder arrays, "steps": [...],
     "energy_J": ..., "n": ticks}``; each step has its tick ``k``, ``t`` [s],
     ``reference``, ``strain_start`` (true), ``energy_start_J`` and ``bang_bang_s``.
@@ -415,7 +447,12 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
     do not read the estimate, e.g. the fixed PID: bitwise the same voltages, tested; the
     ideal policy always uses it). ``plant_params``: the plant's parameters when they
     differ from the controller's and estimator's ``params`` (a perturbed wire).
-    ``memory``: the memory rule of MODEL.md 6 of the plant and the estimator."""
+    ``memory``: the memory rule of MODEL.md 6 of the plant and the estimator. ``record``:
+    "full" (``loop.TraceRecorder``, every column) or "metrics" (:class:`MetricsRecorder`,
+    the columns of :func:`controller_metrics`: the same metrics, cheaper). With ``ideal``
+    and ``bang_bang`` the bang-bang time is the ideal policy's transition time (the same
+    voltages on the same copy up to the first tick within the reach tolerance: the same
+    number, tested), :func:`bang_bang_time` only when the ideal run did not reach r."""
     p = params or Parameters.thesis()
     pp = plant_params or p
     plant = Actuator(pp, sigma=sigma, h=h, noise=noise, noise_seed=seed, memory=memory)
@@ -433,7 +470,9 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
         ctl = make_controller(kind, p, gains, options)
         zs = ZoneSelector(p, **(zone_selector or {}))
     loop = ClosedLoop(plant, est, ctl, reference, zs)
-    rec = TraceRecorder()
+    if record not in ("full", "metrics"):
+        raise ValueError(f"record: full or metrics, got {record!r}")
+    rec: Any = TraceRecorder() if record == "full" else MetricsRecorder()
     steps: list[dict[str, Any]] = []
     n = int(round(duration / p.t_s))
     starts = step_ticks(reference, n, p.t_s)
@@ -443,12 +482,19 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
         if j < len(starts) and k == starts[j]:
             t = k * p.t_s
             r = float(reference.value(t))
-            steps.append({"k": k, "t": t, "reference": r,
-                          "strain_start": float(plant.state.strain),
-                          "energy_start_J": float(plant.energy.electrical),
-                          "bang_bang_s": bang_bang_time(plant, r) if bang_bang else None})
+            step = {"k": k, "t": t, "reference": r,
+                    "strain_start": float(plant.state.strain),
+                    "energy_start_J": float(plant.energy.electrical)}
+            bb = None
             if ideal:
-                steps[-1]["ideal"] = ideal_step(plant, r, (ends[j] - k) * p.t_s)
+                step["ideal"] = ideal_step(plant, r, (ends[j] - k) * p.t_s)
+                bb = step["ideal"]["transition_s"]
+                if bb is not None and bb > BANG_BANG_MAX_S:
+                    bb = None
+            if bang_bang and bb is None:
+                bb = bang_bang_time(plant, r)
+            step["bang_bang_s"] = bb if bang_bang else None
+            steps.append(step)
             j += 1
         rec.add(loop.tick())
     return {"traces": rec.arrays(), "steps": steps, "energy_J": float(plant.energy.electrical),

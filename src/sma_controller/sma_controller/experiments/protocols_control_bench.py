@@ -191,7 +191,8 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
                             sigma=case["sigma"], ideal=kind != "ideal",
                             estimator="ekf" if kind == "variable" else "truth",
                             plant_params=plant_p,
-                            memory=case.get("memory", DEFAULT_MEMORY), **kw)
+                            memory=case.get("memory", DEFAULT_MEMORY), record="metrics",
+                            **kw)
     m = pc.controller_metrics(run, case["delay"], p, kw.get("gains"))
     if kind == "ideal":
         for s in m["steps"]:

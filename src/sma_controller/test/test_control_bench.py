@@ -122,3 +122,31 @@ def test_metrics_recorder_and_the_bang_bang_time_from_the_ideal_run():
     assert bb == [s["bang_bang_s"] for s in alone["steps"]]
     with pytest.raises(ValueError, match="record"):
         pc.run_controller("fixed", ref, 35.0, 1.0, p, 3, record="some", **kw)
+
+
+def test_a_cached_variable_result_of_another_tuning_is_not_reused(tmp_path, monkeypatch):
+    case = cb.cases(loads=(200.0,), convections=(35.0,), references=("square",),
+                    seeds=(4,), controllers=("variable",), n_steps=1, delay=1.0)[0]
+    case["cache"] = str(tmp_path)
+    fp = cb.tuning_fingerprint("variable")
+    assert fp and fp != cb.tuning_fingerprint("thesis") != cb.tuning_fingerprint("p6")
+    assert cb.tuning_fingerprint("fixed") is None and cb.tuning_fingerprint("ideal") is None
+    f = tmp_path / (cb.case_key({k: v for k, v in case.items() if k != "cache"}) + ".json")
+    stale = {"case": {}, "steps": [], "tuning_fingerprint": "0123456789"}
+    f.write_text(json.dumps(stale))
+    assert cb.cached(case) is None  # made with another tuning
+    stale["tuning_fingerprint"] = fp
+    f.write_text(json.dumps(stale))
+    assert cb.cached(case) == stale  # the same tuning: reused
+    # another default tuning changes the fingerprint
+    from sma_controller.experiments import protocols_control as pc
+
+    orig = pc.tuning_kwargs
+
+    def other(name="limits"):
+        kw = orig(name)
+        kw["options"] = kw["options"].__class__(measured_clamp=3e-4)
+        return kw
+
+    monkeypatch.setattr(pc, "tuning_kwargs", other)
+    assert cb.tuning_fingerprint("variable") != fp and cb.cached(case) is None

@@ -42,7 +42,9 @@ controller on one condition) and returns a JSON-able result; the loop over the c
 the single line in :func:`run_bench`, so a parallel map (``sma_controller.experiments.batch``) can
 take
 its place. ``--cache DIR`` (default ``OUT/cache``) keeps one JSON file per case, so a run
-can be stopped and resumed, and ``--summarize`` builds the table from the cache alone.
+can be stopped and resumed, and ``--summarize`` builds the table from the cache alone. A
+cached result of the variable PID carries the fingerprint of its tuning
+(:func:`tuning_fingerprint`) and is run again when the tuning has changed since.
 """
 
 from __future__ import annotations
@@ -166,17 +168,45 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
     return controller, pc.DEFAULT_TUNING
 
 
+def tuning_fingerprint(controller: str) -> str | None:
+    """A short hash of the variable PID's gains, options and zone selector arguments of
+    ``controller`` ("variable", "thesis", "p6"; None for the others): a cached result
+    made with other values (the library defaults changed since) is not reused."""
+    kind, tuning = _kind_and_tuning(controller)
+    if kind != "variable":
+        return None
+    kw = pc.tuning_kwargs(tuning)
+    doc = {"gains": kw["gains"].to_dict(), "options": kw["options"].to_dict(),
+           "zone_selector": kw["zone_selector"]}
+    return hashlib.sha1(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:10]
+
+
+def cached(case: dict[str, Any]) -> dict[str, Any] | None:
+    """The cached result of ``case`` (its ``cache`` directory), or None when there is none
+    or it was made with another tuning (:func:`tuning_fingerprint`)."""
+    cache = case.get("cache")
+    if not cache:
+        return None
+    f = Path(cache) / f"{case_key({k: v for k, v in case.items() if k != 'cache'})}.json"
+    if not f.exists():
+        return None
+    res = json.loads(f.read_text())
+    if res.get("tuning_fingerprint") != tuning_fingerprint(case["controller"]):
+        return None
+    return res
+
+
 def run_one(case: dict[str, Any]) -> dict[str, Any]:
     """One controller on one condition (a case of :func:`cases`); a JSON-able result: the
     case, per step the ratios to the limits and the absolute figures, per run the energy
     ratios and the limits checks. If the case has a ``cache`` directory and a result for
-    it is there, that result is returned (and a new one is written there)."""
+    it is there (:func:`cached`: made with the same tuning), that result is returned
+    (and a new one is written there)."""
     cache = case.get("cache")
     key = case_key({k: v for k, v in case.items() if k != "cache"})
-    if cache:
-        f = Path(cache) / f"{key}.json"
-        if f.exists():
-            return json.loads(f.read_text())
+    hit = cached(case)
+    if hit is not None:
+        return hit
     t0 = time.perf_counter()
     p = Parameters.thesis()
     over = case.get("plant_overrides") or {}
@@ -209,6 +239,7 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     i_per = sum(s["ideal_energy_J"] for s in steps[1:])
     res = {"case": {k: v for k, v in case.items() if k != "cache"}, "key": key,
            "tuning": tuning if kind == "variable" else None,
+           "tuning_fingerprint": tuning_fingerprint(case["controller"]),
            "steps": steps, "energy_J": e_all, "ideal_energy_J": i_all,
            "energy_ratio_all": e_all / i_all if i_all > 0 else None,
            "energy_ratio_periodic": e_per / i_per if i_per > 0 else None,
@@ -513,11 +544,7 @@ def run(args) -> dict[str, Any]:
     """control-bench (module docstring)."""
     cs = bench_cases(args)
     if args.summarize:
-        done = []
-        for c in cs:
-            f = Path(c["cache"]) / f"{case_key({k: v for k, v in c.items() if k != 'cache'})}.json"
-            if f.exists():
-                done.append(json.loads(f.read_text()))
+        done = [r for r in (cached(c) for c in cs) if r is not None]
         results = done
         failed = []
         print(f"control-bench: {len(done)} of {len(cs)} cases in the cache", flush=True)

@@ -36,7 +36,7 @@ controller:
     error_source: estimate          # sma_controller.control.pid.VariablePidOptions (P6_OPTIONS)
     approach: true
     approach_tolerance: 2.0e-05     # [strain fraction]
-    contraction_overshoot: 8.0e-04  # [strain fraction]
+    contraction_overshoot: 6.0e-04  # [strain fraction] the library default (issue 15; P6 tuning: 8e-4)
 reference:
   kind: random
   step_length: 60.0

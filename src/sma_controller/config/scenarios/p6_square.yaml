@@ -43,7 +43,7 @@ controller:               # the P6 tuning of the variable PID (protocols_control
     error_source: estimate          # sma_controller.control.pid.VariablePidOptions (P6_OPTIONS)
     approach: true
     approach_tolerance: 2.0e-05     # [strain fraction]
-    contraction_overshoot: 8.0e-04  # [strain fraction]
+    contraction_overshoot: 6.0e-04  # [strain fraction] the library default (issue 15; P6 tuning: 8e-4)
 reference:
   kind: square
   period: 60.0            # [s]

@@ -268,6 +268,8 @@ def test_filterpy_update_gives_the_same_numbers():
     assert np.allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
     assert np.allclose(a.P, b.P, rtol=1e-6, atol=1e-18)
     assert ea.nis == pytest.approx(eb.nis, rel=1e-6)
+    # both with the default underweighting; filterpy's own R is restored after each update
+    assert a.underweighting > 0.0 and float(b._kf.R[0, 0]) == b.R
 
 
 def test_covariance_arguments():

@@ -81,22 +81,6 @@ def test_it_slows_a_large_prior_and_leaves_a_known_state_alone():
     assert abs(under.x[4] - 200.0) < 3.0 * math.sqrt(under.P[4, 4]) + 0.05
 
 
-def test_filterpy_path_underweights_the_same():
-    plant = Actuator(P, sigma=200.0, h=15.0, noise=True, noise_seed=2)
-    a = StateEstimator(P, sigma0=205.0)
-    b = StateEstimator(P, sigma0=205.0, use_filterpy_update=True)
-    v = 0.0
-    for k in range(int(8.0 / P.t_s)):
-        y = plant.state.strain_measured
-        ea, eb = a.step(v, y), b.step(v, y)
-        v = 1.0 if k * P.t_s >= 2.0 else 0.0
-        plant.step(v)
-    assert np.allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
-    assert np.allclose(a.P, b.P, rtol=1e-6, atol=1e-18)
-    assert ea.innovation_variance == pytest.approx(eb.innovation_variance, rel=1e-6)
-    assert b.R == a.R and float(b._kf.R[0, 0]) == a.R  # filterpy's R restored
-
-
 @pytest.mark.parametrize("kw", [{"underweighting": -1.0}, {"underweighting": math.nan},
                                 {"underweighting_ratio": -0.1}])
 def test_bad_arguments_are_refused(kw):

@@ -151,16 +151,17 @@ def subscription(node: Any, msg_type: type, topic: str, callback: Callable[[Any]
     return node.create_subscription(msg_type, topic, on_raw, qos, raw=True, **kwargs)
 
 
-def adopt_clock(node: Any) -> bool:
+def adopt_clock(node: Any, make: Callable[..., Any] | None = None) -> bool:
     """Remake ``node``'s /clock subscription (rclpy's TimeSource, with ``use_sim_time``)
-    as a :func:`subscription` (same topic, type and QoS, the TimeSource's callback).
-    Returns True if there was one. Toggling ``use_sim_time`` later works as before (the
-    TimeSource destroys and makes its own)."""
+    as a :func:`subscription` (or with ``make``, same arguments: e.g. the intra-process
+    bus's; same topic, type and QoS, the TimeSource's callback). Returns True if there was
+    one. Toggling ``use_sim_time`` later works as before (the TimeSource destroys and
+    makes its own)."""
     ts = getattr(node, "_time_source", None)
     sub = getattr(ts, "_clock_sub", None)
     if sub is None:
         return False
     topic, msg_type, qos = sub.topic_name, sub.msg_type, sub.qos_profile
     node.destroy_subscription(sub)
-    ts._clock_sub = subscription(node, msg_type, topic, ts.clock_callback, qos)
+    ts._clock_sub = (make or subscription)(node, msg_type, topic, ts.clock_callback, qos)
     return True

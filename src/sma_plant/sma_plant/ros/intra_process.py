@@ -223,14 +223,7 @@ class IntraProcessBus:
         """Take ``node``'s /clock subscription (rclpy's TimeSource, with use_sim_time) onto
         the bus: the same subscription (topic, type, QoS) remade raw, its callback the
         TimeSource's. Returns True if there was one."""
-        ts = getattr(node, "_time_source", None)
-        sub = getattr(ts, "_clock_sub", None)
-        if sub is None:
-            return False
-        topic, msg_type, qos = sub.topic_name, sub.msg_type, sub.qos_profile
-        node.destroy_subscription(sub)
-        ts._clock_sub = self.subscription(node, msg_type, topic, ts.clock_callback, qos)
-        return True
+        return fast_cdr.adopt_clock(node, self.subscription)
 
     def remove_node(self, node: Any) -> None:
         """Forget the local subscriptions of ``node`` (before it is destroyed)."""

@@ -147,6 +147,11 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
                    "resistance": False},
     # strain + resistance, eps_L correction (the issue-14 default of ekf_node)
     "adaptive": {"adaptive": True, "kwargs": {"adapt": ("eps_L",)}, "resistance": True},
+    # strain + resistance, the common transformation-temperature offset dT
+    "adaptive_dT": {"adaptive": True, "kwargs": {"adapt": ("dT",)}, "resistance": True},
+    # strain + resistance, eps_L and dT
+    "adaptive_eps_dT": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "dT")},
+                        "resistance": True},
     # strain + resistance, eps_L and a common resistivity correction
     "adaptive_rho": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "rho")},
                      "resistance": True},
@@ -287,9 +292,10 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
             channels[ch] = nis_statistics(col[after])
     if channels:
         entry["nis_channels"] = channels
-    corr = a.get("est_eps_L_correction")
-    if corr is not None and np.isfinite(corr).any():
-        entry["eps_L_correction_final"] = float(corr[-1])
+    for key in ("eps_L_correction", "dT_correction"):
+        corr = a.get("est_" + key)
+        if corr is not None and np.isfinite(corr).any():
+            entry[key + "_final"] = float(corr[-1])
     entry["targets"] = targets(m)
     print(f"  {case['name']} [{case['estimator']}]: sigma err mean "
           f"{m['sigma_err']['mean']:+.3f} | h err mean {m['h_err']['mean']:+.3f} std "

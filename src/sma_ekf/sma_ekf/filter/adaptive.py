@@ -65,19 +65,32 @@ from typing import Any
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
-from sma_plant.model import Memory, resistance_partials, strain_partials
+from sma_plant.model import (
+    Memory,
+    resistance_partials,
+    rest_fractions,
+    rest_strain,
+    strain_partials,
+)
 
-from sma_ekf.filter.state import I_S, I_T1, I_XS, I_XT
+from sma_ekf.filter.state import _BOUND_R, I_S, I_T1, I_XS, I_XT
 from sma_ekf.filter.estimator import Estimate, StateEstimator, _check_number
 
 #: parameter corrections that can be estimated, in state order
-ADAPTABLE = ("eps_L", "rho")
-#: default random-walk process noise per step of t_s (eps_L: strain^2, rho: 1)
-DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12}
-#: default prior variance: 2 sigma of the Monte Carlo spreads (3 % of eps_L, 5 % of rho)
-DEFAULT_P0_ADAPT = {"eps_L": (0.03 * 0.03953) ** 2, "rho": 0.05 ** 2}
-#: default bounds (clamped): +-10 % of eps_L, +-15 % of the resistivities
-DEFAULT_BOUNDS = {"eps_L": (-0.1 * 0.03953, 0.1 * 0.03953), "rho": (-0.15, 0.15)}
+ADAPTABLE = ("eps_L", "rho", "dT")
+#: default random-walk process noise per step of t_s (eps_L: strain^2, rho: 1, dT: K^2)
+DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12, "dT": 1e-7}
+#: default prior variance: 2 sigma of the Monte Carlo spreads (3 % of eps_L, 5 % of rho,
+#: 1.5 degC of the transformation temperatures)
+DEFAULT_P0_ADAPT = {"eps_L": (0.03 * 0.03953) ** 2, "rho": 0.05 ** 2, "dT": 1.5 ** 2}
+#: default bounds (clamped): +-10 % of eps_L, +-15 % of the resistivities, +-5 degC
+#: (thesis Tables 1 and 4, DSC against the curve fit, differ by up to 4.9 degC)
+DEFAULT_BOUNDS = {"eps_L": (-0.1 * 0.03953, 0.1 * 0.03953), "rho": (-0.15, 0.15),
+                  "dT": (-5.0, 5.0)}
+#: default innovation gate: a scalar update whose NIS exceeds it moves no correction
+DEFAULT_INNOVATION_GATE = 9.0
+#: default observability gate of eps_L: learnt only while xi <= this (module docstring)
+DEFAULT_EPS_L_XI_MAX = 0.3
 #: variance of d_eps_L while it is held (initial rest) [strain^2]
 _HELD_VARIANCE = 1e-14
 #: default model variance added to each resistance sample [ohm^2]
@@ -148,7 +161,8 @@ class AdaptiveEstimate(Estimate):
     nis),
     ``nis_resistance``, ``innovation_resistance`` [ohm], ``innovation_variance_resistance``
     [ohm^2] (NaN without a resistance sample); ``eps_L_correction`` [strain] and
-    ``rho_correction`` [1] with their standard deviations (NaN when not estimated);
+    ``rho_correction`` [1], ``dT_correction`` [degC] with their standard deviations (NaN
+    when not estimated);
     ``mismatch``: names of the channels whose windowed NIS test is in alarm."""
 
     nis_strain: float = math.nan
@@ -159,6 +173,8 @@ class AdaptiveEstimate(Estimate):
     eps_L_correction_std: float = math.nan
     rho_correction: float = math.nan
     rho_correction_std: float = math.nan
+    dT_correction: float = math.nan
+    dT_correction_std: float = math.nan
     mismatch: tuple = ()
 
     def as_dict(self) -> dict[str, Any]:
@@ -176,13 +192,17 @@ class AdaptiveEstimator(StateEstimator):
     StateEstimator, plus ``use_resistance`` (fuse resistance samples when given),
     ``adapt`` (subset of :data:`ADAPTABLE`), ``q_adapt``, ``p0_adapt`` (mappings name ->
     variance), ``adapt_bounds`` (name -> (low, high)), ``r_resistance_model`` [ohm^2],
-    ``nis_window`` [samples], ``nis_hold`` [samples]."""
+    ``nis_window`` [samples], ``nis_hold`` [samples], ``innovation_gate`` (NIS above
+    which an update moves no correction; inf: off), ``eps_L_xi_max`` (the eps_L
+    correction learns only while the estimated xi <= this; 1: always)."""
 
     def __init__(self, *args: Any, use_resistance: bool = True,
                  adapt: Sequence[str] = ("eps_L",), q_adapt: Mapping | None = None,
                  p0_adapt: Mapping | None = None, adapt_bounds: Mapping | None = None,
                  r_resistance_model: float = DEFAULT_R_RESISTANCE_MODEL,
-                 nis_window: int = 200, nis_hold: int = 2000, **kw: Any) -> None:
+                 nis_window: int = 200, nis_hold: int = 2000,
+                 innovation_gate: float = DEFAULT_INNOVATION_GATE,
+                 eps_L_xi_max: float = DEFAULT_EPS_L_XI_MAX, **kw: Any) -> None:
         adapt = tuple(adapt)
         unknown = [a for a in adapt if a not in ADAPTABLE]
         if unknown or len(set(adapt)) != len(adapt):
@@ -201,6 +221,11 @@ class AdaptiveEstimator(StateEstimator):
         for a, (lo, hi) in b_a.items():
             if not lo < 0.0 < hi:
                 raise ValueError(f"adapt_bounds[{a}]: need low < 0 < high, got {(lo, hi)}")
+        self.innovation_gate = float(innovation_gate)
+        self.eps_L_xi_max = float(eps_L_xi_max)
+        if not self.innovation_gate > 0.0 or not 0.0 <= self.eps_L_xi_max <= 1.0:
+            raise ValueError("innovation_gate: > 0 (inf: off); eps_L_xi_max: in [0, 1]")
+        self._observable: dict[str, bool] = {}
         self.monitors = {"strain": NisMonitor("strain", nis_window, nis_hold),
                          "resistance": NisMonitor("resistance", nis_window, nis_hold)}
         self._pending_r = (math.nan, math.nan)
@@ -213,6 +238,8 @@ class AdaptiveEstimator(StateEstimator):
         self.idx = {a: n0 + i for i, a in enumerate(self.adapt)}
         n = n0 + len(self.adapt)
         self.bounds = {a: tuple(map(float, b_a[a])) for a in self.adapt}
+        self.dT_index = self.idx.get("dT")  # the base kinetics run at T1 - dT
+        self._var_cap = {a: float(p_a[a]) for a in self.adapt}
 
         def grow(m: np.ndarray, diag: Mapping) -> np.ndarray:
             out = np.zeros((n, n))
@@ -242,6 +269,7 @@ class AdaptiveEstimator(StateEstimator):
         for name, m in list(self.monitors.items()):
             self.monitors[name] = NisMonitor(m.name, m.window, m.hold)
         self.eps_L_released = False
+        self._observable = {a: False for a in self.adapt}
         i = self.idx.get("eps_L")
         if i is not None:
             self.Q[i, i] = self.Q_none[i, i] = 0.0
@@ -259,11 +287,14 @@ class AdaptiveEstimator(StateEstimator):
         i = self.idx["eps_L"]
         x = self._kf.x
         p = self.params
-        _, de_ds, _, _, _ = strain_partials(p, float(x[I_S]), float(x[I_T1]),
-                                            float(x[I_XS]), float(x[I_XT]), self.memory)
+        # the direction of the rest (released later, when xi is small: see _update)
+        s = float(x[I_S])
+        xs, xt = rest_fractions(p, s)
+        rest = Memory.at(p, self.t_inf, s, xs, xt, rest_strain(p, s, xs, xt))
+        _, de_ds, _, _, _ = strain_partials(p, s, self.t_inf, xs, xt, rest)
         v = np.zeros(self.n)
         v[i] = 1.0
-        v[I_S] = -float(x[I_XS]) / de_ds
+        v[I_S] = -xs / de_ds
         self._kf.P = self._kf.P + self._p0_eps * np.outer(v, v)
         self.Q[i, i] = self.Q_none[i, i] = self._q_eps
 
@@ -349,9 +380,47 @@ class AdaptiveEstimator(StateEstimator):
         finally:
             self._pending_r = (math.nan, math.nan)
 
+    def _predict(self, voltage: float, zone: int | None) -> None:
+        """:meth:`StateEstimator._predict`, then which corrections this tick's update may
+        move (observability gates, module docstring) and the variance caps."""
+        super()._predict(voltage, zone)
+        kf = self._kf
+        obs = self._observable
+        F = kf.F
+        # a law moves a fraction on this step: T1 is tied to xi by the kinetics
+        moving = bool(F[I_XS, I_T1] != 0.0 or F[I_XT, I_T1] != 0.0)
+        if "dT" in obs:
+            obs["dT"] = moving
+        if "eps_L" in obs:
+            x = kf.x
+            obs["eps_L"] = moving and float(x[I_XS]) + float(x[I_XT]) <= self.eps_L_xi_max
+        if "rho" in obs:
+            obs["rho"] = True
+        P = kf.P
+        for a, j in self.idx.items():
+            cap = self._var_cap[a]
+            if P[j, j] > cap:
+                f = math.sqrt(cap / P[j, j])
+                P[j, :] *= f
+                P[:, j] *= f
+
+    def _gate(self, K: np.ndarray, nis: float, channel: str) -> np.ndarray:
+        """The gain with the corrections' entries zeroed where they are not observable
+        on this tick, and all of them when the innovation is an outlier (``nis`` above
+        ``innovation_gate``): the Schmidt ("consider") update, P stays consistent
+        through the Joseph form."""
+        if not self.idx:
+            return K
+        out = not nis <= self.innovation_gate
+        off = [j for a, j in self.idx.items() if out or not self._observable.get(a, False)]
+        if off:
+            K = K.copy()
+            K[off] = 0.0
+        return K
+
     def _update(self, y: float) -> tuple[float, float]:
         if (not self.eps_L_released and "eps_L" in self.idx
-                and not self.at_initial_rest):
+                and not self.at_initial_rest and self._observable.get("eps_L", False)):
             self._release_eps_L()
         innov, S = super()._update(y)
         r_m, r_var = self._pending_r
@@ -362,8 +431,8 @@ class AdaptiveEstimator(StateEstimator):
             P = kf.P
             PHt = P @ H[0]
             S_r = float(H[0] @ PHt) + R
-            K = PHt / S_r
             d = r_m - r_pred
+            K = self._gate(PHt / S_r, d * d / S_r, "resistance")
             kf.x = kf.x + K * d
             A = self._I - K[:, None] * H
             kf.P = A @ P @ A.T + (K[:, None] * K) * R
@@ -373,6 +442,16 @@ class AdaptiveEstimator(StateEstimator):
         return innov, S
 
     def _guard(self) -> None:
+        """The bounds of the corrections as a projection (:meth:`_constrain`, as the
+        fractions' bounds): a plain clamp would leave the states correlated with the
+        correction where the update pushed them (the correction pinned at its bound while
+        sigma and T1 take the rest of every update: the runaway seen on eps_L +3 % and
+        rho_M +5 %). Then the base guard, then a clamp of what rounding leaves."""
+        for a, i in self.idx.items():
+            lo, hi = self.bounds[a]
+            v = float(self._kf.x[i])
+            if v > hi or v < lo:
+                self._constrain((i,), hi if v > hi else lo, _BOUND_R)
         super()._guard()
         x = self._kf.x
         for a, i in self.idx.items():
@@ -396,7 +475,8 @@ class AdaptiveEstimator(StateEstimator):
                                  "innovation_variance_resistance": S_r, "mismatch": mism}
         if self.idx:
             x, P = self._kf.x, self._kf.P
-            for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction")):
+            for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction"),
+                           ("dT", "dT_correction")):
                 i = self.idx.get(a)
                 if i is not None and i < len(x):
                     extra[key] = float(x[i])
@@ -407,10 +487,11 @@ class AdaptiveEstimator(StateEstimator):
         i = self.idx.get("eps_L")
         q = (self.Q[i, i], self.Q_none[i, i]) if i is not None else None
         return (super()._snapshot(), [(m.outside_run, m.alarm) for m in
-                                      self.monitors.values()], self.eps_L_released, q)
+                                      self.monitors.values()], self.eps_L_released, q,
+                dict(self._observable))
 
     def _restore(self, snap) -> None:
-        base, mons, self.eps_L_released, q = snap
+        base, mons, self.eps_L_released, q, self._observable = snap
         if q is not None:
             i = self.idx["eps_L"]
             self.Q[i, i], self.Q_none[i, i] = q

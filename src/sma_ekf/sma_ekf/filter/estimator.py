@@ -147,15 +147,19 @@ def _fractions_moved(xs: float, xt: float, fr0: Sequence[float], fr: Sequence[fl
     """xi_s, xi_t after T1 moved from the point of ``fr0`` to the point of ``fr`` (both
     :func:`sma_plant.model.fractions` of the zone's law: values, d/dT1, d/dsigma), as
     increments of the law on the state's fractions (MODEL.md section 8), and their gradient
-    rows over (T1, T2, xi_s, xi_t, sigma, h) through ``dT1``, the gradient of the new T1."""
+    rows over (T1, T2, xi_s, xi_t, sigma, h, dT) through ``dT1``, the gradient of the new
+    T1. dT is the offset of the transformation temperatures: the laws are evaluated at
+    T1 - dT (:meth:`StateEstimator._transition`), so d/d(dT) adds -d/dT1 at both points."""
     rs = [fr[2] * g for g in dT1]
     rs[0] -= fr0[2]
     rs[2] += 1.0
     rs[4] += fr[4] - fr0[4]
+    rs[6] += fr0[2] - fr[2]
     rt = [fr[3] * g for g in dT1]
     rt[0] -= fr0[3]
     rt[3] += 1.0
     rt[4] += fr[5] - fr0[5]
+    rt[6] += fr0[3] - fr[3]
     return xs + (fr[0] - fr0[0]), xt + (fr[1] - fr0[1]), rs, rt
 
 
@@ -257,6 +261,9 @@ class StateEstimator:
         self._kf = ExtendedKalmanFilter(dim_x=n, dim_z=1)
         self._kf.R = np.array([[self.R]])
         self._I = np.eye(n)
+        #: index of the transformation-temperature offset state (issue 14: set by
+        #: sma_ekf.filter.adaptive when it estimates one; None: no offset)
+        self.dT_index: int | None = None
         self.reset()
 
     # ---- set-up ------------------------------------------------------------------------
@@ -279,6 +286,7 @@ class StateEstimator:
         x[I_S] = s0
         x[I_H] = self._h0
         self.memory = Memory.at(p, self.t_inf, s0, xs, xt, eps)
+        self.kin_memory = self.memory  # the kinetics' anchor (zone-entry rule), T1 - dT
         self.laws = LawMemory()
         self._kf.x = x
         self._kf.P = self._P0.copy()
@@ -301,9 +309,15 @@ class StateEstimator:
 
     # ---- model pieces ------------------------------------------------------------------
     def _rates(self, V: float, T1: float, T2: float, xs: float, xt: float, s: float,
-               h: float, kz: int, mem: Memory, kin: Memory, fr: tuple | None):
+               h: float, kz: int, mem: Memory, kin: Memory, fr: tuple | None,
+               dT: float = 0.0):
         """Continuous rates (dT1/dt, dT2/dt) [degC/s] of MODEL.md 3 with the exact latent
-        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h).
+        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h, dT).
+
+        ``dT`` [degC]: the offset of the transformation temperatures (A_S, A_F, M_S, M_F
+        all + dT; issue 14): the kinetics are the plant's functions at T1 - dT (every
+        law and zone condition depends on T1 only through T1 - A_S, T1 - M_S, ...), the
+        heat flows at T1.
 
         ``mem``: the constitutive law's reference; ``kin``: the kinetics law's anchor (the
         same Memory on the zone-entry rule); ``kz``: the law whose latent heat applies
@@ -325,32 +339,35 @@ class StateEstimator:
             C = p.m1c1
             k = num / C
             inv = 1.0 / C
-            gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0)
+            gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0,
+                  0.0)
         else:
+            th = T1 - dT
             if fr is None:
-                fr = fractions(p, kz, T1, s, kin)
+                fr = fractions(p, kz, th, s, kin)
             m1lh = p.m1Lh
             C = p.m1c1 - m1lh * (fr[2] + fr[3])
             k = num / C
             # second derivatives of xi: central differences of the exact first ones
             hT = _D2_STEP_T
-            fp = fractions(p, kz, T1 + hT, s, kin)
-            fm = fractions(p, kz, T1 - hT, s, kin)
+            fp = fractions(p, kz, th + hT, s, kin)
+            fm = fractions(p, kz, th - hT, s, kin)
             da_dT = ((fp[2] + fp[3]) - (fm[2] + fm[3])) / (2.0 * hT)
             hS = _D2_STEP_S
-            fp = fractions(p, kz, T1, s + hS, kin)
-            fm = fractions(p, kz, T1, s - hS, kin)
+            fp = fractions(p, kz, th, s + hS, kin)
+            fm = fractions(p, kz, th, s - hS, kin)
             da_ds = ((fp[2] + fp[3]) - (fm[2] + fm[3])) / (2.0 * hS)
             inv = 1.0 / C
             # dC/dx = -m1 L_h da/dx ; dk/dx = (dnum/dx - k dC/dx) / C
             gk = ((dn_dT1 + k * m1lh * da_dT) * inv, inv_rt1 * inv, dn_dxs * inv,
-                  dn_dxt * inv, (dn_ds + k * m1lh * da_ds) * inv, 0.0)
+                  dn_dxt * inv, (dn_ds + k * m1lh * da_ds) * inv, 0.0,
+                  -(k * m1lh * da_dT) * inv)
         m2c2 = p.m2c2
         rt2 = p.R_t2(h)
         dT2 = (q12 - q_amb) / m2c2
         # d(1/R_t2)/dh = 1/(h R_t2(h)) for R_t2 = 1/(2 pi a2 h L0) (MODEL.md 3)
         gl = (inv_rt1 / m2c2, -(inv_rt1 + 1.0 / rt2) / m2c2, 0.0, 0.0, 0.0,
-              -(T2 - self.t_inf) / (h * rt2) / m2c2)
+              -(T2 - self.t_inf) / (h * rt2) / m2c2, 0.0)
         return k, dT2, gk, gl, num
 
     def transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
@@ -361,9 +378,12 @@ class StateEstimator:
         (x_next, F = df/dx) (analytic Jacobian). No process noise, no clamping.
 
         ``mem`` is the constitutive law's reference (and, on the zone-entry rule, the
-        law's anchor). On the return-point rule (MODEL.md 6, 8) ``anchor`` is the law's
-        own anchor and ``reach`` its reach (:func:`sma_plant.model.forward_fractions`):
-        the law moves the fractions by its increment over the step, forward only."""
+        law's anchor unless ``anchor`` is given). On the return-point rule (MODEL.md 6, 8)
+        ``anchor`` is the law's own anchor and ``reach`` its reach
+        (:func:`sma_plant.model.forward_fractions`): the law moves the fractions by its
+        increment over the step, forward only. With a transformation-temperature offset
+        state (:attr:`dT_index`, issue 14) the kinetics run at T1 - dT and the anchors
+        are in that shifted temperature (:meth:`_rates`)."""
         return self._transition(x, voltage, zone, mem, anchor, reach)[:2]
 
     def _transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
@@ -375,25 +395,27 @@ class StateEstimator:
         kz = KINETICS[zone]
         xn = np.array(x, dtype=float)
         T1, T2, xs, xt, s, h = xn[:6].tolist()
+        idT = self.dT_index
+        dT = 0.0 if idT is None else float(xn[idT])
         V = float(voltage)
         F = self._I.copy()
         rp = reach is not None and kz != ZONE_NONE
-        kin = anchor if rp else mem
+        kin = anchor if anchor is not None and kz != ZONE_NONE else mem
         # kz_k: the law whose latent heat enters a rate (none where forward-only holds it)
         kz1 = kz
         if kz == ZONE_NONE:
             fr0 = None
         elif rp:
             # the law at max(driver, reach): its value and (gated) derivatives at the start
-            x0 = law_drivers(p, kz, T1, s)[0]
+            x0 = law_drivers(p, kz, T1 - dT, s)[0]
             r0 = max(reach[0], x0)
-            fr0 = forward_fractions(p, kz, T1, s, kin, reach)[0]
+            fr0 = forward_fractions(p, kz, T1 - dT, s, kin, reach)[0]
             if x0 < reach[0] - REACH_TOL:
                 kz1 = ZONE_NONE
             reach0 = (r0, reach[1])
         else:
-            fr0 = fractions(p, kz, T1, s, mem)
-        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0)
+            fr0 = fractions(p, kz, T1 - dT, s, kin)
+        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0, dT)
         if self.discretisation == "euler":
             T1n = T1 + dt * k1
             T2n = T2 + dt * l1
@@ -413,28 +435,28 @@ class StateEstimator:
             if kz == ZONE_NONE:
                 frp = None
             elif rp:
-                frp, _, ahead = forward_fractions(p, kz, T1p, s, kin, reach0)
+                frp, _, ahead = forward_fractions(p, kz, T1p - dT, s, kin, reach0)
                 if frp[2] == 0.0 and frp[3] == 0.0 and frp[4] == 0.0 and frp[5] == 0.0:
                     kz2 = ZONE_NONE
                 if not ahead:
                     frp = fr0  # behind its reach: no increment
             else:
-                frp = fractions(p, kz, T1p, s, mem)
+                frp = fractions(p, kz, T1p - dT, s, kin)
             if frp is None or frp is fr0:
                 xs_p, xt_p = xs, xt
-                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
-                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0)
+                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
             else:
                 xs_p, xt_p, dxsp, dxtp = _fractions_moved(xs, xt, fr0, frp, dT1p)
             k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz2, mem, kin,
-                                              frp)
+                                              frp, dT)
             half = 0.5 * dt
             T1n = T1 + half * (k1 + k2)
             T2n = T2 + half * (l1 + l2)
-            # chain rule through the predicted point (its sigma and h are the state's)
-            dT1n = [0.0] * 6
-            dT2n = [0.0] * 6
-            for j in range(6):
+            # chain rule through the predicted point (its sigma, h and dT are the state's)
+            dT1n = [0.0] * 7
+            dT2n = [0.0] * 7
+            for j in range(7):
                 dk2 = (gk2[0] * dT1p[j] + gk2[1] * dT2p[j] + gk2[2] * dxsp[j]
                        + gk2[3] * dxtp[j])
                 dl2 = (gl2[0] * dT1p[j] + gl2[1] * dT2p[j] + gl2[2] * dxsp[j]
@@ -445,25 +467,33 @@ class StateEstimator:
                 elif j == 5:
                     dk2 += gk2[5]
                     dl2 += gl2[5]
+                elif j == 6:
+                    dk2 += gk2[6]
                 dT1n[j] = half * (gk1[j] + dk2)
                 dT2n[j] = half * (gl1[j] + dl2)
             dT1n[0] += 1.0
             dT2n[1] += 1.0
         xn[I_T1] = T1n
         xn[I_T2] = T2n
-        F[I_T1, :6] = dT1n
-        F[I_T2, :6] = dT2n
+        F[I_T1, :6] = dT1n[:6]
+        F[I_T2, :6] = dT2n[:6]
+        if idT is not None:
+            F[I_T1, idT] = dT1n[6]
+            F[I_T2, idT] = dT2n[6]
         changed = False
         reach_n = reach
         if kz != ZONE_NONE:
             if rp:
-                frn, reach_n, ahead = forward_fractions(p, kz, T1n, s, kin, reach0)
+                frn, reach_n, ahead = forward_fractions(p, kz, T1n - dT, s, kin, reach0)
             else:
-                frn, ahead = fractions(p, kz, T1n, s, mem), True
+                frn, ahead = fractions(p, kz, T1n - dT, s, kin), True
             if ahead:
                 xn[I_XS], xn[I_XT], rs, rt = _fractions_moved(xs, xt, fr0, frn, dT1n)
-                F[I_XS, :6] = rs
-                F[I_XT, :6] = rt
+                F[I_XS, :6] = rs[:6]
+                F[I_XT, :6] = rt[:6]
+                if idT is not None:
+                    F[I_XS, idT] = rs[6]
+                    F[I_XT, idT] = rt[6]
                 changed = abs(xn[I_XS] - xs) + abs(xn[I_XT] - xt) > FRACTION_CHANGE_TOL
         if self.coloured:
             xn[I_N] = self.noise_pole * x[I_N]
@@ -520,14 +550,21 @@ class StateEstimator:
             voltage = self.last_voltage
         if mem is None:
             mem = self.memory
-        return self._zone_of(self.outputs(x, mem)[0], voltage)
+        return self._zone_of(self.outputs(x, mem)[0], voltage, self._offset(x))
 
-    def _zone_of(self, vals: list[float], voltage: float) -> int:
-        """Own zone from the reported quantities ``vals`` (order REPORTED_STATE)."""
+    def _offset(self, x: Sequence[float]) -> float:
+        """The transformation-temperature offset dT [degC] of the state ``x`` (0 without
+        the offset state)."""
+        i = self.dT_index
+        return 0.0 if i is None else float(x[i])
+
+    def _zone_of(self, vals: list[float], voltage: float, dT: float = 0.0) -> int:
+        """Own zone from the reported quantities ``vals`` (order REPORTED_STATE); the zone
+        conditions with the transformation temperatures shifted by ``dT`` [degC]."""
         p = self.params
         T1, T2, xs, xt, _, _, r, s, h = vals
         p_in, q12, _ = heat_flows(p, voltage, T1, T2, r, h, self.t_inf, True)
-        return estimator_zone(p, T1, s, (p_in - q12) / p.m1c1, 0.0, xs, xt)
+        return estimator_zone(p, T1 - dT, s, (p_in - q12) / p.m1c1, 0.0, xs, xt)
 
     # ---- the filter --------------------------------------------------------------------
     def _check_zone(self, zone: Any) -> int | None:
@@ -558,16 +595,20 @@ class StateEstimator:
             T1, xs, xt, s = float(x[I_T1]), float(x[I_XS]), float(x[I_XT]), float(x[I_S])
             eps = strain_partials(p, s, T1, xs, xt, self.memory)[0]
             self.memory = Memory.at(p, T1, s, xs, xt, eps)
+            # the kinetics' anchor in the shifted temperature T1 - dT (see _rates)
+            dT = self._offset(x)
+            self.kin_memory = (self.memory if dT == 0.0
+                               else Memory.at(p, T1 - dT, s, xs, xt, eps))
             self.prediction_zone = zone
             if self._rp:
-                laws.activate(p, KINETICS[zone], self.memory)
+                laws.activate(p, KINETICS[zone], self.kin_memory)
         if self._rp and zone != EST_ZONE_NONE:
             xn, F, laws.reach, changed = self._transition(x, V, zone, self.memory,
                                                           laws.anchor, laws.reach)
             if changed:
                 laws.changed()
         else:
-            xn, F = self.transition(x, V, zone, self.memory)
+            xn, F = self.transition(x, V, zone, self.memory, self.kin_memory)
         kf.F = F
         kf.x = xn
         if zone != EST_ZONE_NONE:
@@ -689,12 +730,12 @@ class StateEstimator:
         kf = self._kf
         return (kf.x.copy(), kf.P.copy(), self.memory.copy(), self.prediction_zone,
                 self.last_voltage, self.tick, self.estimate, self._last_transforming_tick,
-                self.laws.copy())
+                self.laws.copy(), self.kin_memory)
 
     def _restore(self, snap) -> None:
         kf = self._kf
         (kf.x, kf.P, self.memory, self.prediction_zone, self.last_voltage, self.tick,
-         self.estimate, self._last_transforming_tick, self.laws) = snap
+         self.estimate, self._last_transforming_tick, self.laws, self.kin_memory) = snap
 
     def step(self, voltage: float, strain_measured: float, zone: int | None = None) -> Estimate:
         """One tick: predict with ``voltage`` [V] (held over the last step; clamped to
@@ -725,7 +766,7 @@ class StateEstimator:
         P = kf.P
         PHt = P @ H[0]
         S = float(H[0] @ PHt) + self.R
-        K = PHt / S
+        K = self._gate(PHt / S, innov * innov / S, "strain")
         kf.x = kf.x + K * innov
         A = self._I - K[:, None] * H
         kf.P = A @ P @ A.T + (K[:, None] * K) * self.R
@@ -733,6 +774,12 @@ class StateEstimator:
         kf.S = np.array([[S]])
         kf.y = np.array([innov])
         return innov, S
+
+    def _gate(self, K: np.ndarray, nis: float, channel: str) -> np.ndarray:
+        """The gain actually applied by a scalar update of ``channel`` with this ``nis``
+        (the Joseph form keeps P right for any gain). Here K itself; sma_ekf.filter.adaptive
+        zeroes the parameter corrections' entries where they are not observable."""
+        return K
 
     def predict_only(self, voltage: float, zone: int | None = None) -> Estimate:
         """Prediction without a measurement (missing strain): the estimate is ``stale``,
@@ -757,8 +804,10 @@ class StateEstimator:
             if y is not None and self._rp and self.laws.anchors:
                 # the correction moves the laws' reaches with the state (MODEL.md 8)
                 x = self._kf.x
-                self.laws.shift(self.params, float(x_prior[I_T1]), float(x_prior[I_S]),
-                                float(x[I_T1]), float(x[I_S]))
+                self.laws.shift(self.params,
+                                float(x_prior[I_T1]) - self._offset(x_prior),
+                                float(x_prior[I_S]),
+                                float(x[I_T1]) - self._offset(x), float(x[I_S]))
             self.tick += 1
             if y is None:
                 est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
@@ -784,7 +833,7 @@ class StateEstimator:
         vals, G = self.outputs(kf.x, self.memory)
         cov = G @ kf.P @ G.T
         cov = 0.5 * (cov + cov.T)
-        zone = self._zone_of(vals, self.last_voltage)
+        zone = self._zone_of(vals, self.last_voltage, self._offset(kf.x))
         return self._estimate_type(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5],
                                    vals[6], vals[7], vals[8], zone, self.prediction_zone, cov,
                                    innov, S, nis, stale, self.tick,

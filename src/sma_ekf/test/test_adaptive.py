@@ -145,10 +145,11 @@ def test_eps_L_correction_is_held_during_the_rest_then_released():
     assert est2.eps_L_released
     # a complete austenite transformation (xi -> 0) makes d_eps_L observable: its std
     # falls from the prior's 1e-3 to ~2e-5, and on the nominal wire it stays small
-    # (1 s of rest only: 1e-4 measured, a quarter of a per cent of eps_L)
+    # (1 s of rest only, learnt only while the law moves at xi <= 0.3: 3.4e-4 measured,
+    # 0.9 % of eps_L)
     assert e.xi < 0.01
     assert e.eps_L_correction_std < 1e-4
-    assert abs(e.eps_L_correction) < 2.5e-4
+    assert abs(e.eps_L_correction) < 5e-4
 
 
 def test_bounds_and_arguments():

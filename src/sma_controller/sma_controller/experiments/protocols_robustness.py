@@ -149,6 +149,9 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
     "adaptive": {"adaptive": True, "kwargs": {"adapt": ("eps_L",)}, "resistance": True},
     # strain + resistance, the common transformation-temperature offset dT
     "adaptive_dT": {"adaptive": True, "kwargs": {"adapt": ("dT",)}, "resistance": True},
+    # strain only, the common transformation-temperature offset dT
+    "strain_dT": {"adaptive": True, "kwargs": {"adapt": ("dT",), "use_resistance": False},
+                  "resistance": False},
     # strain + resistance, eps_L and dT
     "adaptive_eps_dT": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "dT")},
                         "resistance": True},

@@ -269,6 +269,7 @@ class AdaptiveEstimator(StateEstimator):
         for name, m in list(self.monitors.items()):
             self.monitors[name] = NisMonitor(m.name, m.window, m.hold)
         self.eps_L_released = False
+        self._v_eps: np.ndarray | None = None
         self._observable = {a: False for a in self.adapt}
         i = self.idx.get("eps_L")
         if i is not None:
@@ -287,7 +288,7 @@ class AdaptiveEstimator(StateEstimator):
         i = self.idx["eps_L"]
         x = self._kf.x
         p = self.params
-        # the direction of the rest (released later, when xi is small: see _update)
+        # the direction the rest could not see (the state is still the rest's here)
         s = float(x[I_S])
         xs, xt = rest_fractions(p, s)
         rest = Memory.at(p, self.t_inf, s, xs, xt, rest_strain(p, s, xs, xt))
@@ -297,6 +298,7 @@ class AdaptiveEstimator(StateEstimator):
         v[I_S] = -xs / de_ds
         self._kf.P = self._kf.P + self._p0_eps * np.outer(v, v)
         self.Q[i, i] = self.Q_none[i, i] = self._q_eps
+        self._v_eps = v
 
     # ---- the corrected measurement model ---------------------------------------------
     def _corr(self, x: Sequence[float], name: str) -> float:
@@ -412,15 +414,23 @@ class AdaptiveEstimator(StateEstimator):
         if not self.idx:
             return K
         out = not nis <= self.innovation_gate
-        off = [j for a, j in self.idx.items() if out or not self._observable.get(a, False)]
-        if off:
-            K = K.copy()
-            K[off] = 0.0
+        off = [a for a in self.idx if out or not self._observable.get(a, False)]
+        if not off:
+            return K
+        K = K.copy()
+        for a in off:
+            j = self.idx[a]
+            if a == "eps_L" and self._v_eps is not None:
+                # drop the update along the released direction v (the rest-unseen
+                # split of sigma and d_eps_L), not only its eps_L entry: sigma keeps
+                # the rest's sum until the split is observable
+                K -= K[j] * self._v_eps
+            K[j] = 0.0
         return K
 
     def _update(self, y: float) -> tuple[float, float]:
         if (not self.eps_L_released and "eps_L" in self.idx
-                and not self.at_initial_rest and self._observable.get("eps_L", False)):
+                and not self.at_initial_rest):
             self._release_eps_L()
         innov, S = super()._update(y)
         r_m, r_var = self._pending_r
@@ -488,10 +498,10 @@ class AdaptiveEstimator(StateEstimator):
         q = (self.Q[i, i], self.Q_none[i, i]) if i is not None else None
         return (super()._snapshot(), [(m.outside_run, m.alarm) for m in
                                       self.monitors.values()], self.eps_L_released, q,
-                dict(self._observable))
+                dict(self._observable), self._v_eps)
 
     def _restore(self, snap) -> None:
-        base, mons, self.eps_L_released, q, self._observable = snap
+        base, mons, self.eps_L_released, q, self._observable, self._v_eps = snap
         if q is not None:
             i = self.idx["eps_L"]
             self.Q[i, i], self.Q_none[i, i] = q

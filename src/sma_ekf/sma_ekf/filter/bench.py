@@ -13,7 +13,7 @@ most 1.10).
 ``--compare`` (issue 14) times, in the same run and on the same recording (with the
 self-sensing resistance of :class:`sma_plant.model.self_sensing.ResistanceSensor`), today's
 strain-only ``StateEstimator`` and the ``sma_ekf.filter.adaptive.AdaptiveEstimator`` variants
-(resistance fused; + eps_L correction; + eps_L and rho), alternating the runs, and prints
+(resistance fused; + dT; + eps_L; + eps_L and dT; + eps_L and rho), alternating the runs, and prints
 each median and its ratio to the strain-only one (target of issue 14: <= 1.5).
 """
 
@@ -119,7 +119,9 @@ def compare(seconds: float, repeat: int, p: Parameters) -> int:
     variants = {
         "strain only (StateEstimator)": lambda: StateEstimator(p),
         "fused R (AdaptiveEstimator, adapt=())": lambda: AdaptiveEstimator(p, adapt=()),
+        "fused R + dT": lambda: AdaptiveEstimator(p, adapt=("dT",)),
         "fused R + eps_L": lambda: AdaptiveEstimator(p, adapt=("eps_L",)),
+        "fused R + eps_L + dT": lambda: AdaptiveEstimator(p, adapt=("eps_L", "dT")),
         "fused R + eps_L + rho": lambda: AdaptiveEstimator(p, adapt=("eps_L", "rho")),
     }
     best: dict[str, float] = {}

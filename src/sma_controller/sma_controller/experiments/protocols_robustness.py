@@ -145,7 +145,7 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
     "strain_eps": {"adaptive": True, "kwargs": {"adapt": ("eps_L",),
                                                 "use_resistance": False},
                    "resistance": False},
-    # strain + resistance, eps_L correction (the issue-14 default of ekf_node)
+    # strain + resistance, eps_L correction (experimental: see the README)
     "adaptive": {"adaptive": True, "kwargs": {"adapt": ("eps_L",)}, "resistance": True},
     # strain + resistance, the common transformation-temperature offset dT
     "adaptive_dT": {"adaptive": True, "kwargs": {"adapt": ("dT",)}, "resistance": True},

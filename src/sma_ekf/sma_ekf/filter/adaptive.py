@@ -197,7 +197,7 @@ class AdaptiveEstimator(StateEstimator):
     correction learns only while the estimated xi <= this; 1: always)."""
 
     def __init__(self, *args: Any, use_resistance: bool = True,
-                 adapt: Sequence[str] = ("eps_L",), q_adapt: Mapping | None = None,
+                 adapt: Sequence[str] = (), q_adapt: Mapping | None = None,
                  p0_adapt: Mapping | None = None, adapt_bounds: Mapping | None = None,
                  r_resistance_model: float = DEFAULT_R_RESISTANCE_MODEL,
                  nis_window: int = 200, nis_hold: int = 2000,

@@ -165,7 +165,7 @@ def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
     from sma_plant.model.self_sensing import ResistanceSensor
 
     node = EkfNode(context=ctx, parameter_overrides=[
-        Parameter("clock", value="lockstep"), Parameter("adapt", value=["eps_L"]),
+        Parameter("clock", value="lockstep"), Parameter("adapt", value=["eps_L", "dT"]),
         Parameter("mismatch_window", value=50), Parameter("mismatch_hold", value=0.5)])
     h = Harness(ctx, node)
     out: list[EstimatedState] = h.recorder(EstimatedState, "estimate")
@@ -174,7 +174,7 @@ def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
                         and h.peer.count_publishers("estimate") > 0, 5.0)
     plant = Actuator(noise_seed=3, noise_variance=2e-7)  # 4x the estimator's noise
     sensor = ResistanceSensor(seed=4)
-    ref = AdaptiveEstimator(adapt=("eps_L",), nis_window=50, nis_hold=100)
+    ref = AdaptiveEstimator(adapt=("eps_L", "dT"), nis_window=50, nis_hold=100)
     n = 420
     for k in range(n):
         s = plant.state
@@ -189,6 +189,7 @@ def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
         assert (math.isnan(m.nis_resistance) and math.isnan(e.nis_resistance)) or (
             m.nis_resistance == e.nis_resistance)
         assert m.eps_l_correction == e.eps_L_correction and math.isnan(m.rho_correction)
+        assert m.dt_correction == e.dT_correction
         plant.step(_voltage(k))
     assert sum(math.isfinite(m.nis_resistance) for m in out) > 300
     assert out[-1].mismatch & 1

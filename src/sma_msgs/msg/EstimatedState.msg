@@ -33,4 +33,5 @@ bool stale                # true when no new strain sample arrived for this esti
 float64 nis_resistance    # [dimensionless] NIS of the resistance channel; NaN without a sample
 float64 eps_l_correction  # [dimensionless fraction] estimated plant eps_L minus the model's
 float64 rho_correction    # [dimensionless] estimated common relative resistivity correction
+float64 dt_correction     # [degC] estimated common offset of A_S, A_F, M_S, M_F (plant minus model)
 uint8 mismatch            # [bit mask] windowed NIS test in alarm: 1 strain, 2 resistance

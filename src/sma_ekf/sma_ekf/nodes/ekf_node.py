@@ -120,7 +120,8 @@ EKF_SPECS = [
     ParamSpec("r_resistance_model", 1e-8, "model variance added to each resistance "
               "sample's own", "ohm^2", 0.0, 1.0, read_only=True),
     ParamSpec("adapt", [""], "parameter corrections estimated as random-walk states: "
-              "eps_L (recoverable strain), rho (common resistivity scale); empty = none "
+              "eps_L (recoverable strain), rho (common resistivity scale), dT (common "
+              "offset of A_S, A_F, M_S, M_F); empty = none "
               "(sma_ekf.filter.adaptive)", read_only=True,
               validator=lambda v: None if set(v) <= set(ADAPTABLE) | {""} else
               f"adapt: names among {list(ADAPTABLE)}, got {list(v)}"),
@@ -328,6 +329,7 @@ class EkfNode(LoopNode):
         m.nis_resistance = float(est.nis_resistance)
         m.eps_l_correction = float(est.eps_L_correction)
         m.rho_correction = float(est.rho_correction)
+        m.dt_correction = float(est.dT_correction)
         m.mismatch = (1 if "strain" in est.mismatch else 0) | (
             2 if "resistance" in est.mismatch else 0)
         self._last_msg = m
@@ -348,6 +350,8 @@ class EkfNode(LoopNode):
                 "eps_L correction [strain]": e.eps_L_correction,
                 "eps_L correction std [strain]": e.eps_L_correction_std,
                 "rho correction [1]": e.rho_correction,
+                "dT correction [degC]": e.dT_correction,
+                "dT correction std [degC]": e.dT_correction_std,
                 "strain NIS window mean": self.estimator.monitors["strain"].mean,
                 "resistance NIS window mean": self.estimator.monitors["resistance"].mean,
                 "mismatch": ",".join(e.mismatch) or "none"}

@@ -2,10 +2,10 @@
 measurement (the self-sensing resistance), slowly varying parameter corrections in the
 state, and a windowed NIS test per channel for mismatch detection.
 
-:class:`AdaptiveEstimator` extends :class:`sma_ekf.filter.estimator.StateEstimator` without
-changing its kinetics or prediction: the parameter corrections enter only the
-measurement equations, so the base transition (and its analytic Jacobian) is used as it
-is, with identity rows for the corrections (random walks). Units: MODEL.md section 1.
+:class:`AdaptiveEstimator` extends :class:`sma_ekf.filter.estimator.StateEstimator`: eps_L
+and rho enter only the measurement equations; dT enters the base transition (which has
+its exact Jacobian column, ``StateEstimator.dT_index``); the corrections are random walks
+(identity rows). Units: MODEL.md section 1.
 
 **Resistance channel** (``use_resistance``). y_R = R_m, the board's V/I
 (:mod:`sma_plant.model.self_sensing`), with the variance the sample carries plus
@@ -42,6 +42,20 @@ step, prior ``p0_adapt``, hard bounds ``adapt_bounds`` (a clamp, as the h floor)
 * ``rho``: k_rho [1], a common relative correction of the resistivities (rho_A and rho_M
   scaled together). Observable only with the resistance channel and only while current
   flows (V > 0); separable from xi because xi is also seen by the strain.
+* ``dT``: [degC], one offset added to A_S, A_F, M_S, M_F in the estimator's kinetics: the
+  plant's functions at T1 - dT with the anchors there (every zone condition and law
+  depends on T1 only through T1 - A_S, T1 - M_S, ..., so this is the plant with shifted
+  parameters). Observable while a law moves a fraction (T1 tied to xi); not at rest, not
+  while holding.
+
+**Gates** (README, issue 14): a correction gets no gain where it is not observable (dT:
+no law moves a fraction; eps_L: that, or xi > ``eps_L_xi_max``; after its release the
+update along the released direction is dropped too) nor from an outlier (NIS above
+``innovation_gate``): a Schmidt update, P stays consistent through the Joseph form. The
+variances are capped at their priors and the bounds are a projection (:meth:`_guard`).
+Measured (README): eps_L is not robustly observable on P5 (at the plateau it trades off
+against Theta T1 / D with h unknown), and with the resistance channel a resistivity error
+moves dT; so no correction is on by default.
 
 The corrections are reported in :class:`AdaptiveEstimate` (``eps_L_correction``,
 ``rho_correction`` and their standard deviations).

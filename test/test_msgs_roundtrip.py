@@ -37,7 +37,8 @@ EXPECTED_FIELDS = {
     "EstimatedState": [("tick", "uint64")] + [(f, "double") for f in STATE9]
     + [("covariance", "double[81]"), ("estimator_zone", "uint8"), ("innovation", "double"),
        ("nis", "double"), ("stale", "boolean"), ("nis_resistance", "double"),
-       ("eps_l_correction", "double"), ("rho_correction", "double"), ("mismatch", "uint8")],
+       ("eps_l_correction", "double"), ("rho_correction", "double"), ("dt_correction", "double"),
+       ("mismatch", "uint8")],
     "ControlZone": [("tick", "uint64"), ("zone", "uint8"), ("transformation_zone", "uint8"),
                     ("held", "boolean")],
     "StrainReference": [("tick", "uint64"), ("strain", "double"), ("step_index", "uint32"),

@@ -605,6 +605,7 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
                 for s in (signal.SIGINT, signal.SIGTERM)} \
         if threading.current_thread() is threading.main_thread() else {}
     node = None
+    ex = None
     code = 0
     try:
         try:
@@ -629,6 +630,13 @@ def spin(node_factory: Callable[[], Node], args: list[str] | None = None,
             pass
         code = int(getattr(node, "exit_code", 0))
     finally:
+        if ex is not None:
+            # stop the executor's own threads before the node and the context go (an
+            # EventsExecutor left running could keep the process from exiting)
+            try:
+                ex.shutdown(timeout_sec=1.0)
+            except Exception:  # noqa: BLE001 - shutting down anyway
+                pass
         if node is not None:
             closer = getattr(node, "close", None)
             if closer is not None:

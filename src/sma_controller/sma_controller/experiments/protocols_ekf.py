@@ -743,6 +743,13 @@ def _cases(name: str, opts: dict[str, Any], sweep: bool = False) -> list[CaseSpe
     return p5_cases(**opts)
 
 
+def _estimator_options(ns: argparse.Namespace) -> dict[str, Any]:
+    """The run_cases keywords of the estimator options on the command line
+    (``--underweighting``): ``{"estimator_kwargs": {...}}``, or nothing."""
+    beta = getattr(ns, "underweighting", None)
+    return {} if beta is None else {"estimator_kwargs": {"underweighting": float(beta)}}
+
+
 def _run(name: str, args: argparse.Namespace | None, kw: dict[str, Any]) -> dict[str, Any]:
     """Shared body of run_p3/4/5: from the experiment runner's namespace (``args``: the
     options of :func:`add_arguments_p3` etc. plus ``out``, ``seed``, ``plots``,
@@ -757,8 +764,7 @@ def _run(name: str, args: argparse.Namespace | None, kw: dict[str, Any]) -> dict
         if getattr(args, "plant_params", None):
             extra["plant_params"] = load_plant_overrides(args.plant_params,
                                                          extra["params"])
-        if getattr(args, "underweighting", None) is not None:
-            extra["estimator_kwargs"] = {"underweighting": float(args.underweighting)}
+        extra.update(_estimator_options(args))
     else:
         opts = {k: kw.pop(k, None) for k in _CASE_OPTIONS}
         sweep = bool(kw.pop("sweep", False))
@@ -859,8 +865,7 @@ def _cli(name: str):
         extra = {}
         if ns.plant_params:
             extra["plant_params"] = load_plant_overrides(ns.plant_params)
-        if ns.underweighting is not None:
-            extra["estimator_kwargs"] = {"underweighting": float(ns.underweighting)}
+        extra.update(_estimator_options(ns))
         return RUNNERS[name](out=ns.out, plots=not ns.no_plots,
                              sweep=getattr(ns, "sweep", False), jobs=ns.jobs, dask=ns.dask,
                              **opts, **extra)

@@ -52,12 +52,13 @@ def test_summary_says_which_targets_are_met():
 
 @pytest.mark.timeout(300)
 def test_one_short_run_reports_every_mode(tmp_path):
-    # 20 s in lockstep: the composed graph runs it in a few seconds of wall time, long
-    # enough for the plant's 1 Hz diagnostics to start the CPU window (with 3 s the run
-    # could end before the first report, leaving the CPU figure undefined)
+    # 80 s in lockstep: the composed graph (about 20x real time since its intra-process
+    # delivery) runs it in about 4 s of wall time, long enough for the plant's 1 Hz
+    # diagnostics to start the CPU window (20 s ended in 1 s, before the first report,
+    # leaving the CPU figure undefined)
     out = tmp_path / "overhead.json"
     proc = subprocess.run(
-        [sys.executable, "-m", "sma_controller.bench_overhead", "--lockstep-seconds", "20",
+        [sys.executable, "-m", "sma_controller.bench_overhead", "--lockstep-seconds", "80",
          "--realtime-seconds", "3", "--reference-delay", "1", "--json", str(out),
          "--log-dir", str(tmp_path / "logs")],
         capture_output=True, text=True, timeout=280, env=dict(os.environ), check=False)
@@ -65,11 +66,11 @@ def test_one_short_run_reports_every_mode(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     r = json.loads(out.read_text())
     off = r["offline"]
-    assert off["ticks"] == 4000 and off["speed_factor"] > 0
+    assert off["ticks"] == 16000 and off["speed_factor"] > 0
     assert math.isclose(off["speed_factor"], off["sim_s"] / off["wall_s"])
     for mode in ("processes", "composed"):
         ls = r["lockstep"][mode]
-        assert ls["exit_code"] == 0 and ls["sim_s"] == pytest.approx(20.0)
+        assert ls["exit_code"] == 0 and ls["sim_s"] == pytest.approx(80.0)
         assert math.isclose(ls["ratio"], ls["speed_factor"] / off["speed_factor"])
         assert ls["graph_cpu_percent"] > 0
         rt = r["realtime"][mode]

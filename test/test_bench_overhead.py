@@ -85,3 +85,23 @@ def test_one_short_run_reports_every_mode(tmp_path):
     text = proc.stdout
     for line in bench_overhead.summary_lines(r):
         assert f"[overhead] {line}" in text
+
+
+def test_executor_choices_and_keys():
+    """--executor: the bring-up's choices are the nodes' (node_util.make_executor); a run
+    with several executors reports one lockstep line per mode and executor."""
+    from sma_controller.graph.bringup import EXECUTORS
+    from sma_plant.ros.node_util import EXECUTORS as NODE_EXECUTORS
+
+    assert EXECUTORS == NODE_EXECUTORS
+    r = _synthetic(0.4, 30.0, 1.5)
+    r["lockstep"] = {"processes (events)": {"speed_factor": 2.0, "ratio": 0.1,
+                                            "graph_cpu_percent": 90.0},
+                     "processes (lean)": {"speed_factor": 3.2, "ratio": 0.16,
+                                          "graph_cpu_percent": 80.0}}
+    text = "\n".join(bench_overhead.summary_lines(r))
+    assert "lockstep processes (events): 2.00x real time = 0.100x the offline loop " \
+           "(target >= 0.15: NOT met)" in text
+    assert "lockstep processes (lean): 3.20x real time = 0.160x the offline loop " \
+           "(target >= 0.15: met)" in text
+    assert bench_overhead.main(["--executor", "nope"]) == 2

@@ -387,10 +387,12 @@ def run_bench(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float
               priority: tuple[str, int] | None, dom: int, workdir: Path, *,
               plant: str = "sim", port: str = "", controller: str | None = None,
               stages: bool = False, warmup: float = 1.0, compose: bool = False,
-              quiet: bool = False, intra_process: bool = True) -> tuple[int, dict[str, Any]]:
+              quiet: bool = False, intra_process: bool = True,
+              executor: str = "events") -> tuple[int, dict[str, Any]]:
     """One real-time run of the graph with the probe, the stall monitor and the CPU
     windows (module docstring); ``compose``: the composed graph (one process; with
-    ``intra_process=False`` DDS only between its nodes). Returns (exit code, the report
+    ``intra_process=False`` DDS only between its nodes); ``executor``: the nodes'
+    executor (:func:`sma_plant.ros.node_util.make_executor`). Returns (exit code, the report
     of :func:`print_report`)."""
     overrides = {r: dict(v) for r, v in overrides.items()}
     # the plant (or driver) holds its first tick until the probe is matched too
@@ -419,7 +421,7 @@ def run_bench(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: float
                       plant=plant, port=port, log_dir=workdir, domain_id=dom,
                       overrides=overrides, settle=1.0, priority=priority,
                       progress_every=max(2.0, seconds / 10.0), compose=compose, quiet=quiet,
-                      intra_process=intra_process)
+                      intra_process=intra_process, executor=executor)
     try:
         b = Bringup(opts)
         b.plan()

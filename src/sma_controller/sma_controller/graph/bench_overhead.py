@@ -2,7 +2,8 @@
 
     python -m sma_controller.bench_overhead [--scenario p6_square] [--controller variable]
         [--lockstep-seconds 30] [--realtime-seconds 30] [--reference-delay 5]
-        [--modes processes,composed] [--priority normal] [--json FILE]
+        [--modes processes,composed] [--priority normal] [--executor events]
+        [--json FILE]
 
 On the same scenario and machine, one after the other in this command:
 
@@ -19,6 +20,11 @@ On the same scenario and machine, one after the other in this command:
    probe, :class:`~sma_controller.graph.bench.StallMonitor` and CPU windows): tick rate,
    missed ticks, strain-to-voltage latency p50 / p99 (probe and the plant's own), CPU of
    the graph (% of one core), and the machine's wake-up floor measured during that run.
+
+``--executor`` picks the nodes' executor in every graph run (default events, rclpy's
+EventsExecutor; ``lean``: :class:`sma_plant.ros.lean_executor.LeanExecutor`; ``single``:
+rclpy's SingleThreadedExecutor); a comma-separated list runs every lockstep mode with
+each of them, in this command (the real-time runs use the first).
 
 The speed figures are ratios measured in the same command (the machine is shared: the
 absolute numbers move with the load, the ratios much less). Nothing is asserted; the
@@ -40,6 +46,7 @@ from pathlib import Path
 from typing import Any
 
 from sma_controller.graph.bringup import (
+    EXECUTORS,
     EXIT_USAGE,
     Bringup,
     BringupError,
@@ -137,10 +144,11 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
              f"{r.get('load_before', '?')}",
              f"offline ClosedLoop: {off['sim_s']:.1f} s simulated in {off['wall_s']:.2f} s: "
              f"{off['speed_factor']:.2f}x real time ({off['us_per_tick']:.0f} us per tick)"]
-    for mode, ls in r.get("lockstep", {}).items():
+    for key, ls in r.get("lockstep", {}).items():
+        mode = key.split(" ")[0]
         target = TARGET_LOCKSTEP.get(mode)
         met = "met" if ls["ratio"] >= target else "NOT met"
-        lines.append(f"lockstep {mode:9s}: {ls['speed_factor']:.2f}x real time = "
+        lines.append(f"lockstep {key:9s}: {ls['speed_factor']:.2f}x real time = "
                      f"{ls['ratio']:.3f}x the offline loop (target >= {target:g}: {met}); "
                      f"graph CPU {ls['graph_cpu_percent']:.1f} % of one core")
     for mode, rt in r.get("realtime", {}).items():
@@ -189,6 +197,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="graph modes, comma separated: processes, composed, composed-dds "
                          "(composed without intra-process delivery; default: processes,"
                          "composed)")
+    ap.add_argument("--executor", default="events", metavar="events|lean|single[,...]",
+                    help="the nodes' executor (default events); several, comma separated: "
+                         "each lockstep mode runs with each (real time: the first)")
     ap.add_argument("--priority", default="normal", metavar="normal|nice:N|rt:N|auto",
                     help="scheduling of the real-time runs (default normal: the target's)")
     ap.add_argument("--param", "-p", action="append", default=[], metavar="ROLE.NAME=VALUE")
@@ -213,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
         bad = [m for m in modes if m not in MODES]
         if bad or not modes:
             raise BringupError(f"--modes {ns.modes!r}: processes, composed, composed-dds")
+        executors = [e.strip() for e in ns.executor.split(",") if e.strip()]
+        if not executors or any(e not in EXECUTORS for e in executors):
+            raise BringupError(f"--executor {ns.executor!r}: {', '.join(EXECUTORS)}")
         if not ns.lockstep_seconds > 0 or ns.realtime_seconds < 0:
             raise BringupError("--lockstep-seconds must be > 0, --realtime-seconds >= 0")
     except BringupError as exc:
@@ -224,25 +238,30 @@ def main(argv: list[str] | None = None) -> int:
         "scenario": sc.name, "controller": controller, "scheduling": priority_text(priority),
         "cores": os.cpu_count(), "load_before": round(os.getloadavg()[0], 2),
         "lockstep_seconds": ns.lockstep_seconds, "realtime_seconds": ns.realtime_seconds,
-        "domain_id": dom, "lockstep": {}, "realtime": {}}
+        "domain_id": dom, "executors": executors, "lockstep": {}, "realtime": {}}
     code = 0
     print(f"[overhead] offline loop, {ns.lockstep_seconds:g} s simulated", flush=True)
     report["offline"] = offline_speed(sc, overrides, controller, ns.lockstep_seconds)
     for mode in modes:
-        print(f"[overhead] lockstep, {mode}", flush=True)
-        compose, intra = MODE_OPTIONS[mode]
-        ls = lockstep_speed(sc, overrides, controller, ns.lockstep_seconds, dom,
-                            workdir / f"lockstep_{mode}", compose, intra_process=intra)
-        ls["ratio"] = ratio(ls["speed_factor"], report["offline"]["speed_factor"])
-        report["lockstep"][mode] = ls
-        code = code or ls["exit_code"]
+        for ex in executors:
+            # the key: the mode, with the executor when it is not the only, default one
+            key = mode if executors == ["events"] else f"{mode} ({ex})"
+            print(f"[overhead] lockstep, {key}", flush=True)
+            compose, intra = MODE_OPTIONS[mode]
+            ls = lockstep_speed(sc, overrides, controller, ns.lockstep_seconds, dom,
+                                workdir / f"lockstep_{mode}_{ex}", compose, executor=ex,
+                                intra_process=intra)
+            ls["ratio"] = ratio(ls["speed_factor"], report["offline"]["speed_factor"])
+            report["lockstep"][key] = ls
+            code = code or ls["exit_code"]
     if ns.realtime_seconds > 0:
         for mode in modes:
             print(f"[overhead] real time, {mode}, {ns.realtime_seconds:g} s", flush=True)
             compose, intra = MODE_OPTIONS[mode]
             c, rt = run_bench(sc, overrides, ns.realtime_seconds, priority, dom,
                               workdir / f"realtime_{mode}", controller=controller,
-                              compose=compose, quiet=True, intra_process=intra)
+                              compose=compose, quiet=True, intra_process=intra,
+                              executor=executors[0])
             print_report(rt)
             report["realtime"][mode] = rt
             code = code or c

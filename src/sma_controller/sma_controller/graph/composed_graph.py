@@ -1,7 +1,7 @@
 """composed_graph: the loop's nodes in ONE process with ONE executor (GRAPH.md "Processes
 or one process"), as a ROS 2 component container runs components.
 
-    composed_graph [--namespace NS] [--executor events|single] [--plant sim|serial]
+    composed_graph [--namespace NS] [--executor events|single|lean] [--plant sim|serial]
         [--wait-matched S] [--no-intra-process]
         ROLE=PARAMS_FILE [ROLE=PARAMS_FILE ...] [--ros-args ...]
     ros2 run sma_controller composed_graph ...            (the installed executable)
@@ -56,6 +56,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from sma_controller.graph.bringup.processes import EXECUTORS
+
 #: role -> (module, class): the node classes of the separate executables
 NODE_CLASSES: dict[str, tuple[str, str]] = {
     "plant": ("sma_plant.nodes.plant_node", "PlantNode"),
@@ -96,8 +98,8 @@ def parse_args(argv: list[str]) -> tuple[argparse.Namespace, list[str]]:
     ap = argparse.ArgumentParser(prog="composed_graph", description=__doc__.split("\n")[0])
     ap.add_argument("nodes", nargs="+", metavar="ROLE=PARAMS_FILE")
     ap.add_argument("--namespace", default="/sma")
-    ap.add_argument("--executor", choices=("events", "single"), default="events",
-                    help="the one executor of every node (default: events)")
+    ap.add_argument("--executor", choices=EXECUTORS, default="events",
+                    help="the one executor of every node: events (default), single or lean")
     ap.add_argument("--plant", choices=("sim", "serial"), default="sim")
     ap.add_argument("--wait-matched", type=float, default=0.0, metavar="S",
                     help="before the plant: wait up to S s until every loop output has a "

@@ -572,8 +572,18 @@ def timing_line(rep: dict[str, float]) -> str:
 # Running a node
 
 
+#: the executors of :func:`make_executor`
+EXECUTORS = ("events", "single", "lean")
+
+
 def make_executor(kind: str = "events"):
-    """``events`` (rclpy.experimental.EventsExecutor: about half the CPU) or ``single``."""
+    """``events`` (rclpy.experimental.EventsExecutor: about half the CPU), ``single``
+    (rclpy's SingleThreadedExecutor) or ``lean``
+    (:class:`sma_plant.ros.lean_executor.LeanExecutor`: one wait set reused)."""
+    if kind == "lean":
+        from sma_plant.ros.lean_executor import LeanExecutor
+
+        return LeanExecutor()
     if kind == "events":
         try:
             from rclpy.experimental import EventsExecutor
@@ -679,8 +689,9 @@ def _executor_from(node: Node) -> str:
 
 
 EXECUTOR_SPEC = ParamSpec("executor", "events",
-                          "rclpy executor: events (EventsExecutor, less CPU) or single",
-                          choices=("events", "single"), read_only=True)
+                          "executor: events (rclpy's EventsExecutor, less CPU), single "
+                          "(SingleThreadedExecutor) or lean (sma_plant.ros.lean_executor)",
+                          choices=EXECUTORS, read_only=True)
 
 
 def sanitize_voltage(voltage: float, v_max: float, diag: Diagnostics,

@@ -105,6 +105,7 @@ from sma_controller.graph.bringup.processes import (
     stop_children,
     RunOptions,
     COMPOSED_ROLE,
+    EXECUTORS,
     Bringup,
 )
 from sma_controller.graph.bringup.cli import (
@@ -156,6 +157,7 @@ __all__ = [
     "stop_children",
     "RunOptions",
     "COMPOSED_ROLE",
+    "EXECUTORS",
     "Bringup",
     "build_parser",
     "domain_id",

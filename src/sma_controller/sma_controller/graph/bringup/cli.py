@@ -25,6 +25,7 @@ from sma_controller.graph.bringup.scenario import (
 )
 from sma_controller.graph.bringup.processes import (
     AUTO_RT_PRIORITY,
+    EXECUTORS,
     Bringup,
     RunOptions,
     parse_priority,
@@ -85,8 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="run the nodes in one process with one executor (composed_graph), "
                          "as a component container does: same names, parameters, topics "
                          "and QoS")
-    ap.add_argument("--executor", choices=("events", "single"), default="events",
-                    help="--compose: the executor of the one process (default events)")
+    ap.add_argument("--executor", choices=EXECUTORS, default="events",
+                    help="the executor of every node (its 'executor' parameter; --compose: "
+                         "of the one process): events (rclpy's EventsExecutor, default), "
+                         "single or lean (sma_plant.ros.lean_executor)")
     ap.add_argument("--no-intra-process", dest="intra_process", action="store_false",
                     help="--compose: DDS only between the nodes of the one process (default: "
                          "intra-process delivery, composed_graph's docstring)")

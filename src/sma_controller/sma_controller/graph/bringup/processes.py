@@ -329,6 +329,10 @@ class RunOptions:
     intra_process: bool = True  # --compose: composed_graph's intra-process delivery
 
 
+#: the nodes' executors (``--executor``): sma_plant.ros.node_util.EXECUTORS, named here
+#: without importing rclpy (a command's --help stays fast)
+EXECUTORS = ("events", "single", "lean")
+
 #: the role of the one process of a composed graph
 COMPOSED_ROLE = "graph"
 
@@ -386,6 +390,10 @@ class Bringup:
                 depth = RECORD_QOS_DEPTH_COMPOSED if self.o.compose else RECORD_QOS_DEPTH
                 if role != "recorder" or self.o.compose:
                     params.setdefault("qos_depth", depth)
+            if role != "recorder" and not self.o.compose and self.o.executor != "events":
+                # every node's executor (the nodes' own default is events; a
+                # -p ROLE.executor=... override wins)
+                params.setdefault("executor", self.o.executor)
             if role == "open_loop":
                 params.update(open_loop_pulses(sc, self.o.duration, self.o.overrides))
             if role == "estimator":

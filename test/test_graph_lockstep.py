@@ -10,7 +10,8 @@ to 5 s, so that 20-30 s of closed-loop control are compared (the full-length com
   the offline runner's, hence equal metrics (protocols_ekf.case_metrics,
   protocols_control.controller_metrics), and P6 with the variable PID; P6 (variable
   PID) and P3 also with the composed graph (``--compose``: one process, one executor);
-  P6 also with the lean executor (``--executor lean``), in both modes;
+  P6 also with the lean executor (``--executor lean``), in both modes, and with /clock
+  published every 10 ticks (``-p plant.lockstep_clock_every=10``);
 - the bag holds every message that was published: every tick 0..n on every loop topic,
   counts equal to the ticks plus the re-sends that the nodes count on /diagnostics, and
   the metadata's counts; it is a rosbag2 bag (metadata version 9, MCAP storage) that
@@ -81,16 +82,20 @@ def test_p5_case3_graph_equals_offline_bitwise(p5_run):
                                                   ("variable", "processes"),
                                                   ("variable", "composed"),
                                                   ("variable", "processes lean"),
-                                                  ("fixed", "composed lean")])
+                                                  ("fixed", "composed lean"),
+                                                  ("variable", "processes clock10")])
 def test_p6_graph_equals_offline_bitwise(ros2run, tmp_path, controller, mode):
     """Separate processes and the composed graph (``--compose``: one process, one
     executor) alike, with rclpy's EventsExecutor (the default) and with the lean one
-    (``--executor lean``, sma_plant.ros.lean_executor)."""
+    (``--executor lean``, sma_plant.ros.lean_executor), and with /clock every 10 ticks
+    (``plant.lockstep_clock_every``)."""
     run_dir = tmp_path / "run"
-    mode, _, executor = mode.partition(" ")
+    mode, _, option = mode.partition(" ")
     extra = ("--compose",) if mode == "composed" else ()
-    if executor:
-        extra += ("--executor", executor)
+    if option == "lean":
+        extra += ("--executor", option)
+    elif option == "clock10":
+        extra += ("-p", "plant.lockstep_clock_every=10")
     _bringup(ros2run, run_dir, "p6_square", "--controller", controller, "--duration",
              str(P6_DURATION), "-p", f"reference.delay={DELAY}", *extra)
     summary = json.loads((run_dir / "run.json").read_text())

@@ -14,7 +14,7 @@
     integral_max: 0.0           # [strain s] upper clamp of the integral of e
     sample_time: 0.005          # [s] tick period t_s = the controllers' dt (model.t_s is not used)
     qos_depth: 10               # history depth of the loop topics (read-only)
-    executor: events            # events | single (read-only)
+    executor: events            # events | single | lean (read-only)
     # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.experiments.protocols_control):
     # sma_controller.control.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
     # is the same with contraction_overshoot 8e-4, return_across_zones false, measured_guard 0, measured_clamp 0, hold_ke 2000,

@@ -17,4 +17,4 @@
     csv_path: ""          # csv: file of 'time [s], value [strain fraction]' rows
     sample_time: 0.005    # [s] tick period t_s: tick k is at t = k * t_s (read-only)
     qos_depth: 10         # history depth of the loop topics (read-only)
-    executor: events      # events | single (read-only)
+    executor: events      # events | single | lean (read-only)

@@ -16,6 +16,6 @@
     error_deadband: 0.0005         # [strain fraction] error band treated as zero (0: MODEL.md table)
     sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)
     qos_depth: 10                  # history depth of the loop topics (read-only)
-    executor: events               # events | single (read-only)
+    executor: events               # events | single | lean (read-only)
     model:
       parameter_set: thesis        # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

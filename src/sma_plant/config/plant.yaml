@@ -21,11 +21,12 @@
     internal_dt: 0.005         # [s] largest internal integration step (Heun)
     watchdog_timeout: 0.035    # [s] realtime: 0 V when no command for this long (kill -> 0 V < 50 ms)
     lockstep_resend_s: 0.5     # [s] lockstep: re-send strain(k) while waiting for its command
+    lockstep_clock_every: 1    # [ticks] lockstep: /clock every N ticks (1: each tick; N > 1: coarser ROS time)
     duration: 0.0              # [s] stop after this simulated time (0 = run until stopped)
     publish_state: true        # ground truth on plant/state
     frame_id: sma_wire
     qos_depth: 10
-    executor: events           # events | single
+    executor: events           # events | single | lean
     model:
       parameter_set: thesis    # thesis (Table 4) | dsc (Table 1); model.<field> overrides it
       memory: return_point     # MODEL.md 6: return_point (resume a law's anchor, forward only) | zone_entry (thesis rule)

@@ -20,6 +20,6 @@
     start_after_subscribers: 0 # publish nothing until strain has this many subscriptions
     frame_id: sma_wire
     qos_depth: 10
-    executor: events           # events | single
+    executor: events           # events | single | lean
     model:
       V_SAT: 1.0               # [V] largest voltage sent (also limited by the board's v_max)

@@ -189,3 +189,37 @@ def test_memory_rule_parameter(ctx):
     finally:
         plant.close()
         plant.destroy_node()
+
+
+@pytest.mark.parametrize("every", [1, 10])
+def test_lockstep_clock_every(ctx, every):
+    """/clock at every tick by default; with ``lockstep_clock_every`` N at the ticks
+    0, N, 2N, ... only (stamp k * t_s), the strain samples unchanged."""
+    from rosgraph_msgs.msg import Clock
+
+    from sma_plant.ros.node_util import clock_qos
+
+    plant = PlantNode(context=ctx, parameter_overrides=params(
+        clock="lockstep", lockstep_clock_every=every))
+    h = Harness(ctx, plant)
+    got: list[StrainMeasurement] = []
+    pub = h.publisher(VoltageCommand, "voltage_cmd")
+    clocks: list[int] = []
+    h.peer.create_subscription(Clock, "/clock", lambda m: clocks.append(
+        m.clock.sec * 1_000_000_000 + m.clock.nanosec), clock_qos())
+
+    def on_strain(m: StrainMeasurement) -> None:
+        if not got or m.tick != got[-1].tick:
+            got.append(m)
+        pub.publish(VoltageCommand(tick=m.tick, voltage=0.0))
+
+    h.peer.create_subscription(StrainMeasurement, "strain", on_strain, control_qos())
+    assert h.spin_until(lambda: len(got) > 100, 30.0)
+    h.spin_for(0.2)
+    ticks = sorted({round(ns / 5e6) for ns in clocks})
+    assert ticks, "no /clock"
+    assert all(t % every == 0 for t in ticks)
+    last = got[-1].tick
+    # best-effort /clock, depth 1: most of them arrive (none lost on one host)
+    assert len(ticks) >= 0.8 * (last // every)
+    h.close()

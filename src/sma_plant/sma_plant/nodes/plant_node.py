@@ -9,7 +9,13 @@ Publishes ``strain`` (sma_msgs/StrainMeasurement, measured) and ``plant/state``
 * ``clock: lockstep``: the node publishes /clock (tick k at k * t_s) and advances to tick
   k+1 only once the command answering tick k has arrived; strain(k) is re-sent every
   ``lockstep_resend_s`` until then (late joiners, discovery). Deterministic: the same
-  numbers as the offline runner.
+  numbers as the offline runner. ``lockstep_clock_every`` N > 1 (an explicit choice; the
+  default 1 publishes /clock at every tick, GRAPH.md) publishes /clock at the ticks
+  k = 0, N, 2N, ... only: the nodes' ROS time then advances in steps of N * t_s, and the
+  four /clock deliveries of the other ticks are saved (issue 16). The loop's results
+  stay bitwise the same (no node's lockstep output reads its ROS time: every message
+  carries the plant's tick and stamp); what changes is the ROS time the nodes see
+  between two /clock samples (the stamps of their /diagnostics, a ROS-time timer).
 
 A command outside [0, V_SAT] is clamped, a non-finite one replaced by 0 V; both are counted
 and reported on /diagnostics.
@@ -111,6 +117,9 @@ PLANT_SPECS = [
               "s", 0.005, 10.0),
     ParamSpec("lockstep_resend_s", 0.5, "lockstep: re-send strain(k) after this wall time "
               "without its command", "s", 0.01, 60.0),
+    ParamSpec("lockstep_clock_every", 1, "lockstep: publish /clock every this many ticks "
+              "(1: every tick, the default; N > 1: the nodes' ROS time in steps of N t_s, "
+              "the loop's results unchanged)", "ticks", 1, 1000, read_only=True),
     ParamSpec("duration", 0.0, "stop after this simulated time (0: run until stopped)",
               "s", 0.0, 1e7),
     ParamSpec("start_after_subscribers", 0, "hold the first tick until 'strain' has this "
@@ -152,6 +161,7 @@ class PlantNode(LoopNode):
             seed=None if rseed < 0 else rseed, enabled=bool(v["publish_resistance"]))
         self._resistance_sample: tuple[int, tuple[float, float]] = (-1, (math.nan, math.nan))
         self.lockstep = v["clock"] == "lockstep"
+        self._clock_every = int(v["lockstep_clock_every"])
         self._lock = threading.Lock()
         self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
         self.pub_state = self.loop_publisher(ActuatorStateMsg, "plant/state")
@@ -343,7 +353,7 @@ class PlantNode(LoopNode):
         # /clock after strain: the tick's chain (estimator, zone selector, controller)
         # starts before the four /clock samples are written (no node's lockstep logic
         # reads the ROS time; measured: 1.3-1.5x the lockstep speed of separate processes)
-        if self.pub_clock is not None:
+        if self.pub_clock is not None and s.tick % self._clock_every == 0:
             self.pub_clock.publish(Clock(clock=stamp))
         # nobody to read the ground truth (no recorder): not built nor serialised
         if self.params["publish_state"] and self.pub_state.get_subscription_count() > 0:

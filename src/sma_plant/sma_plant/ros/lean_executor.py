@@ -141,9 +141,9 @@ class LeanExecutor(Executor):
             time.monotonic_ns() + int(timeout * 1e9)
         ctx = self._context
         try:
-            while not self._is_shutdown and (until is None or not until()):
-                if not ctx.ok():
-                    raise ExternalShutdownException()
+            # as rclpy's executors: nothing to do on a context already shut down; a
+            # shutdown during the wait raises ExternalShutdownException
+            while ctx.ok() and not self._is_shutdown and (until is None or not until()):
                 if self._tasks and self._run_tasks() and once:
                     return
                 if self._dirty or self._plan is None:

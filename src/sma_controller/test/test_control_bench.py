@@ -132,12 +132,20 @@ def test_a_cached_variable_result_of_another_tuning_is_not_reused(tmp_path, monk
     assert fp and fp != cb.tuning_fingerprint("thesis") != cb.tuning_fingerprint("p6")
     assert cb.tuning_fingerprint("fixed") is None and cb.tuning_fingerprint("ideal") is None
     f = tmp_path / (cb.case_key({k: v for k, v in case.items() if k != "cache"}) + ".json")
-    stale = {"case": {}, "steps": [], "tuning_fingerprint": "0123456789"}
+    code = cb.code_fingerprint()
+    assert len(code) == 10 and code == cb.code_fingerprint()
+    stale = {"case": {}, "steps": [], "tuning_fingerprint": "0123456789",
+             "code_fingerprint": code}
     f.write_text(json.dumps(stale))
     assert cb.cached(case) is None  # made with another tuning
     stale["tuning_fingerprint"] = fp
     f.write_text(json.dumps(stale))
     assert cb.cached(case) == stale  # the same tuning: reused
+    stale["code_fingerprint"] = "0123456789"
+    f.write_text(json.dumps(stale))
+    assert cb.cached(case) is None  # made by other code (the model, the estimator, ...)
+    stale["code_fingerprint"] = code
+    f.write_text(json.dumps(stale))
     # another default tuning changes the fingerprint
     from sma_controller.experiments import protocols_control as pc
 

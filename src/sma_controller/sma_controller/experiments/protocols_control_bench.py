@@ -44,7 +44,11 @@ take
 its place. ``--cache DIR`` (default ``OUT/cache``) keeps one JSON file per case, so a run
 can be stopped and resumed, and ``--summarize`` builds the table from the cache alone. A
 cached result of the variable PID carries the fingerprint of its tuning
-(:func:`tuning_fingerprint`) and is run again when the tuning has changed since.
+(:func:`tuning_fingerprint`) and is run again when the tuning has changed since; every
+cached result also carries the fingerprint of the code that made it
+(:func:`code_fingerprint`: the plant model, the estimator, the controllers and this
+benchmark), so that a result made before a change of the model or the estimator (e.g.
+its default underweighting) is not mixed with newer ones.
 """
 
 from __future__ import annotations
@@ -181,9 +185,40 @@ def tuning_fingerprint(controller: str) -> str | None:
     return hashlib.sha1(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:10]
 
 
+#: the packages and modules whose source determines a control-bench result
+_CODE_MODULES = ("sma_plant.model", "sma_ekf.filter", "sma_controller.control",
+                 "sma_controller.experiments.protocols_control",
+                 "sma_controller.experiments.protocols_control_bench",
+                 "sma_controller.experiments.loop")
+_CODE_FP: str | None = None
+
+
+def code_fingerprint() -> str:
+    """A short hash of the Python source of :data:`_CODE_MODULES` (every ``.py`` file of a
+    package, in path order), computed once per process: a cached result made by other
+    code is not reused."""
+    global _CODE_FP
+    if _CODE_FP is None:
+        import importlib
+
+        sha = hashlib.sha1()
+        for name in _CODE_MODULES:
+            mod = importlib.import_module(name)
+            root = Path(mod.__file__).resolve()
+            files = sorted(root.parent.rglob("*.py")) if root.name == "__init__.py" else [root]
+            for path in files:
+                if "__pycache__" in path.parts:
+                    continue
+                sha.update(str(path.relative_to(root.parent.parent)).encode())
+                sha.update(path.read_bytes())
+        _CODE_FP = sha.hexdigest()[:10]
+    return _CODE_FP
+
+
 def cached(case: dict[str, Any]) -> dict[str, Any] | None:
     """The cached result of ``case`` (its ``cache`` directory), or None when there is none
-    or it was made with another tuning (:func:`tuning_fingerprint`)."""
+    or it was made with another tuning (:func:`tuning_fingerprint`) or other code
+    (:func:`code_fingerprint`)."""
     cache = case.get("cache")
     if not cache:
         return None
@@ -192,6 +227,8 @@ def cached(case: dict[str, Any]) -> dict[str, Any] | None:
         return None
     res = json.loads(f.read_text())
     if res.get("tuning_fingerprint") != tuning_fingerprint(case["controller"]):
+        return None
+    if res.get("code_fingerprint") != code_fingerprint():
         return None
     return res
 
@@ -240,6 +277,7 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     res = {"case": {k: v for k, v in case.items() if k != "cache"}, "key": key,
            "tuning": tuning if kind == "variable" else None,
            "tuning_fingerprint": tuning_fingerprint(case["controller"]),
+           "code_fingerprint": code_fingerprint(),
            "steps": steps, "energy_J": e_all, "ideal_energy_J": i_all,
            "energy_ratio_all": e_all / i_all if i_all > 0 else None,
            "energy_ratio_periodic": e_per / i_per if i_per > 0 else None,

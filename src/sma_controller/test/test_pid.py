@@ -178,9 +178,11 @@ def test_zone_a_gain_modulation(T2, h, kp, ki):
 def test_defaults_are_the_limits_tuning_and_p6_thesis_presets():
     g, p6, t = VariablePidGains(), VariablePidGains.p6(), VariablePidGains.thesis()
     assert (g.a_kp, g.hold_margin, g.hold_ke, g.hold_deadband) == (-5000.0, 0.5, 1e4, 1.5e-4)
-    assert (p6.hold_ke, p6.hold_deadband) == (2000.0, 3e-4)
+    assert (g.hold_kc, g.hold_kc_deadband, g.hold_kc_max, g.hold_kc_delay) == (
+        3e4, 5e-5, 10.0, 2.0)
+    assert (p6.hold_ke, p6.hold_deadband, p6.hold_kc) == (2000.0, 3e-4, 0.0)
     assert {k for k in g.field_names() if getattr(g, k) != getattr(p6, k)} == {
-        "hold_ke", "hold_deadband"}
+        "hold_ke", "hold_deadband", "hold_kc"}
     assert (t.a_kp, t.hold_margin) == (-1000.0, 2.0)
     assert {k for k in g.field_names() if getattr(p6, k) != getattr(t, k)} == {"a_kp",
                                                                               "hold_margin"}
@@ -323,6 +325,59 @@ def test_hold_records_the_entry_temperature():
     pid.update(Z.H, 0.0, est(T1=66.0, T2=55.0))  # the entry temperature is kept
     v3 = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
     assert v3 == pytest.approx(v1)
+
+
+def _hold_voltage(target, T1=64.0, T2=55.0):
+    r_el = resistance(P, 0.03, 0.5)
+    return math.sqrt(((target - T2) / P.R_t1 + 0.5 * (target - T1)) * r_el)
+
+
+def test_hold_creep_action_raises_the_target_as_far_as_the_wire_creeps():
+    pid = VariablePid(P, VariablePidGains(hold_kc_delay=0.0))
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
+    # creeping to 1e-4 longer than at the start of the hold: beyond hold_kc_deadband
+    # (5e-5), still inside hold_deadband (1.5e-4): 30000 degC per unit strain beyond
+    for k in range(1, 101):
+        e = -1e-4 * k / 100
+        v = pid.update(Z.H, e, est(T1=64.0, T2=55.0))
+        assert v == pytest.approx(_hold_voltage(64.5 + 3e4 * max(0.0, -e - 5e-5)), rel=1e-9)
+    # a ratchet: when the estimate comes back (noise, the thermal strain of the heating)
+    # the shift is kept
+    for e in (-4e-5, 0.0, 1e-4):
+        assert pid.update(Z.H, e, est(T1=64.0, T2=55.0)) == pytest.approx(
+            _hold_voltage(64.5 + 1.5), rel=1e-9)
+    # bounded by hold_kc_max
+    v = pid.update(Z.H, -1.4e-4, est(T1=67.2, T2=55.0))  # inside hold_deadband
+    assert v == pytest.approx(_hold_voltage(64.5 + 2.7, T1=67.2), rel=1e-9)
+    v = pid.update(Z.H, -1.4e-3, est(T1=87.0, T2=55.0))
+    # hold_ke beyond hold_deadband: 1e4 (1.4e-3 - 1.5e-4) = 12.5; the creep shift 10
+    assert v == pytest.approx(_hold_voltage(64.5 + 12.5 + 10.0, T1=87.0), rel=1e-9)
+    # a new hold starts from 0
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
+    # a hold that starts off r (a move that stopped 1e-4 past it) does not act
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    for _ in range(400):
+        v = pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0))
+    assert v == pytest.approx(_hold_voltage(64.5))
+    # the creep is measured from the error hold_kc_delay (2 s) after the start of the hold
+    pid = VariablePid(P)
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    for k in range(int(round(2.0 / DT))):  # the estimate catching up with the stop
+        e = -2e-4 * (k + 1) * DT / 2.0
+        v = pid.update(Z.H, e, est(T1=64.0, T2=55.0))
+        assert v == pytest.approx(_hold_voltage(64.5 + 1e4 * max(0.0, -e - 1.5e-4)),
+                                  rel=1e-9)
+    v = pid.update(Z.H, -3e-4, est(T1=64.0, T2=55.0))  # then 1e-4 more: the creep
+    assert v == pytest.approx(_hold_voltage(64.5 + 1e4 * 1.5e-4 + 3e4 * 5e-5), rel=1e-9)
+    # no creep action in the P6 tuning
+    p6 = VariablePid(P, VariablePidGains.p6())
+    p6.update(Z.B, -1e-4, est(T1=64.0))
+    p6.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
+    for _ in range(400):
+        v = p6.update(Z.H, -1e-4, est(T1=64.0, T2=55.0))
+    assert v == pytest.approx(_hold_voltage(64.5))
 
 
 # ---- variable PID: integrator, bumpless, faults -----------------------------------------------

@@ -141,6 +141,12 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
     "hold_cooling_margin": ("degC", "zone h: margin above the entry T1 after a cooling"),
     "hold_ke": ("degC", "zone h: target shift per unit strain error beyond the deadband"),
     "hold_deadband": ("strain fraction", "zone h: strain error dead zone half-width"),
+    "hold_kc": ("degC", "zone h: target shift per unit strain of creep beyond "
+                "hold_kc_deadband"),
+    "hold_kc_deadband": ("strain fraction", "zone h: dead zone half-width of the creep"),
+    "hold_kc_max": ("degC", "zone h: bound of the creep target shift"),
+    "hold_kc_delay": ("s", "zone h: time after the start of a hold from which its creep "
+                      "is measured"),
     "integral_min": ("V", "lower clamp of the integral term"),
     "integral_max": ("V", "upper clamp of the integral term"),
     "t_max": ("degC", "T_MAX: the estimated T1 must not exceed it"),

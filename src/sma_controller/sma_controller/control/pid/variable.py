@@ -59,6 +59,40 @@ class VariablePidGains:
     and elongates, and the P6 values let it creep 5e-4 before acting, where the zone
     selector's deadband throws the hold out to b (a step settled 27 s late in
     control-bench, 200 MPa, h = 20); the "limits" values stop it at ~2e-4.
+    ``hold_kc`` [degC per unit strain], ``hold_kc_deadband`` [fraction], ``hold_kc_max``
+    [degC], ``hold_kc_delay`` [s] (issue 15, defaults 30000, 5e-5, 10 and 2; ``hold_kc`` 0
+    in :meth:`p6` and :meth:`thesis`): creep action of the hold, the target raised by
+    ``hold_kc`` * max(0, c_max - ``hold_kc_deadband``), at most ``hold_kc_max``, where
+    c_max is the largest elongation of the wire (the estimate's) since ``hold_kc_delay``
+    after the start of the hold (a ratchet: the shift never falls within a hold, and
+    starts from 0 at every hold). On a wire whose transformation temperatures are below
+    the model's (or whose slopes differ) the estimated T1 is biased high by 2-3.5 degC
+    and the bias grows while the wire is held, so a hold at the estimated entry
+    temperature lets the true wire creep into the martensite band; the proportional
+    term acts only beyond ``hold_deadband`` and, until then, the creep (measured
+    2.2-4e-4 over 15-20 s, control-bench tuning seeds 101-110, 200 MPa, h = 20) lets the
+    zone selector's measured error leave h on a noise excursion, after which zone b's
+    weak PID lets the wire elongate 1.3-1.4e-3 past r. The creep action raises the target
+    as far as the creep goes, so the creep stops within ~1e-4. It acts on the creep, not
+    on e, and not before ``hold_kc_delay``: a move that stopped 1e-4 past r (its thermal
+    lag), and the estimate catching up with it (up to 1.5e-4 within 1.5 s after the stop
+    on a wire with 10 % steeper slopes), are left to the proportional term and its dead
+    zone, since heating the wire back to its austenite start to correct them would cost
+    more than the error is worth. Tried first (tuning seeds): an integral on e raised the
+    energy of the perturbed wires from 1.02-1.04 to 1.05-1.21 times the ideal's, an
+    integral on the creep up to 1.22 (it winds up once the creep has stopped, the
+    hysteresis keeping the elongation). On the nominal wire the estimated strain stays
+    within 2e-5 in the hold: the creep action does not act. On a wire whose transformation
+    temperatures are below the model's (or whose slopes differ) the estimated T1 is
+    biased high by 2-3.5 degC and the bias grows while the wire is held, so a hold at
+    the estimated entry temperature lets the true wire creep into the martensite band;
+    the proportional term acts only beyond ``hold_deadband`` and, until then, the creep
+    (measured 2.2-4e-4 over 15-20 s, control-bench tuning seeds 101-110, 200 MPa, h = 20)
+    lets the zone selector's measured error leave h on a noise excursion, after which
+    zone b's weak PID lets the wire elongate 1.3-1.4e-3 past r. The integral raises the
+    target until the creep stops, so the bias is learnt within each hold. On the nominal
+    wire the estimated error stays within 2e-5 of r in the hold: the integral does not
+    act.
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
     ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
@@ -116,6 +150,10 @@ class VariablePidGains:
     hold_cooling_margin: float = 0.5
     hold_ke: float = 10000.0
     hold_deadband: float = 1.5e-4
+    hold_kc: float = 30000.0
+    hold_kc_deadband: float = 5e-5
+    hold_kc_max: float = 10.0
+    hold_kc_delay: float = 2.0
     integral_min: float = 0.0
     integral_max: float = 1.0
     t_max: float = 110.0
@@ -140,7 +178,8 @@ class VariablePidGains:
         for name in ("t2_factor_cold", "t2_factor_hot"):
             _positive(name, getattr(self, name))
         for name in ("hold_kt", "hold_margin", "hold_cooling_margin", "hold_ke",
-                     "hold_deadband", "t_max_band"):
+                     "hold_deadband", "hold_kc", "hold_kc_deadband", "hold_kc_max",
+                     "hold_kc_delay", "t_max_band"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0.0 < self.eps_max < 0.2:
@@ -157,12 +196,12 @@ class VariablePidGains:
     _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
 
     #: the fields whose defaults are the "limits" tuning of issue 15, at their P6 values
-    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4))
+    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4), ("hold_kc", 0.0))
 
     @classmethod
     def p6(cls) -> VariablePidGains:
         """The P6 tuning of issue 5 (the defaults before issue 15): ``hold_ke`` 2000,
-        ``hold_deadband`` 3e-4."""
+        ``hold_deadband`` 3e-4, no creep action (``hold_kc`` 0)."""
         return cls().replace(**dict(cls._P6))
 
     @classmethod
@@ -352,7 +391,8 @@ class VariablePid:
       (ZoneSelector ``hold_after_cooling``), the entry temperature T1_in +
       ``hold_cooling_margin``: there any further cooling restarts b. So the target is
       T* = min(T1_in + hold_cooling_margin, T_cool(sigma) + hold_margin)
-      - ``hold_ke`` dz(e), at most T_MAX - band, with dz the dead zone of half-width
+      - ``hold_ke`` dz(e) + the creep shift of ``hold_kc`` (VariablePidGains), at most
+      T_MAX - band, with dz the dead zone of half-width
       ``hold_deadband`` (dz(e) = e - d above d, e + d below -d, else 0). When the wire is
       too long (e < -d) the target rises and, past the austenite start, contracts it
       again; when it is too short (e > d, an overshoot of zone a) the target falls below
@@ -429,6 +469,10 @@ class VariablePid:
         self._h_phase = "hold"
         self._carry = "none"  # return_across_zones: "return" (0 V to r), "held", "none"
         self._em: float | None = None  # measured error of the tick (measured_guard)
+        self._hold_c = 0.0  # zone h: largest creep since hold_kc_delay [fraction]
+        self._hold_e0: float | None = None  # zone h: the error the creep is measured from
+        self._hold_age = 0.0  # zone h: time since the start of the hold [s]
+        self._tick_dt = self.dt
 
     def handover(self, integral_term: float) -> None:
         """Take over from another controller (a run-time switch, see
@@ -442,6 +486,9 @@ class VariablePid:
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
         self._carry = "none"
+        self._hold_c = 0.0
+        self._hold_e0 = None
+        self._hold_age = 0.0
 
     def set_options(self, options: VariablePidOptions) -> None:
         """Replace the options (at run time: the next tick uses them). The integrator and
@@ -561,6 +608,7 @@ class VariablePid:
         self._em = float(measured_error) if _is_number(measured_error) else None
         if dt is None:
             dt = self.dt
+        self._tick_dt = dt
         try:
             T1, T2 = estimate.T1, estimate.T2
             vals = (error, dt, T1, T2, estimate.sigma, estimate.h, estimate.xi,
@@ -656,7 +704,7 @@ class VariablePid:
         if self._last_zone != ControlZone.H and self._carry == "held":
             self._h_phase = "hold"  # the return finished in b/c: keep its temperature
         elif self._last_zone != ControlZone.H:
-            self._h_entry_T1 = float(est.T1)
+            self._start_hold(est)
             self._h_phase = "hold"
             if o.approach:
                 if self._last_zone in (ControlZone.B, ControlZone.C):
@@ -678,7 +726,7 @@ class VariablePid:
             if self._cool_error(e) > tol:
                 return self._p_only(0.0, 0.0, v_max)
             self._h_phase = "hold"
-            self._h_entry_T1 = float(est.T1)  # held where the elongation reached r
+            self._start_hold(est)  # held where the elongation reached r
         return self._hold_power(e, est, v_max)
 
     def _carry_return(self, e: float, est: Estimate, v_max: float) -> float | None:
@@ -688,8 +736,17 @@ class VariablePid:
             if self._cool_error(e) > self.options.approach_tolerance:
                 return self._p_only(0.0, 0.0, v_max)
             self._carry = "held"
-            self._h_entry_T1 = float(est.T1)
+            self._start_hold(est)
         return self._hold_power(e, est, v_max)
+
+    def _start_hold(self, est: Estimate) -> None:
+        """A new hold: its reference temperature is the estimated T1 now, its integral
+        shift (``hold_kc``) starts from 0 and its creep is measured from the error at
+        ``hold_kc_delay`` after its start."""
+        self._h_entry_T1 = float(est.T1)
+        self._hold_c = 0.0
+        self._hold_e0 = None
+        self._hold_age = 0.0
 
     def _clamped_error(self, e: float) -> float:
         """``measured_clamp`` (VariablePidOptions): ``e`` within G of the measured error of
@@ -716,6 +773,15 @@ class VariablePid:
         p = self.params
         g = self._gains
         target = self.hold_target(est.sigma, e, self._h_entry_T1)
+        if g.hold_kc > 0.0:
+            self._hold_age += self._tick_dt
+            if self._hold_e0 is None or self._hold_age <= g.hold_kc_delay:
+                self._hold_e0 = e
+            # the elongation since (e falls as the wire elongates), its largest value
+            self._hold_c = max(self._hold_c, self._hold_e0 - e)
+            shift = min(g.hold_kc * max(0.0, self._hold_c - g.hold_kc_deadband),
+                        g.hold_kc_max)
+            target = min(target + shift, g.t_max - g.t_max_band)
         r_t1 = p.R_t1
         feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0
         power = max(0.0, feed + g.hold_kt * (target - est.T1))

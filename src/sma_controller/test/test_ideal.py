@@ -11,7 +11,7 @@ from sma_controller.control import ideal
 from sma_controller.experiments import protocols_control as pc
 from sma_controller.control.pid import VariablePid, VariablePidOptions
 from sma_controller.control.reference import Square
-from sma_controller.control.zones import ControlZone
+from sma_controller.control.zones import ControlZone, lowpass_alpha
 from sma_plant.model import Actuator, Parameters
 
 P = Parameters.thesis()
@@ -165,6 +165,37 @@ def test_measured_guard_ends_the_approach_when_the_estimate_lags():
         VariablePidOptions(measured_guard=-1e-4)
 
 
+def test_measured_guard_reads_the_low_passed_difference_to_the_estimate():
+    est = type("E", (), dict(T1=80.0, T2=60.0, sigma=200.0, h=35.0, xi=0.2, strain=0.0105,
+                             r_el=0.29))
+    H, A = ControlZone.H, ControlZone.A
+    dt = P.t_s
+
+    def approach(options, measured):
+        """Ticks at the ceiling in h while the estimate says 3e-4 short of r - 6e-4."""
+        pid = VariablePid(P, options=options)
+        pid.update(A, -5e-4, est, measured_error=-5e-4)  # the filter starts: no bias
+        out = []
+        for em in measured:
+            out.append(pid.update(H, 3e-4, est, measured_error=em))
+        return out
+
+    # a noise spike of the measurement (1e-3 past the estimate for 3 ticks) does not end
+    # the approach; with the raw measured error (cut-off inf) it does
+    spike = [3e-4] * 5 + [1.3e-3] * 3 + [3e-4] * 5
+    assert approach(VariablePidOptions(), spike) == [P.V_SAT] * len(spike)
+    raw = approach(VariablePidOptions(measured_cutoff_hz=math.inf), spike)
+    assert raw[:5] == [P.V_SAT] * 5 and raw[5] < P.V_SAT
+    # a lasting bias of 1e-3 (the estimate lags) ends it once e + LP - g reaches
+    # delta - tol (6e-4 - 2e-5), i.e. LP >= 4.3e-4 of the 1e-3
+    n = int(math.ceil(math.log(1.0 - 4.3e-4 / 1e-3) / math.log(1.0 - lowpass_alpha(2.0, dt))))
+    out = approach(VariablePidOptions(), [1.3e-3] * (n + 5))
+    first_stop = next(i for i, v in enumerate(out) if v < P.V_SAT)
+    assert abs(first_stop - (n - 1)) <= 1 and 0.03 < n * dt < 0.08
+    with pytest.raises(ValueError, match="measured_cutoff_hz"):
+        VariablePidOptions(measured_cutoff_hz=0.0)
+
+
 def test_measured_clamp_keeps_the_error_within_g_of_the_measurement():
     # issue 15: a warm wire's estimate lags a fast contraction; in the hold the lagging
     # estimate says "too long" (e < 0) while the measurement says past r (e_m > 0)
@@ -172,11 +203,16 @@ def test_measured_clamp_keeps_the_error_within_g_of_the_measurement():
                              r_el=0.29))
     H = ControlZone.H
 
-    def hold(options, e, em):
+    def hold(options, e, em, ticks=200):
+        """``ticks`` in the hold with the estimated error ``e`` and the measured ``em``
+        (a lasting bias: the guard's and the clamp's low-pass has passed it, 1 s at
+        2 Hz)."""
         pid = VariablePid(P, options=options)
-        pid.update(ControlZone.B, 0.0, est, measured_error=em)  # h entered from b, at r
+        pid.update(ControlZone.B, 0.0, est, measured_error=0.0)  # h entered from b, at r
         pid.update(H, 0.0, est, measured_error=0.0)
-        return pid, pid.update(H, e, est, measured_error=em)
+        for _ in range(ticks):
+            v = pid.update(H, e, est, measured_error=em)
+        return pid, v
 
     off = VariablePidOptions(measured_clamp=0.0)
     on = VariablePidOptions()
@@ -185,10 +221,12 @@ def test_measured_clamp_keeps_the_error_within_g_of_the_measurement():
     pid_on, v_on = hold(on, -1e-3, 1e-3)
     assert v_off > 0.5  # the lagging estimate heats the wire on
     assert v_on < v_off and v_on < 0.2  # clamped to e_m - G = +6e-4: too short, cool
-    assert pid_on._clamped_error(-1e-3) == pytest.approx(1e-3 - 4e-4)
-    assert pid_on._clamped_error(2e-3) == pytest.approx(1e-3 + 4e-4)
+    assert pid_on._clamped_error(-1e-3) == pytest.approx(1e-3 - 4e-4, rel=1e-4)
+    assert pid_on._clamped_error(2e-3) == pytest.approx(1e-3 + 4e-4, rel=1e-4)
     # within G of the measurement (the nominal wire): the estimate's error, unchanged
     assert hold(on, -1e-4, 1e-4)[1] == hold(off, -1e-4, 1e-4)[1]
+    # a noise excursion of the measurement (one tick) is not a bias: barely clamped
+    assert hold(on, -1e-3, 1e-3, ticks=1)[1] > 0.9 * v_off
     # no measured error (or a non-finite one): no clamp
     pid = VariablePid(P, options=on)
     pid.update(H, -1e-3, est, measured_error=math.nan)

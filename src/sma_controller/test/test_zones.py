@@ -166,8 +166,9 @@ def test_reference_change_leaves_h():
     assert sel.update(85.0, 200.0, 0.0, 0.0, 0.01, 0.02) == Z.E
 
 
-def test_b_start_leaves_h():
-    sel = ZoneSelector(P)
+@pytest.mark.parametrize("heat_when_too_long", [False, True])
+def test_b_start_leaves_h(heat_when_too_long):
+    sel = ZoneSelector(P, heat_when_too_long=heat_when_too_long)
     heating_ramp(sel, n=1000)
     assert sel.zone == Z.H
     T1 = 75.0
@@ -175,7 +176,8 @@ def test_b_start_leaves_h():
     for _ in range(400):  # cool at 5 degC/s through the martensite start (71.4)
         T1 -= 5.0 * DT
         zones.append(sel.update(T1, 200.0, 0.3, 0.3, -0.001, 0.02))
-    i_b = first(zones, Z.B)
+    # the wire 1e-3 too long: b (MODEL.md 9), or d, which heats it back (the default)
+    i_b = first(zones, Z.D if heat_when_too_long else Z.B)
     assert set(zones[:i_b]) == {Z.H}
     assert 71.0 < 75.0 - 5.0 * DT * (i_b + 1) < 71.4
 
@@ -328,9 +330,12 @@ def cooling_run(sel, n=600, e_cross_T=65.0):
 
 def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
     sel, thesis = ZoneSelector(P), ZoneSelector.thesis(P)
-    assert (sel.hold_after_cooling, sel.error_deadband) == (True, 5e-4)
-    assert (thesis.hold_after_cooling, thesis.error_deadband) == (False, 0.0)
-    assert dict(THESIS_ZONE_SELECTOR) == {"hold_after_cooling": False, "error_deadband": 0.0}
+    assert (sel.hold_after_cooling, sel.error_deadband, sel.heat_when_too_long) == (
+        True, 5e-4, True)
+    assert (thesis.hold_after_cooling, thesis.error_deadband,
+            thesis.heat_when_too_long) == (False, 0.0, False)
+    assert dict(THESIS_ZONE_SELECTOR) == {"hold_after_cooling": False, "error_deadband": 0.0,
+                                          "heat_when_too_long": False}
     with pytest.raises(TypeError):
         THESIS_ZONE_SELECTOR["error_deadband"] = 1.0  # read-only
     # other arguments pass through; an explicit one wins over the preset
@@ -346,7 +351,9 @@ def test_hold_after_cooling_is_off_in_the_thesis_preset():
 
 
 def test_hold_after_cooling_enters_h_when_the_elongation_reaches_the_reference():
-    sel = ZoneSelector(P, hold_after_cooling=True, error_deadband=3e-4)
+    # (heat_when_too_long off: the exit below, the wire too long, is then b, not d)
+    sel = ZoneSelector(P, hold_after_cooling=True, error_deadband=3e-4,
+                       heat_when_too_long=False)
     zones = cooling_run(sel)
     i_b, i_h = first(zones, Z.B), first(zones, Z.H)
     assert i_b < i_h
@@ -390,3 +397,22 @@ def test_error_deadband_avoids_full_voltage_for_small_errors():
 def test_selector_validation(kw, name):
     with pytest.raises(ValueError, match=name):
         ZoneSelector(P, **kw)
+
+
+def test_a_b_or_c_zone_while_the_wire_is_too_long_gives_d():
+    # the estimator's zone says b (cooling) on the tick a contraction step arrives
+    for tz, zone in ((EstimatorZone.B, Z.B), (EstimatorZone.C, Z.C)):
+        sel = ZoneSelector(P)
+        assert sel.update(70.0, 200.0, 0.3, 0.3, -8e-4, 0.0145, reference_changed=True,
+                          estimator_zone=int(tz)) == Z.D
+        # within the deadband, or too short: the transformation zone
+        sel = ZoneSelector(P)
+        assert sel.update(70.0, 200.0, 0.3, 0.3, -4e-4, 0.0145,
+                          estimator_zone=int(tz)) == zone
+        sel = ZoneSelector(P)
+        assert sel.update(70.0, 200.0, 0.3, 0.3, 8e-4, 0.0145,
+                          estimator_zone=int(tz)) == zone
+        # MODEL.md 9 (the thesis preset) and the P6 tuning: b / c
+        for off in (ZoneSelector.thesis(P), ZoneSelector(P, heat_when_too_long=False)):
+            assert off.update(70.0, 200.0, 0.3, 0.3, -8e-4, 0.0145, reference_changed=True,
+                              estimator_zone=int(tz)) == zone

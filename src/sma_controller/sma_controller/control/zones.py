@@ -139,7 +139,7 @@ _VALID_ESTIMATOR_ZONES = frozenset(int(z) for z in EstimatorZone)
 #: ``ZoneSelector(params, **THESIS_ZONE_SELECTOR)`` (= :meth:`ZoneSelector.thesis`) is the
 #: table of MODEL.md section 9 exactly.
 THESIS_ZONE_SELECTOR: Mapping[str, Any] = MappingProxyType(
-    {"hold_after_cooling": False, "error_deadband": 0.0})
+    {"hold_after_cooling": False, "error_deadband": 0.0, "heat_when_too_long": False})
 _TIME_EPS = 1e-9  # [s] tolerance when comparing accumulated times
 
 
@@ -186,7 +186,16 @@ class ZoneSelector:
        more); g: xi >= 1 - xi_tolerance and e > b (fully martensitic, cannot elongate any
        more). They come before a-e because inside them the error cannot be corrected by
        the transformation; this is what thesis 7.3 introduces them for;
-    6. a, b, c from the transformation zone;
+    6. a, b, c from the transformation zone. Extension (``heat_when_too_long``, on by
+       default, issue 15; off in MODEL.md, the thesis and the P6 tuning): a b or c zone
+       while the wire is too long, e < -b, gives d (full voltage) instead. The hold after
+       a cooling sits on the b boundary, where the estimator's zone flickers between b
+       and none; a reference step that then asks for a contraction found b on its first
+       tick, and zone b's PID (Kp -300: 0.24 V for an 8e-4 step, less than the hold's
+       0.44 V) let the wire cool and elongate 5e-4 the wrong way for 1.25 s before d took
+       over (control-bench, tuning seed 103, h = 20, a contraction 1.44 -> 1.36 %: 3.5 to
+       3.7 times its bang-bang time at 150, 200 and 250 MPa). Heating is the only way to
+       contract, so d is what a b/c zone must give when e < -b;
     7. d: e < -b (xi > tolerance here); e: e > b (xi < 1 - tolerance here);
     8. |e| <= b and no transformation: the last zone is kept, except that D (full voltage)
        and UNKNOWN become E. With b = 0 this is the measure-zero case e == 0; with b > 0
@@ -230,7 +239,8 @@ class ZoneSelector:
                  derivative_cutoff_hz: float = 50.0, hold_s: float = 0.1,
                  xi_tolerance: float = 0.01, strain_rate_cutoff_hz: float = 1.0,
                  strain_rate_deadband: float = 2e-3, use_estimator_zone: bool = True,
-                 hold_after_cooling: bool = True, error_deadband: float = 5e-4) -> None:
+                 hold_after_cooling: bool = True, error_deadband: float = 5e-4,
+                 heat_when_too_long: bool = True) -> None:
         self.params = params
         self.dt = _positive("dt", params.t_s if dt is None else dt)
         self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", derivative_cutoff_hz,
@@ -246,6 +256,7 @@ class ZoneSelector:
         self.use_estimator_zone = bool(use_estimator_zone)
         self.hold_after_cooling = bool(hold_after_cooling)
         self.error_deadband = _nonneg("error_deadband", error_deadband)
+        self.heat_when_too_long = bool(heat_when_too_long)
         self.reset()
 
     @classmethod
@@ -409,6 +420,8 @@ class ZoneSelector:
             return ControlZone.G
         if tz == _EZ_A:
             return ControlZone.A
+        if self.heat_when_too_long and tz in (_EZ_B, _EZ_C) and e < -band:
+            return ControlZone.D
         if tz == _EZ_B:
             return ControlZone.B
         if tz == _EZ_C:

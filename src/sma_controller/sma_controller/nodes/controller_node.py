@@ -178,6 +178,9 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "measured_clamp": ("strain fraction", "the error acted on is kept within this of the "
                        "measured error (issue 15: 4e-4; 0: off, P6 tuning and thesis 9.1; "
                        "< 0.01)", 0.0, 0.01, None),
+    "measured_cutoff_hz": ("Hz", "the measured guard and clamp read the estimated error "
+                                 "plus the low-pass at this cut-off of measured - estimated "
+                                 "(issue 15: 2)", 1e-3, 1e6, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

@@ -28,9 +28,10 @@ selector is reset.
 
 Parameters: the ZoneSelector's (``derivative_cutoff_hz``, ``hold_s``, ``xi_tolerance``,
 ``strain_rate_cutoff_hz``, ``strain_rate_deadband``, ``use_estimator_zone``,
-``hold_after_cooling``, ``error_deadband``; changeable at run time, the selector's filter
-states are kept; the defaults are the ZoneSelector's, i.e. the P6 tuning
-``hold_after_cooling: true``, ``error_deadband: 5e-4``: set them to false and 0.0
+``hold_after_cooling``, ``error_deadband``, ``heat_when_too_long``; changeable at run time,
+the selector's filter states are kept; the defaults are the ZoneSelector's, i.e. the P6
+tuning ``hold_after_cooling: true``, ``error_deadband: 5e-4`` and issue 15's
+``heat_when_too_long: true``: set them to false, 0.0 and false
 (:data:`sma_controller.control.zones.THESIS_ZONE_SELECTOR`) for the MODEL.md section 9 table
 exactly), ``sample_time`` (the selector's dt; ``model.t_s`` is not used) and the
 model parameters ``model.*`` (the selector reads A_S, A_F, M_S, M_F, C_A, C_M,
@@ -85,6 +86,9 @@ SELECTOR_SPECS = [
     ParamSpec("error_deadband", _D["error_deadband"], "strain error band treated as zero "
               "(P6 tuning 5e-4 = 5.7 std of the measurement noise; 0: the MODEL.md 9 table "
               "exactly)", "strain fraction", 0.0, 0.01),
+    ParamSpec("heat_when_too_long", _D["heat_when_too_long"], "extension (issue 15): a b or "
+              "c transformation zone while the wire is too long (e < -error_deadband) gives "
+              "zone d (full voltage); false: MODEL.md 9 and the P6 tuning"),
 ]
 SELECTOR_KEYS = tuple(s.name for s in SELECTOR_SPECS)
 

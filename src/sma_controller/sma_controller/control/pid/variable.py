@@ -10,7 +10,7 @@ from typing import Any
 
 from sma_plant.model import resistance
 
-from sma_controller.control.zones import ControlZone, strain_error
+from sma_controller.control.zones import ControlZone, lowpass_alpha, strain_error
 
 from sma_controller.control.pid.common import (
     Estimate,
@@ -308,9 +308,21 @@ class VariablePidOptions:
     transformation temperatures 2 degC warmer, 200 MPa, h = 5: overshoot 1.3e-3 and 2.5e-3
     without the guard), and the measurement stops it in time. Needs the measured error
     (``VariablePid.update(..., measured_error=...)``; ``SwitchedController`` passes it).
+    ``measured_cutoff_hz`` f_m [Hz] (issue 15, default 2; ``inf``: the raw
+    measured error): the guard and the clamp below read e + LP(e_m - e), the estimated
+    error plus the
+    first-order low-pass (:func:`sma_controller.control.zones.lowpass_alpha`) of the
+    difference between the measured and the estimated error. The difference is the
+    estimate's bias plus the measurement noise; the estimate carries the move itself,
+    so the filter adds no lag on the ramp of a transition, only on the bias (80 ms),
+    and cuts the noise std from 8.8e-5 to about 4e-5. On the raw measurement a noise
+    excursion of 3.4 standard deviations ended an elongation 1.7e-4 short of r, where
+    the hold's dead zone kept it (control-bench, nominal wire, tuning seed 102, 150 MPa,
+    h = 20, and one step of the report seeds).
 
     ``measured_clamp`` G [strain fraction] (issue 15, default 4e-4, 4.5 standard deviations
-    of the measurement noise; 0 in :meth:`p6` and :meth:`thesis`): with
+    of the raw measurement noise, 10 of the filtered one; 0 in :meth:`p6` and
+    :meth:`thesis`): with
     ``error_source`` "estimate", the error the controller acts on is clamped to within G
     of the measured error e_m, e <- min(max(e, e_m - G), e_m + G), in every zone. On the
     nominal wire the estimated and measured errors differ by the measurement noise
@@ -331,6 +343,7 @@ class VariablePidOptions:
     return_across_zones: bool = True
     measured_guard: float = 1.5e-4
     measured_clamp: float = 4e-4
+    measured_cutoff_hz: float = 2.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
@@ -346,6 +359,10 @@ class VariablePidOptions:
             v = _finite(name, getattr(self, name))
             if not 0.0 <= v < 0.01:
                 raise ValueError(f"{name}: a strain fraction in [0, 0.01), got {v}")
+        fc = self.measured_cutoff_hz
+        if not (_is_number(fc) or fc == math.inf) or not fc > 0.0:
+            raise ValueError(f"measured_cutoff_hz: must be > 0 [Hz] (inf: no "
+                             f"filter), got {fc!r}")
 
     @classmethod
     def thesis(cls) -> VariablePidOptions:
@@ -468,7 +485,9 @@ class VariablePid:
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
         self._carry = "none"  # return_across_zones: "return" (0 V to r), "held", "none"
-        self._em: float | None = None  # measured error of the tick (measured_guard)
+        self._em: float | None = None  # measured error of the tick
+        self._dm: float | None = None  # low-passed measured - estimated error
+        self._em_filtered: float | None = None  # the measured error guard and clamp read
         self._hold_c = 0.0  # zone h: largest creep since hold_kc_delay [fraction]
         self._hold_e0: float | None = None  # zone h: the error the creep is measured from
         self._hold_age = 0.0  # zone h: time since the start of the hold [s]
@@ -609,6 +628,7 @@ class VariablePid:
         if dt is None:
             dt = self.dt
         self._tick_dt = dt
+        self._update_guard(error, dt)
         try:
             T1, T2 = estimate.T1, estimate.T2
             vals = (error, dt, T1, T2, estimate.sigma, estimate.h, estimate.xi,
@@ -748,10 +768,26 @@ class VariablePid:
         self._hold_e0 = None
         self._hold_age = 0.0
 
+    def _update_guard(self, error: Any, dt: Any) -> None:
+        """The measured error the guard and the clamp read (``measured_cutoff_hz``): the
+        error plus the low-passed difference measured - estimated; None without a
+        measured error (the filter restarts at the next one)."""
+        em = self._em
+        if em is None or not _is_number(error) or not _is_number(dt) or not dt > 0.0:
+            self._dm = self._em_filtered = None
+            return
+        d = em - float(error)
+        if self._dm is None:
+            self._dm = d
+        else:
+            self._dm += lowpass_alpha(self.options.measured_cutoff_hz, dt) * (
+                d - self._dm)
+        self._em_filtered = float(error) + self._dm
+
     def _clamped_error(self, e: float) -> float:
         """``measured_clamp`` (VariablePidOptions): ``e`` within G of the measured error of
         the tick (unchanged when G is 0 or there is no measured error)."""
-        em, g = self._em, self.options.measured_clamp
+        em, g = self._em_filtered, self.options.measured_clamp
         if em is None or g <= 0.0:
             return e
         return min(max(e, em - g), em + g)
@@ -759,13 +795,13 @@ class VariablePid:
     def _heat_error(self, e: float) -> float:
         """The error that ends an approach at the ceiling: e, or the measured error less
         ``measured_guard`` when that is larger (VariablePidOptions)."""
-        em, g = self._em, self.options.measured_guard
+        em, g = self._em_filtered, self.options.measured_guard
         return e if em is None or g <= 0.0 else max(e, em - g)
 
     def _cool_error(self, e: float) -> float:
         """The error that ends an approach at 0 V: e, or the measured error plus
         ``measured_guard`` when that is smaller (VariablePidOptions)."""
-        em, g = self._em, self.options.measured_guard
+        em, g = self._em_filtered, self.options.measured_guard
         return e if em is None or g <= 0.0 else min(e, em + g)
 
     def _hold_power(self, e: float, est: Estimate, v_max: float) -> float | None:

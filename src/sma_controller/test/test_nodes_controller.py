@@ -32,7 +32,7 @@ from sma_controller.control.pid import (  # noqa: E402
 from sma_controller.control.reference import CsvReference, RandomSteps, Square  # noqa: E402
 from sma_controller.nodes.reference_node import ReferenceNode  # noqa: E402
 from sma_controller.nodes.zone_selector_node import ZoneSelectorNode  # noqa: E402
-from sma_controller.control.zones import ControlZone, ZoneSelector  # noqa: E402
+from sma_controller.control.zones import ControlZone, ZoneSelector, strain_error  # noqa: E402
 from sma_plant.model import Parameters  # noqa: E402
 from sma_plant.ros import testing  # noqa: E402
 from sma_plant.ros.node_util import ParameterError, TickSync  # noqa: E402
@@ -378,7 +378,10 @@ def test_controller_node_equals_the_pids_bitwise(ctx):
             if bad_input or not active:
                 v, status = 0.0, None
             elif kind == "variable":
-                v, status = vp.update(zone, vp.error_for(r, y, e), e), vp.status()
+                # the node passes the measured error (the guard and the clamp read it)
+                v = vp.update(zone, vp.error_for(r, y, e), e,
+                              measured_error=strain_error(r, y))
+                status = vp.status()
             else:
                 v, status = fp.update(r - y), fp.status()
             # the strain the acting controller compares with r (controller/status)

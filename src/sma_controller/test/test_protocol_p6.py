@@ -213,7 +213,7 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     assert kw["zone_selector"] == {}
     kw = pc.tuning_kwargs("p6")
     assert kw["gains"] == VariablePidGains.p6() and kw["options"] == VariablePidOptions.p6()
-    assert kw["zone_selector"] == {}
+    assert kw["zone_selector"] == {"heat_when_too_long": False}
     th = pc.tuning_kwargs("thesis")
     assert th["gains"] == VariablePidGains.thesis()
     assert th["options"] == VariablePidOptions.thesis()
@@ -224,19 +224,23 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
         pc.tuning_kwargs("defaults")
     rec = pc.tuning("p6")
     assert rec == {"name": "p6",
-                   "zone_selector": {"hold_after_cooling": True, "error_deadband": 5e-4},
+                   "zone_selector": {"hold_after_cooling": True, "error_deadband": 5e-4,
+                                     "heat_when_too_long": False},
                    "variable_gains_changed": {"a_kp": -5000.0, "hold_margin": 0.5},
                    "variable_options": {"error_source": "estimate", "approach": True,
                                         "approach_tolerance": 2e-5,
                                         "contraction_overshoot": 8e-4,
                                         "return_across_zones": False,
-                                        "measured_guard": 0.0, "measured_clamp": 0.0}}
+                                        "measured_guard": 0.0, "measured_clamp": 0.0,
+                                        "measured_cutoff_hz": 2.0}}
     assert pc.tuning()["name"] == "limits"
     assert pc.tuning()["variable_options"]["return_across_zones"] is True
     assert pc.tuning()["variable_options"]["contraction_overshoot"] == 6e-4
     assert pc.tuning()["variable_options"]["measured_clamp"] == 4e-4
     rec = pc.tuning("thesis")
-    assert rec["zone_selector"] == {"hold_after_cooling": False, "error_deadband": 0.0}
+    assert rec["zone_selector"] == {"hold_after_cooling": False, "error_deadband": 0.0,
+                                    "heat_when_too_long": False}
+    assert pc.tuning()["zone_selector"]["heat_when_too_long"] is True
     assert rec["variable_gains_changed"] == {}
     assert rec["variable_options"]["error_source"] == "measured"
 

@@ -141,6 +141,12 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
     "hold_cooling_margin": ("degC", "zone h: margin above the entry T1 after a cooling"),
     "hold_ke": ("degC", "zone h: target shift per unit strain error beyond the deadband"),
     "hold_deadband": ("strain fraction", "zone h: strain error dead zone half-width"),
+    "hold_kc": ("degC", "zone h: target shift per unit strain of creep beyond "
+                "hold_kc_deadband"),
+    "hold_kc_deadband": ("strain fraction", "zone h: dead zone half-width of the creep"),
+    "hold_kc_max": ("degC", "zone h: bound of the creep target shift"),
+    "hold_kc_delay": ("s", "zone h: time after the start of a hold from which its creep "
+                      "is measured"),
     "integral_min": ("V", "lower clamp of the integral term"),
     "integral_max": ("V", "upper clamp of the integral term"),
     "t_max": ("degC", "T_MAX: the estimated T1 must not exceed it"),
@@ -172,6 +178,9 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "measured_clamp": ("strain fraction", "the error acted on is kept within this of the "
                        "measured error (issue 15: 4e-4; 0: off, P6 tuning and thesis 9.1; "
                        "< 0.01)", 0.0, 0.01, None),
+    "measured_cutoff_hz": ("Hz", "the measured guard and clamp read the estimated error "
+                                 "plus the low-pass at this cut-off of measured - estimated "
+                                 "(issue 15: 2)", 1e-3, 1e6, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

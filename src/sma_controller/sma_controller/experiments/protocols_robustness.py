@@ -152,6 +152,14 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
     # strain only, the common transformation-temperature offset dT
     "strain_dT": {"adaptive": True, "kwargs": {"adapt": ("dT",), "use_resistance": False},
                   "resistance": False},
+    # strain only, separate offsets of the austenite (A_S, A_F) and martensite (M_S, M_F)
+    # transformation temperatures, each learnt only while its law moves a fraction
+    "strain_dTAM": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M"),
+                                                 "use_resistance": False},
+                    "resistance": False},
+    # strain + resistance, dT_A and dT_M
+    "adaptive_dTAM": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M")},
+                      "resistance": True},
     # strain + resistance, eps_L and dT
     "adaptive_eps_dT": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "dT")},
                         "resistance": True},
@@ -295,7 +303,7 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
             channels[ch] = nis_statistics(col[after])
     if channels:
         entry["nis_channels"] = channels
-    for key in ("eps_L_correction", "dT_correction"):
+    for key in ("eps_L_correction", "dT_correction", "dT_A_correction", "dT_M_correction"):
         corr = a.get("est_" + key)
         if corr is not None and np.isfinite(corr).any():
             entry[key + "_final"] = float(corr[-1])

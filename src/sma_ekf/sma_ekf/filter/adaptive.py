@@ -80,6 +80,9 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from sma_plant.model import (
+    ZONE_AUSTENITE,
+    ZONE_STRESS_MARTENSITE,
+    ZONE_THERMAL_MARTENSITE,
     Memory,
     resistance_partials,
     rest_fractions,
@@ -89,18 +92,23 @@ from sma_plant.model import (
 
 from sma_ekf.filter.state import _BOUND_R, I_S, I_T1, I_XS, I_XT
 from sma_ekf.filter.estimator import Estimate, StateEstimator, _check_number
+from sma_ekf.filter.zones import KINETICS
 
 #: parameter corrections that can be estimated, in state order
-ADAPTABLE = ("eps_L", "rho", "dT")
+ADAPTABLE = ("eps_L", "rho", "dT", "dT_A", "dT_M")
+#: the transformation-temperature offsets: ``dT`` common, or ``dT_A`` (A_S, A_F) and
+#: ``dT_M`` (M_S, M_F) separately (not both forms at once: dT = dT_A = dT_M is one of them)
+OFFSETS = ("dT", "dT_A", "dT_M")
 #: default random-walk process noise per step of t_s (eps_L: strain^2, rho: 1, dT: K^2)
-DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12, "dT": 1e-7}
+DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12, "dT": 1e-7, "dT_A": 1e-7, "dT_M": 1e-7}
 #: default prior variance: 2 sigma of the Monte Carlo spreads (3 % of eps_L, 5 % of rho,
-#: 1.5 degC of the transformation temperatures)
-DEFAULT_P0_ADAPT = {"eps_L": (0.03 * 0.03953) ** 2, "rho": 0.05 ** 2, "dT": 1.5 ** 2}
+#: 1.5 degC of the transformation temperatures, A and M windows drawn independently)
+DEFAULT_P0_ADAPT = {"eps_L": (0.03 * 0.03953) ** 2, "rho": 0.05 ** 2, "dT": 1.5 ** 2,
+                    "dT_A": 1.5 ** 2, "dT_M": 1.5 ** 2}
 #: default bounds (clamped): +-10 % of eps_L, +-15 % of the resistivities, +-5 degC
 #: (thesis Tables 1 and 4, DSC against the curve fit, differ by up to 4.9 degC)
 DEFAULT_BOUNDS = {"eps_L": (-0.1 * 0.03953, 0.1 * 0.03953), "rho": (-0.15, 0.15),
-                  "dT": (-5.0, 5.0)}
+                  "dT": (-5.0, 5.0), "dT_A": (-5.0, 5.0), "dT_M": (-5.0, 5.0)}
 #: default innovation gate: a scalar update whose NIS exceeds it moves no correction
 DEFAULT_INNOVATION_GATE = 9.0
 #: default observability gate of eps_L: learnt only while xi <= this (module docstring)
@@ -175,8 +183,8 @@ class AdaptiveEstimate(Estimate):
     nis),
     ``nis_resistance``, ``innovation_resistance`` [ohm], ``innovation_variance_resistance``
     [ohm^2] (NaN without a resistance sample); ``eps_L_correction`` [strain] and
-    ``rho_correction`` [1], ``dT_correction`` [degC] with their standard deviations (NaN
-    when not estimated);
+    ``rho_correction`` [1], ``dT_correction`` [degC] (or ``dT_A_correction``,
+    ``dT_M_correction``) with their standard deviations (NaN when not estimated);
     ``mismatch``: names of the channels whose windowed NIS test is in alarm."""
 
     nis_strain: float = math.nan
@@ -189,6 +197,10 @@ class AdaptiveEstimate(Estimate):
     rho_correction_std: float = math.nan
     dT_correction: float = math.nan
     dT_correction_std: float = math.nan
+    dT_A_correction: float = math.nan
+    dT_A_correction_std: float = math.nan
+    dT_M_correction: float = math.nan
+    dT_M_correction_std: float = math.nan
     mismatch: tuple = ()
 
     def as_dict(self) -> dict[str, Any]:
@@ -221,6 +233,8 @@ class AdaptiveEstimator(StateEstimator):
         unknown = [a for a in adapt if a not in ADAPTABLE]
         if unknown or len(set(adapt)) != len(adapt):
             raise ValueError(f"adapt: choose among {ADAPTABLE} (each once), got {adapt}")
+        if "dT" in adapt and ("dT_A" in adapt or "dT_M" in adapt):
+            raise ValueError(f"adapt: dT (common offset) or dT_A / dT_M, not both: {adapt}")
         self.adapt = tuple(a for a in ADAPTABLE if a in adapt)
         self.use_resistance = bool(use_resistance)
         self.r_resistance_model = _check_number("r_resistance_model", r_resistance_model)
@@ -253,6 +267,14 @@ class AdaptiveEstimator(StateEstimator):
         n = n0 + len(self.adapt)
         self.bounds = {a: tuple(map(float, b_a[a])) for a in self.adapt}
         self.dT_index = self.idx.get("dT")  # the base kinetics run at T1 - dT
+        if "dT_A" in self.idx or "dT_M" in self.idx:
+            # one offset per law: the austenite law at T1 - dT_A, the martensite laws
+            # (zones b and c) at T1 - dT_M
+            iA, iM = self.idx.get("dT_A"), self.idx.get("dT_M")
+            self.dT_law_index = {k: i for k, i in ((ZONE_AUSTENITE, iA),
+                                                   (ZONE_STRESS_MARTENSITE, iM),
+                                                   (ZONE_THERMAL_MARTENSITE, iM))
+                                 if i is not None}
         self._var_cap = {a: float(p_a[a]) for a in self.adapt}
 
         def grow(m: np.ndarray, diag: Mapping) -> np.ndarray:
@@ -407,6 +429,14 @@ class AdaptiveEstimator(StateEstimator):
         moving = bool(F[I_XS, I_T1] != 0.0 or F[I_XT, I_T1] != 0.0)
         if "dT" in obs:
             obs["dT"] = moving
+        if "dT_A" in obs or "dT_M" in obs:
+            # each law's offset only while that law moves a fraction (heating through
+            # the austenite window / cooling through zone b or c)
+            heating = KINETICS[self.prediction_zone] == ZONE_AUSTENITE
+            if "dT_A" in obs:
+                obs["dT_A"] = moving and heating
+            if "dT_M" in obs:
+                obs["dT_M"] = moving and not heating
         if "eps_L" in obs:
             x = kf.x
             obs["eps_L"] = moving and float(x[I_XS]) + float(x[I_XT]) <= self.eps_L_xi_max
@@ -500,7 +530,8 @@ class AdaptiveEstimator(StateEstimator):
         if self.idx:
             x, P = self._kf.x, self._kf.P
             for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction"),
-                           ("dT", "dT_correction")):
+                           ("dT", "dT_correction"), ("dT_A", "dT_A_correction"),
+                           ("dT_M", "dT_M_correction")):
                 i = self.idx.get(a)
                 if i is not None and i < len(x):
                     extra[key] = float(x[i])

@@ -16,7 +16,9 @@ from sma_plant.model import (
     FRACTION_CHANGE_TOL,
     MEMORY_RETURN_POINT,
     REACH_TOL,
+    ZONE_AUSTENITE,
     ZONE_NONE,
+    ZONE_STRESS_MARTENSITE,
     LawMemory,
     Memory,
     Parameters,
@@ -276,6 +278,10 @@ class StateEstimator:
         #: index of the transformation-temperature offset state (issue 14: set by
         #: sma_ekf.filter.adaptive when it estimates one; None: no offset)
         self.dT_index: int | None = None
+        #: or one offset per kinetic law (issue 14, dT_A / dT_M): plant zone code of the
+        #: law (``KINETICS[zone]``) -> state index; the austenite law's offset shifts A_S
+        #: and A_F, the martensite laws' M_S and M_F (None: the common ``dT_index``)
+        self.dT_law_index: dict[int, int] | None = None
         self.reset()
 
     # ---- set-up ------------------------------------------------------------------------
@@ -407,7 +413,7 @@ class StateEstimator:
         kz = KINETICS[zone]
         xn = np.array(x, dtype=float)
         T1, T2, xs, xt, s, h = xn[:6].tolist()
-        idT = self.dT_index
+        idT = self._offset_index(kz)
         dT = 0.0 if idT is None else float(xn[idT])
         V = float(voltage)
         F = self._I.copy()
@@ -562,21 +568,44 @@ class StateEstimator:
             voltage = self.last_voltage
         if mem is None:
             mem = self.memory
-        return self._zone_of(self.outputs(x, mem)[0], voltage, self._offset(x))
+        return self._zone_of(self.outputs(x, mem)[0], voltage, *self._zone_offsets(x))
 
-    def _offset(self, x: Sequence[float]) -> float:
-        """The transformation-temperature offset dT [degC] of the state ``x`` (0 without
-        the offset state)."""
-        i = self.dT_index
+    def _offset_index(self, law: int) -> int | None:
+        """State index of the transformation-temperature offset of the kinetic ``law``
+        (plant zone code): the common ``dT_index``, or the law's own with
+        ``dT_law_index`` (None: no offset, also for ZONE_NONE)."""
+        if self.dT_law_index is None:
+            return self.dT_index
+        return self.dT_law_index.get(law)
+
+    def _offset(self, x: Sequence[float], law: int | None = None) -> float:
+        """The transformation-temperature offset [degC] of the kinetic ``law`` (plant zone
+        code; None: the common one) in the state ``x`` (0 without an offset state)."""
+        i = self.dT_index if law is None else self._offset_index(law)
         return 0.0 if i is None else float(x[i])
 
-    def _zone_of(self, vals: list[float], voltage: float, dT: float = 0.0) -> int:
+    def _zone_offsets(self, x: Sequence[float]) -> tuple[float, float | None]:
+        """(dT, dT_M) of :meth:`_zone_of`: the common offset and None, or the
+        austenite and the martensite laws' offsets."""
+        if self.dT_law_index is None:
+            return self._offset(x), None
+        return self._offset(x, ZONE_AUSTENITE), self._offset(x, ZONE_STRESS_MARTENSITE)
+
+    def _zone_of(self, vals: list[float], voltage: float, dT: float = 0.0,
+                 dT_M: float | None = None) -> int:
         """Own zone from the reported quantities ``vals`` (order REPORTED_STATE); the zone
-        conditions with the transformation temperatures shifted by ``dT`` [degC]."""
+        conditions with the transformation temperatures shifted by ``dT`` [degC], or with
+        A_S, A_F shifted by ``dT`` and M_S, M_F by ``dT_M`` when given. (With dsigma/dt = 0
+        only the austenite zone can hold while T1 rises and only the martensite zones
+        while it falls, so the zone is :func:`estimator_zone` at T1 - dT when the rate
+        is positive and at T1 - dT_M otherwise: exactly the shifted parameters.)"""
         p = self.params
         T1, T2, xs, xt, _, _, r, s, h = vals
         p_in, q12, _ = heat_flows(p, voltage, T1, T2, r, h, self.t_inf, True)
-        return estimator_zone(p, T1 - dT, s, (p_in - q12) / p.m1c1, 0.0, xs, xt)
+        rate = (p_in - q12) / p.m1c1
+        if dT_M is not None and not rate > 0.0:
+            dT = dT_M
+        return estimator_zone(p, T1 - dT, s, rate, 0.0, xs, xt)
 
     # ---- the filter --------------------------------------------------------------------
     def _check_zone(self, zone: Any) -> int | None:
@@ -608,7 +637,7 @@ class StateEstimator:
             eps = strain_partials(p, s, T1, xs, xt, self.memory)[0]
             self.memory = Memory.at(p, T1, s, xs, xt, eps)
             # the kinetics' anchor in the shifted temperature T1 - dT (see _rates)
-            dT = self._offset(x)
+            dT = self._offset(x, KINETICS[zone])
             self.kin_memory = (self.memory if dT == 0.0
                                else Memory.at(p, T1 - dT, s, xs, xt, eps))
             self.prediction_zone = zone
@@ -856,11 +885,7 @@ class StateEstimator:
             self._guard()
             if y is not None and self._rp and self.laws.anchors:
                 # the correction moves the laws' reaches with the state (MODEL.md 8)
-                x = self._kf.x
-                self.laws.shift(self.params,
-                                float(x_prior[I_T1]) - self._offset(x_prior),
-                                float(x_prior[I_S]),
-                                float(x[I_T1]) - self._offset(x), float(x[I_S]))
+                self._shift_laws(x_prior, self._kf.x)
             self.tick += 1
             if y is None:
                 est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
@@ -876,6 +901,27 @@ class StateEstimator:
         self.estimate = est
         return est
 
+    def _shift_laws(self, xa: np.ndarray, xb: np.ndarray) -> None:
+        """Move the laws' reaches with the update from ``xa`` to ``xb``
+        (:meth:`sma_plant.model.LawMemory.shift`), each law's driver at T1 minus its
+        offset: the martensite offset for all, then the austenite law's reach by the
+        difference of the two offsets' changes (its driver T1 - sigma/C_A is linear in T1)."""
+        laws = self.laws
+        la, lm = ZONE_AUSTENITE, ZONE_STRESS_MARTENSITE
+        laws.shift(self.params, float(xa[I_T1]) - self._offset(xa, lm), float(xa[I_S]),
+                   float(xb[I_T1]) - self._offset(xb, lm), float(xb[I_S]))
+        if self.dT_law_index is None:
+            return
+        d = ((self._offset(xb, lm) - self._offset(xa, lm))
+             - (self._offset(xb, la) - self._offset(xa, la)))
+        if d == 0.0:
+            return
+        if laws.law == la:
+            laws.reach = (laws.reach[0] + d, laws.reach[1])
+        elif la in laws.anchors:
+            anchor, reach = laws.anchors[la]
+            laws.anchors[la] = (anchor, (reach[0] + d, reach[1]))
+
     def _finite(self) -> bool:
         kf = self._kf
         # a NaN or inf anywhere makes the sum non-finite
@@ -886,7 +932,7 @@ class StateEstimator:
         vals, G = self.outputs(kf.x, self.memory)
         cov = G @ kf.P @ G.T
         cov = 0.5 * (cov + cov.T)
-        zone = self._zone_of(vals, self.last_voltage, self._offset(kf.x))
+        zone = self._zone_of(vals, self.last_voltage, *self._zone_offsets(kf.x))
         return self._estimate_type(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5],
                                    vals[6], vals[7], vals[8], zone, self.prediction_zone, cov,
                                    innov, S, nis, stale, self.tick,

@@ -160,6 +160,17 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
     # strain + resistance, dT_A and dT_M
     "adaptive_dTAM": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M")},
                       "resistance": True},
+    # strain only, the ambient-temperature offset (the estimator's t_inf is not measured)
+    "strain_Tinf": {"adaptive": True, "kwargs": {"adapt": ("T_inf",), "use_resistance": False},
+                    "resistance": False},
+    # strain only, dT and the ambient offset
+    "strain_dT_Tinf": {"adaptive": True, "kwargs": {"adapt": ("dT", "T_inf"),
+                                                    "use_resistance": False},
+                       "resistance": False},
+    # strain only, dT_A, dT_M and the ambient offset
+    "strain_dTAM_Tinf": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M", "T_inf"),
+                                                      "use_resistance": False},
+                         "resistance": False},
     # strain + resistance, eps_L and dT
     "adaptive_eps_dT": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "dT")},
                         "resistance": True},
@@ -303,7 +314,8 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
             channels[ch] = nis_statistics(col[after])
     if channels:
         entry["nis_channels"] = channels
-    for key in ("eps_L_correction", "dT_correction", "dT_A_correction", "dT_M_correction"):
+    for key in ("eps_L_correction", "dT_correction", "dT_A_correction", "dT_M_correction",
+                "T_inf_correction"):
         corr = a.get("est_" + key)
         if corr is not None and np.isfinite(corr).any():
             entry[key + "_final"] = float(corr[-1])

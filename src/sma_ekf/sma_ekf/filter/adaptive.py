@@ -90,25 +90,28 @@ from sma_plant.model import (
     strain_partials,
 )
 
-from sma_ekf.filter.state import _BOUND_R, I_S, I_T1, I_XS, I_XT
+from sma_ekf.filter.state import _BOUND_R, I_S, I_T1, I_T2, I_XS, I_XT
 from sma_ekf.filter.estimator import Estimate, StateEstimator, _check_number
 from sma_ekf.filter.zones import KINETICS
 
 #: parameter corrections that can be estimated, in state order
-ADAPTABLE = ("eps_L", "rho", "dT", "dT_A", "dT_M")
+ADAPTABLE = ("eps_L", "rho", "dT", "dT_A", "dT_M", "T_inf")
 #: the transformation-temperature offsets: ``dT`` common, or ``dT_A`` (A_S, A_F) and
 #: ``dT_M`` (M_S, M_F) separately (not both forms at once: dT = dT_A = dT_M is one of them)
 OFFSETS = ("dT", "dT_A", "dT_M")
 #: default random-walk process noise per step of t_s (eps_L: strain^2, rho: 1, dT: K^2)
-DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12, "dT": 1e-7, "dT_A": 1e-7, "dT_M": 1e-7}
+DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12, "dT": 1e-7, "dT_A": 1e-7, "dT_M": 1e-7,
+                   "T_inf": 1e-8}
 #: default prior variance: 2 sigma of the Monte Carlo spreads (3 % of eps_L, 5 % of rho,
-#: 1.5 degC of the transformation temperatures, A and M windows drawn independently)
+#: 1.5 degC of the transformation temperatures, A and M windows drawn independently;
+#: 3 degC of the ambient, room temperature not measured)
 DEFAULT_P0_ADAPT = {"eps_L": (0.03 * 0.03953) ** 2, "rho": 0.05 ** 2, "dT": 1.5 ** 2,
-                    "dT_A": 1.5 ** 2, "dT_M": 1.5 ** 2}
+                    "dT_A": 1.5 ** 2, "dT_M": 1.5 ** 2, "T_inf": 3.0 ** 2}
 #: default bounds (clamped): +-10 % of eps_L, +-15 % of the resistivities, +-5 degC
 #: (thesis Tables 1 and 4, DSC against the curve fit, differ by up to 4.9 degC)
 DEFAULT_BOUNDS = {"eps_L": (-0.1 * 0.03953, 0.1 * 0.03953), "rho": (-0.15, 0.15),
-                  "dT": (-5.0, 5.0), "dT_A": (-5.0, 5.0), "dT_M": (-5.0, 5.0)}
+                  "dT": (-5.0, 5.0), "dT_A": (-5.0, 5.0), "dT_M": (-5.0, 5.0),
+                  "T_inf": (-8.0, 8.0)}
 #: default innovation gate: a scalar update whose NIS exceeds it moves no correction
 DEFAULT_INNOVATION_GATE = 9.0
 #: default observability gate of eps_L: learnt only while xi <= this (module docstring)
@@ -184,7 +187,8 @@ class AdaptiveEstimate(Estimate):
     ``nis_resistance``, ``innovation_resistance`` [ohm], ``innovation_variance_resistance``
     [ohm^2] (NaN without a resistance sample); ``eps_L_correction`` [strain] and
     ``rho_correction`` [1], ``dT_correction`` [degC] (or ``dT_A_correction``,
-    ``dT_M_correction``) with their standard deviations (NaN when not estimated);
+    ``dT_M_correction``), ``T_inf_correction`` [degC] with their standard deviations (NaN
+    when not estimated);
     ``mismatch``: names of the channels whose windowed NIS test is in alarm."""
 
     nis_strain: float = math.nan
@@ -201,6 +205,8 @@ class AdaptiveEstimate(Estimate):
     dT_A_correction_std: float = math.nan
     dT_M_correction: float = math.nan
     dT_M_correction_std: float = math.nan
+    T_inf_correction: float = math.nan
+    T_inf_correction_std: float = math.nan
     mismatch: tuple = ()
 
     def as_dict(self) -> dict[str, Any]:
@@ -267,6 +273,7 @@ class AdaptiveEstimator(StateEstimator):
         n = n0 + len(self.adapt)
         self.bounds = {a: tuple(map(float, b_a[a])) for a in self.adapt}
         self.dT_index = self.idx.get("dT")  # the base kinetics run at T1 - dT
+        self.Tinf_index = self.idx.get("T_inf")  # the ambient is t_inf + dTi
         if "dT_A" in self.idx or "dT_M" in self.idx:
             # one offset per law: the austenite law at T1 - dT_A, the martensite laws
             # (zones b and c) at T1 - dT_M
@@ -290,6 +297,13 @@ class AdaptiveEstimator(StateEstimator):
         # eps_L: released after the initial rest along the direction the rest cannot see
         self._q_eps = float(q_a["eps_L"])
         self._p0_eps = float(p_a["eps_L"])
+        j = self.idx.get("T_inf")
+        if j is not None:
+            # the wire starts at the (unknown) ambient: T1 = T2 = t_inf + dTi at rest
+            v = float(p_a["T_inf"])
+            for a in (I_T1, I_T2, j):
+                for b in (I_T1, I_T2, j):
+                    self._P0[a, b] += v if a != j or b != j else 0.0
         if "eps_L" in self.idx:  # (a tiny variance keeps P positive definite)
             i = self.idx["eps_L"]
             self._P0[i, i] = _HELD_VARIANCE
@@ -429,6 +443,8 @@ class AdaptiveEstimator(StateEstimator):
         moving = bool(F[I_XS, I_T1] != 0.0 or F[I_XT, I_T1] != 0.0)
         if "dT" in obs:
             obs["dT"] = moving
+        if "T_inf" in obs:
+            obs["T_inf"] = moving
         if "dT_A" in obs or "dT_M" in obs:
             # each law's offset only while that law moves a fraction (heating through
             # the austenite window / cooling through zone b or c)
@@ -531,7 +547,7 @@ class AdaptiveEstimator(StateEstimator):
             x, P = self._kf.x, self._kf.P
             for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction"),
                            ("dT", "dT_correction"), ("dT_A", "dT_A_correction"),
-                           ("dT_M", "dT_M_correction")):
+                           ("dT_M", "dT_M_correction"), ("T_inf", "T_inf_correction")):
                 i = self.idx.get(a)
                 if i is not None and i < len(x):
                     extra[key] = float(x[i])

@@ -282,6 +282,8 @@ class StateEstimator:
         #: law (``KINETICS[zone]``) -> state index; the austenite law's offset shifts A_S
         #: and A_F, the martensite laws' M_S and M_F (None: the common ``dT_index``)
         self.dT_law_index: dict[int, int] | None = None
+        #: index of the ambient-temperature offset state (issue 14; None: t_inf exact)
+        self.Tinf_index: int | None = None
         self.reset()
 
     # ---- set-up ------------------------------------------------------------------------
@@ -328,9 +330,13 @@ class StateEstimator:
     # ---- model pieces ------------------------------------------------------------------
     def _rates(self, V: float, T1: float, T2: float, xs: float, xt: float, s: float,
                h: float, kz: int, mem: Memory, kin: Memory, fr: tuple | None,
-               dT: float = 0.0):
+               dT: float = 0.0, dTi: float = 0.0):
         """Continuous rates (dT1/dt, dT2/dt) [degC/s] of MODEL.md 3 with the exact latent
-        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h, dT).
+        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h, dT,
+        dTi).
+
+        ``dTi`` [degC]: the offset of the ambient (the plant's T_inf minus ``t_inf``;
+        issue 14): the heat lost to the ambient is (T2 - t_inf - dTi)/R_t2(h).
 
         ``dT`` [degC]: the offset of the transformation temperatures (A_S, A_F, M_S, M_F
         all + dT; issue 14): the kinetics are the plant's functions at T1 - dT (every
@@ -345,7 +351,8 @@ class StateEstimator:
         p = self.params
         eps, de_ds, de_dT, de_dxs, de_dxt = strain_partials(p, s, T1, xs, xt, mem)
         r, dr_de, dr_dxi = resistance_partials(p, eps, xs + xt)
-        p_in, q12, q_amb = heat_flows(p, V, T1, T2, r, h, self.t_inf, True)
+        t_inf = self.t_inf + dTi
+        p_in, q12, q_amb = heat_flows(p, V, T1, T2, r, h, t_inf, True)
         num = p_in - q12
         inv_rt1 = self._inv_rt1
         dpin_dr = -V * V / (r * r)
@@ -358,7 +365,7 @@ class StateEstimator:
             k = num / C
             inv = 1.0 / C
             gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0,
-                  0.0)
+                  0.0, 0.0)
         else:
             th = T1 - dT
             if fr is None:
@@ -379,13 +386,13 @@ class StateEstimator:
             # dC/dx = -m1 L_h da/dx ; dk/dx = (dnum/dx - k dC/dx) / C
             gk = ((dn_dT1 + k * m1lh * da_dT) * inv, inv_rt1 * inv, dn_dxs * inv,
                   dn_dxt * inv, (dn_ds + k * m1lh * da_ds) * inv, 0.0,
-                  -(k * m1lh * da_dT) * inv)
+                  -(k * m1lh * da_dT) * inv, 0.0)
         m2c2 = p.m2c2
         rt2 = p.R_t2(h)
         dT2 = (q12 - q_amb) / m2c2
         # d(1/R_t2)/dh = 1/(h R_t2(h)) for R_t2 = 1/(2 pi a2 h L0) (MODEL.md 3)
         gl = (inv_rt1 / m2c2, -(inv_rt1 + 1.0 / rt2) / m2c2, 0.0, 0.0, 0.0,
-              -(T2 - self.t_inf) / (h * rt2) / m2c2, 0.0)
+              -(T2 - t_inf) / (h * rt2) / m2c2, 0.0, 1.0 / (rt2 * m2c2))
         return k, dT2, gk, gl, num
 
     def transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
@@ -415,6 +422,8 @@ class StateEstimator:
         T1, T2, xs, xt, s, h = xn[:6].tolist()
         idT = self._offset_index(kz)
         dT = 0.0 if idT is None else float(xn[idT])
+        iTi = self.Tinf_index
+        dTi = 0.0 if iTi is None else float(xn[iTi])
         V = float(voltage)
         F = self._I.copy()
         rp = reach is not None and kz != ZONE_NONE
@@ -433,7 +442,8 @@ class StateEstimator:
             reach0 = (r0, reach[1])
         else:
             fr0 = fractions(p, kz, T1 - dT, s, kin)
-        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0, dT)
+        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0, dT,
+                                          dTi)
         if self.discretisation == "euler":
             T1n = T1 + dt * k1
             T2n = T2 + dt * l1
@@ -462,19 +472,20 @@ class StateEstimator:
                 frp = fractions(p, kz, T1p - dT, s, kin)
             if frp is None or frp is fr0:
                 xs_p, xt_p = xs, xt
-                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
-                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
             else:
                 xs_p, xt_p, dxsp, dxtp = _fractions_moved(xs, xt, fr0, frp, dT1p)
             k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz2, mem, kin,
-                                              frp, dT)
+                                              frp, dT, dTi)
             half = 0.5 * dt
             T1n = T1 + half * (k1 + k2)
             T2n = T2 + half * (l1 + l2)
-            # chain rule through the predicted point (its sigma, h and dT are the state's)
-            dT1n = [0.0] * 7
-            dT2n = [0.0] * 7
-            for j in range(7):
+            # chain rule through the predicted point (its sigma, h, dT, dTi are the state's)
+            ng = 7 if iTi is None else 8
+            dT1n = [0.0] * ng
+            dT2n = [0.0] * ng
+            for j in range(ng):
                 dk2 = (gk2[0] * dT1p[j] + gk2[1] * dT2p[j] + gk2[2] * dxsp[j]
                        + gk2[3] * dxtp[j])
                 dl2 = (gl2[0] * dT1p[j] + gl2[1] * dT2p[j] + gl2[2] * dxsp[j]
@@ -487,6 +498,8 @@ class StateEstimator:
                     dl2 += gl2[5]
                 elif j == 6:
                     dk2 += gk2[6]
+                elif j == 7:
+                    dl2 += gl2[7]
                 dT1n[j] = half * (gk1[j] + dk2)
                 dT2n[j] = half * (gl1[j] + dl2)
             dT1n[0] += 1.0
@@ -498,6 +511,9 @@ class StateEstimator:
         if idT is not None:
             F[I_T1, idT] = dT1n[6]
             F[I_T2, idT] = dT2n[6]
+        if iTi is not None:
+            F[I_T1, iTi] = dT1n[7]
+            F[I_T2, iTi] = dT2n[7]
         changed = False
         reach_n = reach
         if kz != ZONE_NONE:
@@ -512,6 +528,9 @@ class StateEstimator:
                 if idT is not None:
                     F[I_XS, idT] = rs[6]
                     F[I_XT, idT] = rt[6]
+                if iTi is not None:
+                    F[I_XS, iTi] = rs[7]
+                    F[I_XT, iTi] = rt[7]
                 changed = abs(xn[I_XS] - xs) + abs(xn[I_XT] - xt) > FRACTION_CHANGE_TOL
         if self.coloured:
             xn[I_N] = self.noise_pole * x[I_N]

@@ -47,6 +47,21 @@ step, prior ``p0_adapt``, hard bounds ``adapt_bounds`` (a clamp, as the h floor)
   depends on T1 only through T1 - A_S, T1 - M_S, ..., so this is the plant with shifted
   parameters). Observable while a law moves a fraction (T1 tied to xi); not at rest, not
   while holding.
+* ``dT_A``, ``dT_M``: [degC], instead of ``dT``, one offset of A_S and A_F (the austenite
+  law and zone a at T1 - dT_A) and one of M_S and M_F (zones b and c at T1 - dT_M): the
+  identification moves the two windows independently, which one common offset cannot
+  fit. Each is observable only while its own law moves a fraction (dT_A while heating
+  through the austenite window, dT_M while cooling through zone b or c) and gated so.
+  (With dsigma/dt = 0 only zone a can hold while T1 rises and only b or c while it
+  falls, so the zone conditions are those of the shifted wire exactly.)
+* ``T_inf``: dTi [degC], the plant's ambient minus ``t_inf``: the heat lost to the
+  ambient is (T2 - t_inf - dTi)/R_t2(h), and the wire starts at that ambient (T1, T2 and
+  dTi fully correlated in P0). In steady state only h (T2 - T_inf) is seen, so over the
+  closed loop's band of T2 (~60-85 degC on P5) dTi and h are nearly collinear (a 3 degC
+  error is fitted by h -1 with a spread of 0.5 over the band); the heating from the
+  ambient after the rest and the cooling back are what separates them: learnt only while
+  a law moves a fraction (T1 tied to xi), held at rest (at 0 V the wire's temperature is
+  seen only through Theta T1 / D, collinear with sigma / D).
 
 **Gates** (README, issue 14): a correction gets no gain where it is not observable (dT:
 no law moves a fraction; eps_L: that, or xi > ``eps_L_xi_max``; after its release the

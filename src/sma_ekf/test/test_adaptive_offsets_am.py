@@ -172,20 +172,3 @@ def test_each_offset_learns_only_while_its_law_moves():
     assert e.dT_M_correction == 0.0
     assert e.dT_A_correction_std < 1.5 and e.dT_M_correction_std == pytest.approx(1.5)
     assert math.isnan(e.dT_correction)
-
-
-def test_eps_L_gate_opens_on_a_complete_transformation_only_when_asked():
-    """``eps_L_xi_complete``: with xi on its lower bound (complete austenite
-    transformation, xi known whatever T1) the eps_L correction may learn although no law
-    moves a fraction; off by default (the gate then needs a moving law)."""
-    for complete, expect in ((-1.0, False), (1e-3, True)):
-        est = AdaptiveEstimator(P, adapt=("eps_L",), use_resistance=False,
-                                eps_L_xi_complete=complete)
-        x = est._kf.x
-        x[0] = x[1] = 95.0  # far above A_F + sigma / C_A: fully austenitic, no law moves
-        x[2] = x[3] = 0.0
-        est._predict(0.5, 0)
-        assert not (est._kf.F[2, 0] or est._kf.F[3, 0])
-        assert est._observable["eps_L"] is expect
-    with pytest.raises(ValueError):
-        AdaptiveEstimator(P, adapt=("eps_L",), eps_L_xi_complete=math.nan)

@@ -241,9 +241,7 @@ class AdaptiveEstimator(StateEstimator):
     variance), ``adapt_bounds`` (name -> (low, high)), ``r_resistance_model`` [ohm^2],
     ``nis_window`` [samples], ``nis_hold`` [samples], ``innovation_gate`` (NIS above
     which an update moves no correction; inf: off), ``eps_L_xi_max`` (the eps_L
-    correction learns only while the estimated xi <= this; 1: always),
-    ``eps_L_xi_complete`` (it also learns, a law moving or not, while xi <= this: the
-    complete austenite transformation, where xi is known; negative: off, the default)."""
+    correction learns only while the estimated xi <= this; 1: always)."""
 
     def __init__(self, *args: Any, use_resistance: bool = True,
                  adapt: Sequence[str] = (), q_adapt: Mapping | None = None,
@@ -251,8 +249,7 @@ class AdaptiveEstimator(StateEstimator):
                  r_resistance_model: float = DEFAULT_R_RESISTANCE_MODEL,
                  nis_window: int = 200, nis_hold: int = 2000,
                  innovation_gate: float = DEFAULT_INNOVATION_GATE,
-                 eps_L_xi_max: float = DEFAULT_EPS_L_XI_MAX,
-                 eps_L_xi_complete: float = -1.0, **kw: Any) -> None:
+                 eps_L_xi_max: float = DEFAULT_EPS_L_XI_MAX, **kw: Any) -> None:
         adapt = tuple(adapt)
         unknown = [a for a in adapt if a not in ADAPTABLE]
         if unknown or len(set(adapt)) != len(adapt):
@@ -275,7 +272,6 @@ class AdaptiveEstimator(StateEstimator):
                 raise ValueError(f"adapt_bounds[{a}]: need low < 0 < high, got {(lo, hi)}")
         self.innovation_gate = float(innovation_gate)
         self.eps_L_xi_max = float(eps_L_xi_max)
-        self.eps_L_xi_complete = _check_number("eps_L_xi_complete", eps_L_xi_complete)
         if not self.innovation_gate > 0.0 or not 0.0 <= self.eps_L_xi_max <= 1.0:
             raise ValueError("innovation_gate: > 0 (inf: off); eps_L_xi_max: in [0, 1]")
         self._observable: dict[str, bool] = {}
@@ -474,11 +470,7 @@ class AdaptiveEstimator(StateEstimator):
                 obs["dT_M"] = moving and not heating
         if "eps_L" in obs:
             x = kf.x
-            xi = float(x[I_XS]) + float(x[I_XT])
-            # or with the transformation complete: xi on its bound is known whatever T1,
-            # the strain is then sigma / D_A (+ Theta T1): sigma free of eps_L
-            obs["eps_L"] = ((moving and xi <= self.eps_L_xi_max)
-                            or xi <= self.eps_L_xi_complete)
+            obs["eps_L"] = moving and float(x[I_XS]) + float(x[I_XT]) <= self.eps_L_xi_max
         if "rho" in obs:
             obs["rho"] = True
         P = kf.P

@@ -362,6 +362,9 @@ class EkfNode(LoopNode):
                 "rho correction [1]": e.rho_correction,
                 "dT correction [degC]": e.dT_correction,
                 "dT correction std [degC]": e.dT_correction_std,
+                "dT_A correction [degC]": e.dT_A_correction,
+                "dT_M correction [degC]": e.dT_M_correction,
+                "T_inf correction [degC]": e.T_inf_correction,
                 "strain NIS window mean": self.estimator.monitors["strain"].mean,
                 "resistance NIS window mean": self.estimator.monitors["resistance"].mean,
                 "mismatch": ",".join(e.mismatch) or "none"}

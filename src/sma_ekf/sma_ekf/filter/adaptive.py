@@ -57,11 +57,13 @@ step, prior ``p0_adapt``, hard bounds ``adapt_bounds`` (a clamp, as the h floor)
 * ``T_inf``: dTi [degC], the plant's ambient minus ``t_inf``: the heat lost to the
   ambient is (T2 - t_inf - dTi)/R_t2(h), and the wire starts at that ambient (T1, T2 and
   dTi fully correlated in P0). In steady state only h (T2 - T_inf) is seen, so over the
-  closed loop's band of T2 (~60-85 degC on P5) dTi and h are nearly collinear (a 3 degC
-  error is fitted by h -1 with a spread of 0.5 over the band); the heating from the
+  closed loop's band of T2 (~60-85 degC on P5) dTi and h are nearly collinear (a +3 degC
+  error is fitted by h -1.3 at 60 degC to -0.75 at 85 degC); the heating from the
   ambient after the rest and the cooling back are what separates them: learnt only while
   a law moves a fraction (T1 tied to xi), held at rest (at 0 V the wire's temperature is
-  seen only through Theta T1 / D, collinear with sigma / D).
+  seen only through Theta T1 / D, collinear with sigma / D). Experimental: measured
+  (README) worse than none on P5, and collinear with dT (only dT - T_inf is seen in
+  steady state); a measured ambient (``t_inf``) is the fix there.
 
 **Gates** (README, issue 14): a correction gets no gain where it is not observable (dT:
 no law moves a fraction; eps_L: that, or xi > ``eps_L_xi_max``; after its release the

@@ -24,7 +24,7 @@
     nis_window: 2000           # [ticks] window of the NIS consistency figure
     use_resistance: true       # fuse StrainMeasurement.resistance when a sample carries it
     r_resistance_model: 1.0e-8 # [ohm^2] model variance added to each resistance sample
-    adapt: [""]                # parameter corrections: eps_L, rho, dT ([""] = none; see README)
+    adapt: [""]                # parameter corrections: eps_L, rho, dT or dT_A + dT_M, T_inf ([""] = none; see README)
     mismatch_window: 200       # [samples] window of the per-channel NIS mismatch test
     mismatch_hold: 10.0        # [s] WARN when a channel's windowed NIS stays inconsistent this long
     qos_depth: 10

@@ -137,6 +137,10 @@ def test_invalid_parameters(ctx):
         EkfNode(context=ctx, parameter_overrides=[Parameter("h0", value=-3.0)])
     with pytest.raises(ParameterError, match="A_S"):
         EkfNode(context=ctx, parameter_overrides=[Parameter("model.A_S", value=99.0)])
+    with pytest.raises(ParameterError, match="not both"):
+        EkfNode(context=ctx, parameter_overrides=[Parameter("adapt", value=["dT", "dT_A"])])
+    with pytest.raises(ParameterError, match="names among"):
+        EkfNode(context=ctx, parameter_overrides=[Parameter("adapt", value=["dT_X"])])
     node = EkfNode(context=ctx)
     res = node.set_parameters([Parameter("strain_timeout", value=-1.0)])[0]
     assert not res.successful

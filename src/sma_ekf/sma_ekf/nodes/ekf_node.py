@@ -129,10 +129,14 @@ EKF_SPECS = [
               "sample's own", "ohm^2", 0.0, 1.0, read_only=True),
     ParamSpec("adapt", [""], "parameter corrections estimated as random-walk states: "
               "eps_L (recoverable strain), rho (common resistivity scale), dT (common "
-              "offset of A_S, A_F, M_S, M_F); empty = none "
+              "offset of A_S, A_F, M_S, M_F) or dT_A and dT_M (A_S, A_F / M_S, M_F "
+              "separately), T_inf (ambient offset, experimental); empty = none "
               "(sma_ekf.filter.adaptive)", read_only=True,
-              validator=lambda v: None if set(v) <= set(ADAPTABLE) | {""} else
-              f"adapt: names among {list(ADAPTABLE)}, got {list(v)}"),
+              validator=lambda v: (
+                  f"adapt: names among {list(ADAPTABLE)}, got {list(v)}"
+                  if not set(v) <= set(ADAPTABLE) | {""} else
+                  f"adapt: dT or dT_A / dT_M, not both, got {list(v)}"
+                  if "dT" in v and ("dT_A" in v or "dT_M" in v) else None)),
     ParamSpec("mismatch_window", 200, "window of the per-channel NIS mismatch test",
               "samples", 10, 100_000, read_only=True),
     ParamSpec("mismatch_hold", 10.0, "WARN when a channel's windowed NIS stays outside "

@@ -16,7 +16,9 @@ from sma_plant.model import (
     FRACTION_CHANGE_TOL,
     MEMORY_RETURN_POINT,
     REACH_TOL,
+    ZONE_AUSTENITE,
     ZONE_NONE,
+    ZONE_STRESS_MARTENSITE,
     LawMemory,
     Memory,
     Parameters,
@@ -276,6 +278,12 @@ class StateEstimator:
         #: index of the transformation-temperature offset state (issue 14: set by
         #: sma_ekf.filter.adaptive when it estimates one; None: no offset)
         self.dT_index: int | None = None
+        #: or one offset per kinetic law (issue 14, dT_A / dT_M): plant zone code of the
+        #: law (``KINETICS[zone]``) -> state index; the austenite law's offset shifts A_S
+        #: and A_F, the martensite laws' M_S and M_F (None: the common ``dT_index``)
+        self.dT_law_index: dict[int, int] | None = None
+        #: index of the ambient-temperature offset state (issue 14; None: t_inf exact)
+        self.Tinf_index: int | None = None
         self.reset()
 
     # ---- set-up ------------------------------------------------------------------------
@@ -322,9 +330,13 @@ class StateEstimator:
     # ---- model pieces ------------------------------------------------------------------
     def _rates(self, V: float, T1: float, T2: float, xs: float, xt: float, s: float,
                h: float, kz: int, mem: Memory, kin: Memory, fr: tuple | None,
-               dT: float = 0.0):
+               dT: float = 0.0, dTi: float = 0.0):
         """Continuous rates (dT1/dt, dT2/dt) [degC/s] of MODEL.md 3 with the exact latent
-        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h, dT).
+        heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h, dT,
+        dTi).
+
+        ``dTi`` [degC]: the offset of the ambient (the plant's T_inf minus ``t_inf``;
+        issue 14): the heat lost to the ambient is (T2 - t_inf - dTi)/R_t2(h).
 
         ``dT`` [degC]: the offset of the transformation temperatures (A_S, A_F, M_S, M_F
         all + dT; issue 14): the kinetics are the plant's functions at T1 - dT (every
@@ -339,7 +351,8 @@ class StateEstimator:
         p = self.params
         eps, de_ds, de_dT, de_dxs, de_dxt = strain_partials(p, s, T1, xs, xt, mem)
         r, dr_de, dr_dxi = resistance_partials(p, eps, xs + xt)
-        p_in, q12, q_amb = heat_flows(p, V, T1, T2, r, h, self.t_inf, True)
+        t_inf = self.t_inf + dTi
+        p_in, q12, q_amb = heat_flows(p, V, T1, T2, r, h, t_inf, True)
         num = p_in - q12
         inv_rt1 = self._inv_rt1
         dpin_dr = -V * V / (r * r)
@@ -352,7 +365,7 @@ class StateEstimator:
             k = num / C
             inv = 1.0 / C
             gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0,
-                  0.0)
+                  0.0, 0.0)
         else:
             th = T1 - dT
             if fr is None:
@@ -373,13 +386,13 @@ class StateEstimator:
             # dC/dx = -m1 L_h da/dx ; dk/dx = (dnum/dx - k dC/dx) / C
             gk = ((dn_dT1 + k * m1lh * da_dT) * inv, inv_rt1 * inv, dn_dxs * inv,
                   dn_dxt * inv, (dn_ds + k * m1lh * da_ds) * inv, 0.0,
-                  -(k * m1lh * da_dT) * inv)
+                  -(k * m1lh * da_dT) * inv, 0.0)
         m2c2 = p.m2c2
         rt2 = p.R_t2(h)
         dT2 = (q12 - q_amb) / m2c2
         # d(1/R_t2)/dh = 1/(h R_t2(h)) for R_t2 = 1/(2 pi a2 h L0) (MODEL.md 3)
         gl = (inv_rt1 / m2c2, -(inv_rt1 + 1.0 / rt2) / m2c2, 0.0, 0.0, 0.0,
-              -(T2 - self.t_inf) / (h * rt2) / m2c2, 0.0)
+              -(T2 - t_inf) / (h * rt2) / m2c2, 0.0, 1.0 / (rt2 * m2c2))
         return k, dT2, gk, gl, num
 
     def transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
@@ -407,8 +420,10 @@ class StateEstimator:
         kz = KINETICS[zone]
         xn = np.array(x, dtype=float)
         T1, T2, xs, xt, s, h = xn[:6].tolist()
-        idT = self.dT_index
+        idT = self._offset_index(kz)
         dT = 0.0 if idT is None else float(xn[idT])
+        iTi = self.Tinf_index
+        dTi = 0.0 if iTi is None else float(xn[iTi])
         V = float(voltage)
         F = self._I.copy()
         rp = reach is not None and kz != ZONE_NONE
@@ -427,7 +442,8 @@ class StateEstimator:
             reach0 = (r0, reach[1])
         else:
             fr0 = fractions(p, kz, T1 - dT, s, kin)
-        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0, dT)
+        k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0, dT,
+                                          dTi)
         if self.discretisation == "euler":
             T1n = T1 + dt * k1
             T2n = T2 + dt * l1
@@ -456,19 +472,20 @@ class StateEstimator:
                 frp = fractions(p, kz, T1p - dT, s, kin)
             if frp is None or frp is fr0:
                 xs_p, xt_p = xs, xt
-                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
-                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0)
+                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
             else:
                 xs_p, xt_p, dxsp, dxtp = _fractions_moved(xs, xt, fr0, frp, dT1p)
             k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz2, mem, kin,
-                                              frp, dT)
+                                              frp, dT, dTi)
             half = 0.5 * dt
             T1n = T1 + half * (k1 + k2)
             T2n = T2 + half * (l1 + l2)
-            # chain rule through the predicted point (its sigma, h and dT are the state's)
-            dT1n = [0.0] * 7
-            dT2n = [0.0] * 7
-            for j in range(7):
+            # chain rule through the predicted point (its sigma, h, dT, dTi are the state's)
+            ng = 7 if iTi is None else 8
+            dT1n = [0.0] * ng
+            dT2n = [0.0] * ng
+            for j in range(ng):
                 dk2 = (gk2[0] * dT1p[j] + gk2[1] * dT2p[j] + gk2[2] * dxsp[j]
                        + gk2[3] * dxtp[j])
                 dl2 = (gl2[0] * dT1p[j] + gl2[1] * dT2p[j] + gl2[2] * dxsp[j]
@@ -481,6 +498,8 @@ class StateEstimator:
                     dl2 += gl2[5]
                 elif j == 6:
                     dk2 += gk2[6]
+                elif j == 7:
+                    dl2 += gl2[7]
                 dT1n[j] = half * (gk1[j] + dk2)
                 dT2n[j] = half * (gl1[j] + dl2)
             dT1n[0] += 1.0
@@ -492,6 +511,9 @@ class StateEstimator:
         if idT is not None:
             F[I_T1, idT] = dT1n[6]
             F[I_T2, idT] = dT2n[6]
+        if iTi is not None:
+            F[I_T1, iTi] = dT1n[7]
+            F[I_T2, iTi] = dT2n[7]
         changed = False
         reach_n = reach
         if kz != ZONE_NONE:
@@ -506,6 +528,9 @@ class StateEstimator:
                 if idT is not None:
                     F[I_XS, idT] = rs[6]
                     F[I_XT, idT] = rt[6]
+                if iTi is not None:
+                    F[I_XS, iTi] = rs[7]
+                    F[I_XT, iTi] = rt[7]
                 changed = abs(xn[I_XS] - xs) + abs(xn[I_XT] - xt) > FRACTION_CHANGE_TOL
         if self.coloured:
             xn[I_N] = self.noise_pole * x[I_N]
@@ -562,21 +587,44 @@ class StateEstimator:
             voltage = self.last_voltage
         if mem is None:
             mem = self.memory
-        return self._zone_of(self.outputs(x, mem)[0], voltage, self._offset(x))
+        return self._zone_of(self.outputs(x, mem)[0], voltage, *self._zone_offsets(x))
 
-    def _offset(self, x: Sequence[float]) -> float:
-        """The transformation-temperature offset dT [degC] of the state ``x`` (0 without
-        the offset state)."""
-        i = self.dT_index
+    def _offset_index(self, law: int) -> int | None:
+        """State index of the transformation-temperature offset of the kinetic ``law``
+        (plant zone code): the common ``dT_index``, or the law's own with
+        ``dT_law_index`` (None: no offset, also for ZONE_NONE)."""
+        if self.dT_law_index is None:
+            return self.dT_index
+        return self.dT_law_index.get(law)
+
+    def _offset(self, x: Sequence[float], law: int | None = None) -> float:
+        """The transformation-temperature offset [degC] of the kinetic ``law`` (plant zone
+        code; None: the common one) in the state ``x`` (0 without an offset state)."""
+        i = self.dT_index if law is None else self._offset_index(law)
         return 0.0 if i is None else float(x[i])
 
-    def _zone_of(self, vals: list[float], voltage: float, dT: float = 0.0) -> int:
+    def _zone_offsets(self, x: Sequence[float]) -> tuple[float, float | None]:
+        """(dT, dT_M) of :meth:`_zone_of`: the common offset and None, or the
+        austenite and the martensite laws' offsets."""
+        if self.dT_law_index is None:
+            return self._offset(x), None
+        return self._offset(x, ZONE_AUSTENITE), self._offset(x, ZONE_STRESS_MARTENSITE)
+
+    def _zone_of(self, vals: list[float], voltage: float, dT: float = 0.0,
+                 dT_M: float | None = None) -> int:
         """Own zone from the reported quantities ``vals`` (order REPORTED_STATE); the zone
-        conditions with the transformation temperatures shifted by ``dT`` [degC]."""
+        conditions with the transformation temperatures shifted by ``dT`` [degC], or with
+        A_S, A_F shifted by ``dT`` and M_S, M_F by ``dT_M`` when given. (With dsigma/dt = 0
+        only the austenite zone can hold while T1 rises and only the martensite zones
+        while it falls, so the zone is :func:`estimator_zone` at T1 - dT when the rate
+        is positive and at T1 - dT_M otherwise: exactly the shifted parameters.)"""
         p = self.params
         T1, T2, xs, xt, _, _, r, s, h = vals
         p_in, q12, _ = heat_flows(p, voltage, T1, T2, r, h, self.t_inf, True)
-        return estimator_zone(p, T1 - dT, s, (p_in - q12) / p.m1c1, 0.0, xs, xt)
+        rate = (p_in - q12) / p.m1c1
+        if dT_M is not None and not rate > 0.0:
+            dT = dT_M
+        return estimator_zone(p, T1 - dT, s, rate, 0.0, xs, xt)
 
     # ---- the filter --------------------------------------------------------------------
     def _check_zone(self, zone: Any) -> int | None:
@@ -608,7 +656,7 @@ class StateEstimator:
             eps = strain_partials(p, s, T1, xs, xt, self.memory)[0]
             self.memory = Memory.at(p, T1, s, xs, xt, eps)
             # the kinetics' anchor in the shifted temperature T1 - dT (see _rates)
-            dT = self._offset(x)
+            dT = self._offset(x, KINETICS[zone])
             self.kin_memory = (self.memory if dT == 0.0
                                else Memory.at(p, T1 - dT, s, xs, xt, eps))
             self.prediction_zone = zone
@@ -856,11 +904,7 @@ class StateEstimator:
             self._guard()
             if y is not None and self._rp and self.laws.anchors:
                 # the correction moves the laws' reaches with the state (MODEL.md 8)
-                x = self._kf.x
-                self.laws.shift(self.params,
-                                float(x_prior[I_T1]) - self._offset(x_prior),
-                                float(x_prior[I_S]),
-                                float(x[I_T1]) - self._offset(x), float(x[I_S]))
+                self._shift_laws(x_prior, self._kf.x)
             self.tick += 1
             if y is None:
                 est = self._make_estimate(math.nan, math.nan, math.nan, stale=True)
@@ -876,6 +920,27 @@ class StateEstimator:
         self.estimate = est
         return est
 
+    def _shift_laws(self, xa: np.ndarray, xb: np.ndarray) -> None:
+        """Move the laws' reaches with the update from ``xa`` to ``xb``
+        (:meth:`sma_plant.model.LawMemory.shift`), each law's driver at T1 minus its
+        offset: the martensite offset for all, then the austenite law's reach by the
+        difference of the two offsets' changes (its driver T1 - sigma/C_A is linear in T1)."""
+        laws = self.laws
+        la, lm = ZONE_AUSTENITE, ZONE_STRESS_MARTENSITE
+        laws.shift(self.params, float(xa[I_T1]) - self._offset(xa, lm), float(xa[I_S]),
+                   float(xb[I_T1]) - self._offset(xb, lm), float(xb[I_S]))
+        if self.dT_law_index is None:
+            return
+        d = ((self._offset(xb, lm) - self._offset(xa, lm))
+             - (self._offset(xb, la) - self._offset(xa, la)))
+        if d == 0.0:
+            return
+        if laws.law == la:
+            laws.reach = (laws.reach[0] + d, laws.reach[1])
+        elif la in laws.anchors:
+            anchor, reach = laws.anchors[la]
+            laws.anchors[la] = (anchor, (reach[0] + d, reach[1]))
+
     def _finite(self) -> bool:
         kf = self._kf
         # a NaN or inf anywhere makes the sum non-finite
@@ -886,7 +951,7 @@ class StateEstimator:
         vals, G = self.outputs(kf.x, self.memory)
         cov = G @ kf.P @ G.T
         cov = 0.5 * (cov + cov.T)
-        zone = self._zone_of(vals, self.last_voltage, self._offset(kf.x))
+        zone = self._zone_of(vals, self.last_voltage, *self._zone_offsets(kf.x))
         return self._estimate_type(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5],
                                    vals[6], vals[7], vals[8], zone, self.prediction_zone, cov,
                                    innov, S, nis, stale, self.tick,

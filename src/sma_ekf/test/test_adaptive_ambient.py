@@ -21,7 +21,7 @@ from sma_ekf.filter.zones import KINETICS
 from sma_plant.model import Parameters, law_drivers
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_adaptive_offset import ZONES, _anchor  # noqa: E402
+from test_adaptive_offset import ZONES, _anchor, _fd  # noqa: E402
 
 P = Parameters.thesis()
 #: finite-difference steps and scales of the base state (7) and of each correction
@@ -34,16 +34,6 @@ ADAPTS = [("T_inf",), ("dT", "T_inf"), ("dT_A", "dT_M", "T_inf")]
 def _law_offset(est: AdaptiveEstimator, x: np.ndarray, zone: int) -> float:
     i = est._offset_index(KINETICS[zone])
     return 0.0 if i is None else float(x[i])
-
-
-def _fd(est, x, args, step):
-    Fn = np.zeros((len(x), len(x)))
-    for j in range(len(x)):
-        d = np.zeros(len(x))
-        d[j] = step[j]
-        Fn[:, j] = (est.transition(x + d, *args)[0] - est.transition(x - d, *args)[0]) / (
-            2.0 * step[j])
-    return Fn
 
 
 def _args(est, x, zone, V, m, rule, p=P):

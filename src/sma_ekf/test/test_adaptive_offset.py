@@ -42,13 +42,15 @@ def _shifted(dT: float) -> Parameters:
                                M_F=P.M_F + dT)
 
 
-def _fd(est, x, args):
+def _fd(est, x, args, step=STEP):
+    """The state Jacobian of ``est.transition`` at ``x`` by central differences with the
+    per-state steps ``step`` (shared by the adaptive-offset tests)."""
     Fn = np.zeros((len(x), len(x)))
     for j in range(len(x)):
         d = np.zeros(len(x))
-        d[j] = STEP[j]
+        d[j] = step[j]
         Fn[:, j] = (est.transition(x + d, *args)[0] - est.transition(x - d, *args)[0]) / (
-            2.0 * STEP[j])
+            2.0 * step[j])
     return Fn
 
 

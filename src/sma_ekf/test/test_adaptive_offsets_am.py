@@ -28,7 +28,7 @@ from sma_plant.model import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_adaptive_offset import ZONES, _anchor  # noqa: E402
+from test_adaptive_offset import ZONES, _anchor, _fd  # noqa: E402
 
 P = Parameters.thesis()
 STEP = np.array([1e-4, 1e-4, 1e-6, 1e-6, 1e-3, 1e-4, 1e-8, 1e-4, 1e-4])
@@ -43,16 +43,6 @@ def _shifted(dA: float, dM: float):
 
 def _law_offset(zone: int, dA: float, dM: float) -> float:
     return dA if KINETICS[zone] == ZONE_AUSTENITE else dM
-
-
-def _fd9(est, x, args):
-    Fn = np.zeros((len(x), len(x)))
-    for j in range(len(x)):
-        d = np.zeros(len(x))
-        d[j] = STEP[j]
-        Fn[:, j] = (est.transition(x + d, *args)[0] - est.transition(x - d, *args)[0]) / (
-            2.0 * STEP[j])
-    return Fn
 
 
 @pytest.mark.parametrize("disc", ["heun", "euler"])
@@ -74,7 +64,7 @@ def test_law_offsets_jacobian_matches_central_differences(name, rule, disc):
         margin = 0.5 * (P.C_M if zone == EST_ZONE_B else 1.0)
         args = (V, zone, mem, kin, (drv - margin, -math.inf))
     xn, F = est.transition(x, *args)
-    Fn = _fd9(est, x, args)
+    Fn = _fd(est, x, args, STEP)
     atol = 1e-6 * np.outer(SCALE, 1.0 / SCALE)
     assert np.allclose(F, Fn, rtol=1e-3, atol=atol), np.max(np.abs(F - Fn) / (atol + np.abs(Fn)))
     # the law's own offset moves the fractions, the other one does not enter at all

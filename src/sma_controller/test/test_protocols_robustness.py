@@ -103,6 +103,35 @@ def test_cli_writes_summary_tornado_and_metrics(tmp_path):
                                           duration=None, seed=1, plant_params=None))
 
 
+def test_estimator_kwargs_reach_the_estimator_and_are_recorded(tmp_path, monkeypatch):
+    ns = dict(cases="nominal", estimator="strain", wires=0, duration=6.0, seed=1,
+              plant_params=None)
+    cases = rb.build_cases(argparse.Namespace(**ns, estimator_kwargs='{"underweighting": 0}'))
+    assert [c["estimator_kwargs"] for c in cases] == [{"underweighting": 0}]
+    assert "estimator_kwargs" not in rb.build_cases(argparse.Namespace(**ns))[0]
+    for bad, why in (("{", "not JSON"), ("[1]", "JSON object"),
+                     ('{"underweight": 1}', "underweight")):
+        with pytest.raises(ValueError, match=why):
+            rb.build_cases(argparse.Namespace(**ns, estimator_kwargs=bad))
+    seen = {}
+    real = rb.run_case
+
+    def spy(spec, params, ekw, **kw):
+        seen.update(ekw)
+        return real(spec, params, ekw, **kw)
+
+    monkeypatch.setattr(rb, "run_case", spy)
+    entry = rb.run_one(cases[0])
+    assert seen["underweighting"] == 0 and entry["estimator_kwargs"] == {"underweighting": 0}
+    # through the command line, into metrics.json
+    out = tmp_path / "r"
+    assert experiment.main(["robustness", "--out", str(out), "--cases", "nominal",
+                            "--duration", "6", "--no-plots", "--estimator-kwargs",
+                            '{"underweighting": 0}']) == 0
+    doc = json.loads((out / "metrics.json").read_text())
+    assert doc["metrics"]["cases"][0]["estimator_kwargs"] == {"underweighting": 0}
+
+
 def test_plant_params_file(tmp_path):
     f = tmp_path / "wire.yaml"
     f.write_text("eps_L: 0.0383\nk_Si: 0.25\nT_inf: 22.0\n")

@@ -293,6 +293,7 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     sensor = (ResistanceSensor(seed=10_000 + case["seed"]) if variant["resistance"]
               else None)
     ekw = dict(variant["kwargs"])
+    ekw.update(case.get("estimator_kwargs") or {})
     if variant["adaptive"]:
         from sma_ekf.filter.adaptive import AdaptiveEstimator
 
@@ -304,6 +305,8 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     m = case_metrics(a, spec.transient)
     entry = {k: case[k] for k in ("name", "group", "param", "sign", "estimator", "seed",
                                   "overrides", "plant_noise")}
+    if case.get("estimator_kwargs"):
+        entry["estimator_kwargs"] = dict(case["estimator_kwargs"])
     entry["run"] = {k: case[k] for k in NOMINAL_RUN}
     entry.update(m)
     after = a["t"] >= spec.transient - 1e-9
@@ -455,6 +458,9 @@ def add_arguments_robustness(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--duration", type=float, default=None,
                    help="run length [s] (default 600; the transient stays 140 s, capped "
                         "at half the run)")
+    g.add_argument("--estimator-kwargs", default=None, metavar="JSON",
+                   help="a JSON object of estimator keyword arguments merged into every "
+                        "variant's (e.g. '{\"underweighting\": 0}'), recorded per case")
     add_plant_params_argument(g)
     batch.add_batch_arguments(parser)
 
@@ -489,7 +495,38 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
             cases += monte_carlo_cases(wires, args.seed, est, run, base, base_plant)
     if not cases:
         raise ValueError(f"--cases {args.cases!r}: no case selected")
+    extra = parse_estimator_kwargs(getattr(args, "estimator_kwargs", None))
+    if extra:
+        for c in cases:
+            c["estimator_kwargs"] = dict(extra)
     return cases
+
+
+def parse_estimator_kwargs(text: str | None) -> dict[str, Any]:
+    """``--estimator-kwargs``: a JSON object whose keys are keyword arguments of the
+    estimator (:class:`sma_ekf.filter.StateEstimator` or, for the adaptive variants,
+    :class:`sma_ekf.filter.adaptive.AdaptiveEstimator`); ValueError with the reason."""
+    if not text:
+        return {}
+    import inspect
+    import json
+
+    from sma_ekf.filter import StateEstimator
+    from sma_ekf.filter.adaptive import AdaptiveEstimator
+
+    try:
+        kw = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"--estimator-kwargs: not JSON ({exc})") from None
+    if not isinstance(kw, dict):
+        raise ValueError("--estimator-kwargs: a JSON object of keyword arguments, got "
+                         f"{type(kw).__name__}")
+    known = set(inspect.signature(StateEstimator.__init__).parameters) | set(
+        inspect.signature(AdaptiveEstimator.__init__).parameters)
+    unknown = sorted(set(kw) - known - {"self"})
+    if unknown:
+        raise ValueError(f"--estimator-kwargs: unknown estimator argument(s) {unknown}")
+    return kw
 
 
 def run_robustness(args: argparse.Namespace) -> dict[str, Any]:
@@ -514,4 +551,5 @@ def run_robustness(args: argparse.Namespace) -> dict[str, Any]:
 
 __all__ = ["ESTIMATORS", "GRID", "NOISE_CASES", "NOMINAL_RUN", "SPREADS", "TARGETS",
            "add_arguments_robustness", "build_cases", "draw_wire", "grid_cases",
-           "monte_carlo_cases", "run_one", "run_robustness", "summary", "targets"]
+           "monte_carlo_cases", "parse_estimator_kwargs", "run_one", "run_robustness",
+           "summary", "targets"]

@@ -42,6 +42,27 @@ def _shifted(dT: float) -> Parameters:
                                M_F=P.M_F + dT)
 
 
+def _steps_against_shifted(a, b, ps, x, d, zone, V, m, rule):
+    """One step of the adaptive estimator ``a`` (its law for ``zone`` at the offset ``d``)
+    and of the plain estimator ``b`` built on the shifted wire ``ps``, from the same
+    state ``x`` (``b`` sees its first 7 entries) and anchor ``m``, for the memory ``rule``:
+    ``(xa, Fa, xb, Fb, mem_a, mem_b)`` (shared by the adaptive-offset tests)."""
+    mem_b = _anchor(ps, *m)
+    kin_a = _anchor(P, m[0] - d, *m[1:])
+    mem_a = _anchor(P, *m)
+    if rule == "zone_entry":
+        xa, Fa = a.transition(x, V, zone, mem_a, kin_a)
+        xb, Fb = b.transition(x[:7], V, zone, mem_b)
+    else:
+        law = KINETICS[zone]
+        off = 0.3 * (P.C_M if zone == EST_ZONE_B else 1.0)
+        ra = (law_drivers(P, law, x[0] - d, x[4])[0] - off, -math.inf)
+        rb = (law_drivers(ps, law, x[0], x[4])[0] - off, -math.inf)
+        xa, Fa = a.transition(x, V, zone, mem_a, kin_a, ra)
+        xb, Fb = b.transition(x[:7], V, zone, mem_b, mem_b, rb)
+    return xa, Fa, xb, Fb, mem_a, mem_b
+
+
 def _fd(est, x, args, step=STEP):
     """The state Jacobian of ``est.transition`` at ``x`` by central differences with the
     per-state steps ``step`` (shared by the adaptive-offset tests)."""
@@ -91,19 +112,7 @@ def test_offset_equals_the_plant_functions_with_shifted_temperatures(dT, zone_na
     ps = _shifted(dT)
     b = StateEstimator(ps, memory=rule)
     x = np.array(x0 + [dT])
-    mem_b = _anchor(ps, *m)
-    kin_a = _anchor(P, m[0] - dT, *m[1:])
-    mem_a = _anchor(P, *m)
-    if rule == "zone_entry":
-        xa, Fa = a.transition(x, V, zone, mem_a, kin_a)
-        xb, Fb = b.transition(x[:7], V, zone, mem_b)
-    else:
-        law = KINETICS[zone]
-        off = 0.3 * (P.C_M if zone == EST_ZONE_B else 1.0)
-        ra = (law_drivers(P, law, x[0] - dT, x[4])[0] - off, -math.inf)
-        rb = (law_drivers(ps, law, x[0], x[4])[0] - off, -math.inf)
-        xa, Fa = a.transition(x, V, zone, mem_a, kin_a, ra)
-        xb, Fb = b.transition(x[:7], V, zone, mem_b, mem_b, rb)
+    xa, Fa, xb, Fb, mem_a, mem_b = _steps_against_shifted(a, b, ps, x, dT, zone, V, m, rule)
     assert np.allclose(xa[:7], xb, rtol=0, atol=1e-9)
     assert np.allclose(Fa[:7, :7], Fb, rtol=1e-7, atol=1e-9)
     # the zone conditions shift with the temperatures too

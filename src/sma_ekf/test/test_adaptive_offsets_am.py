@@ -28,7 +28,7 @@ from sma_plant.model import (
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_adaptive_offset import ZONES, _anchor, _fd  # noqa: E402
+from test_adaptive_offset import ZONES, _anchor, _fd, _steps_against_shifted  # noqa: E402
 
 P = Parameters.thesis()
 STEP = np.array([1e-4, 1e-4, 1e-6, 1e-6, 1e-3, 1e-4, 1e-8, 1e-4, 1e-4])
@@ -89,19 +89,7 @@ def test_law_offsets_equal_the_plant_functions_with_shifted_temperatures(dA, dM,
     b = StateEstimator(ps, memory=rule)
     x = np.array(x0 + [dA, dM])
     d = _law_offset(zone, dA, dM)
-    mem_b = _anchor(ps, *m)
-    kin_a = _anchor(P, m[0] - d, *m[1:])
-    mem_a = _anchor(P, *m)
-    if rule == "zone_entry":
-        xa, Fa = a.transition(x, V, zone, mem_a, kin_a)
-        xb, Fb = b.transition(x[:7], V, zone, mem_b)
-    else:
-        law = KINETICS[zone]
-        off = 0.3 * (P.C_M if zone == EST_ZONE_B else 1.0)
-        ra = (law_drivers(P, law, x[0] - d, x[4])[0] - off, -math.inf)
-        rb = (law_drivers(ps, law, x[0], x[4])[0] - off, -math.inf)
-        xa, Fa = a.transition(x, V, zone, mem_a, kin_a, ra)
-        xb, Fb = b.transition(x[:7], V, zone, mem_b, mem_b, rb)
+    xa, Fa, xb, Fb, mem_a, mem_b = _steps_against_shifted(a, b, ps, x, d, zone, V, m, rule)
     assert np.allclose(xa[:7], xb, rtol=0, atol=1e-9)
     assert np.allclose(Fa[:7, :7], Fb, rtol=1e-7, atol=1e-9)
     for T1 in (x[0], P.A_S + 1.0, P.M_S - 3.0, 0.5 * (P.M_S + P.A_S)):

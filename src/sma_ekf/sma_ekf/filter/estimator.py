@@ -506,14 +506,14 @@ class StateEstimator:
             dT2n[1] += 1.0
         xn[I_T1] = T1n
         xn[I_T2] = T2n
+        # the correction columns: state index and position in the gradients (6: the
+        # offset of this law, 7: the ambient offset)
+        extra = [(c, g) for c, g in ((idT, 6), (iTi, 7)) if c is not None]
         F[I_T1, :6] = dT1n[:6]
         F[I_T2, :6] = dT2n[:6]
-        if idT is not None:
-            F[I_T1, idT] = dT1n[6]
-            F[I_T2, idT] = dT2n[6]
-        if iTi is not None:
-            F[I_T1, iTi] = dT1n[7]
-            F[I_T2, iTi] = dT2n[7]
+        for c, g in extra:
+            F[I_T1, c] = dT1n[g]
+            F[I_T2, c] = dT2n[g]
         changed = False
         reach_n = reach
         if kz != ZONE_NONE:
@@ -525,12 +525,9 @@ class StateEstimator:
                 xn[I_XS], xn[I_XT], rs, rt = _fractions_moved(xs, xt, fr0, frn, dT1n)
                 F[I_XS, :6] = rs[:6]
                 F[I_XT, :6] = rt[:6]
-                if idT is not None:
-                    F[I_XS, idT] = rs[6]
-                    F[I_XT, idT] = rt[6]
-                if iTi is not None:
-                    F[I_XS, iTi] = rs[7]
-                    F[I_XT, iTi] = rt[7]
+                for c, g in extra:
+                    F[I_XS, c] = rs[g]
+                    F[I_XT, c] = rt[g]
                 changed = abs(xn[I_XS] - xs) + abs(xn[I_XT] - xt) > FRACTION_CHANGE_TOL
         if self.coloured:
             xn[I_N] = self.noise_pole * x[I_N]

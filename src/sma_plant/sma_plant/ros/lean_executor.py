@@ -309,18 +309,12 @@ class LeanExecutor(Executor):
             wt.add_to_wait_set(ws)
         ws.wait(0)
         worked = False
-        ready = ws.get_ready_entities("service")
-        if ready:
-            for ptr in ready:
-                srv = plan.services.get(ptr)
-                if srv is not None:
-                    worked = self._serve(srv) or worked
-        ready = ws.get_ready_entities("client")
-        if ready:
-            for ptr in ready:
-                cli = plan.clients.get(ptr)
-                if cli is not None:
-                    worked = self._response(cli) or worked
+        for kind, entities, handle in (("service", plan.services, self._serve),
+                                       ("client", plan.clients, self._response)):
+            for ptr in ws.get_ready_entities(kind) or ():
+                entity = entities.get(ptr)
+                if entity is not None:
+                    worked = handle(entity) or worked
         for wt in plan.waitables:
             if wt.is_ready(ws):
                 data = wt.take_data()

@@ -6,26 +6,21 @@ from __future__ import annotations
 
 import math
 import random
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from sma_ekf.filter.adaptive import AdaptiveEstimator, NisMonitor, chi2_mean_bounds
-from sma_ekf.filter import EST_ZONE_A, EST_ZONE_B, EST_ZONE_C, EST_ZONE_NONE, StateEstimator
+from sma_ekf.filter import StateEstimator
 from sma_plant.model import Actuator, Memory, Parameters, strain
 from sma_plant.model.self_sensing import ResistanceSensor
 
+# states, voltages and memories per estimator zone: test_filter.py's Jacobian cases
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_filter import ZONE_CASES  # noqa: E402
+
 P = Parameters.thesis()
-# states, voltages and memories per estimator zone (those of test_filter.py's Jacobian test)
-ZONE_CASES = {
-    "none": (EST_ZONE_NONE, 1.0, [60.0, 50.0, 1.0, 0.0, 200.0, 15.0, 1e-5],
-             (60.0, 200.0, 1.0, 0.0)),
-    "a": (EST_ZONE_A, 1.0, [80.0, 60.0, 0.6, 0.01, 200.0, 15.0, -2e-5],
-          (77.0, 200.0, 0.98, 0.02)),
-    "b": (EST_ZONE_B, 0.2, [65.0, 60.0, 0.4, 0.01, 200.0, 8.0, 3e-5],
-          (71.0, 200.0, 0.02, 0.02)),
-    "c": (EST_ZONE_C, 0.0, [40.0, 38.0, 0.3, 0.2, 120.0, 30.0, 0.0],
-          (46.0, 120.0, 0.25, 0.1)),
-}
 FD_STEP = np.array([1e-4, 1e-4, 1e-6, 1e-6, 1e-3, 1e-4, 1e-8])
 
 

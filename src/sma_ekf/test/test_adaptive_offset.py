@@ -7,26 +7,25 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from sma_ekf.filter import EST_ZONE_A, EST_ZONE_B, EST_ZONE_C, StateEstimator
+from sma_ekf.filter import EST_ZONE_B, StateEstimator
 from sma_ekf.filter.adaptive import AdaptiveEstimator
 from sma_ekf.filter.zones import KINETICS
 from sma_plant.model import Memory, Parameters, law_drivers, strain
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from test_filter import ZONE_CASES  # noqa: E402
+
 P = Parameters.thesis()
-# state (T1, T2, xi_s, xi_t, sigma, h, noise), voltage, anchor (T1, sigma, xi_s, xi_t)
-ZONES = {
-    "a": (EST_ZONE_A, 1.0, [80.0, 60.0, 0.6, 0.01, 200.0, 15.0, -2e-5],
-          (77.0, 200.0, 0.98, 0.02)),
-    "b": (EST_ZONE_B, 0.2, [65.0, 60.0, 0.4, 0.01, 200.0, 8.0, 3e-5],
-          (71.0, 200.0, 0.02, 0.02)),
-    "c": (EST_ZONE_C, 0.0, [40.0, 38.0, 0.3, 0.2, 120.0, 30.0, 0.0],
-          (46.0, 120.0, 0.25, 0.1)),
-}
+# state (T1, T2, xi_s, xi_t, sigma, h, noise), voltage, anchor (T1, sigma, xi_s, xi_t):
+# test_filter.py's Jacobian cases of the transforming zones
+ZONES = {k: v for k, v in ZONE_CASES.items() if k != "none"}
 STEP = np.array([1e-4, 1e-4, 1e-6, 1e-6, 1e-3, 1e-4, 1e-8, 1e-4])
 SCALE = np.array([10.0, 10.0, 0.1, 0.1, 10.0, 5.0, 1e-4, 1.0])
 DT = 0.4

@@ -11,10 +11,14 @@
     strain_rate_deadband: 0.002    # [1/s] Schmitt trigger half-width on the strain rate sign
     use_estimator_zone: true       # use the estimator's transformation zone (else computed here)
     # P6 tuning (sma_controller.experiments.protocols_control docstring); MODEL.md 9 / thesis values:
-    # hold_after_cooling: false, error_deadband: 0.0, heat_when_too_long: false (sma_controller.control.zones.THESIS_ZONE_SELECTOR)
+    # hold_after_cooling: false, error_deadband: 0.0, heat_when_too_long: false, leave_hold_beyond: 0.0,
+    # hold_after_free_heating: false
+    # (sma_controller.control.zones.THESIS_ZONE_SELECTOR)
     hold_after_cooling: true       # extension: zone h also after a cooling reaches the reference
     error_deadband: 0.0005         # [strain fraction] error band treated as zero (0: MODEL.md table)
     heat_when_too_long: true       # extension (issue 15): b/c with e < -error_deadband gives d (false: MODEL.md, P6)
+    leave_hold_beyond: 0.001       # [strain fraction] extension (issue 15): h is left when e < -this (0: never; MODEL.md, P6)
+    hold_after_free_heating: true  # extension (issue 15): d goes on to e = 0 and enters h (false: d becomes e in the deadband; MODEL.md, P6)
     sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)
     qos_depth: 10                  # history depth of the loop topics (read-only)
     executor: events               # events | single | lean (read-only)

@@ -180,9 +180,11 @@ def test_defaults_are_the_limits_tuning_and_p6_thesis_presets():
     assert (g.a_kp, g.hold_margin, g.hold_ke, g.hold_deadband) == (-5000.0, 0.5, 1e4, 1.5e-4)
     assert (g.hold_kc, g.hold_kc_deadband, g.hold_kc_max, g.hold_kc_delay) == (
         3e4, 5e-5, 10.0, 2.0)
+    assert (g.hold_short_deadband, g.hold_ki_short) == (5e-5, 5000.0)
     assert (p6.hold_ke, p6.hold_deadband, p6.hold_kc) == (2000.0, 3e-4, 0.0)
+    assert (p6.hold_short_deadband, p6.hold_ki_short) == (3e-4, 0.0)
     assert {k for k in g.field_names() if getattr(g, k) != getattr(p6, k)} == {
-        "hold_ke", "hold_deadband", "hold_kc"}
+        "hold_ke", "hold_deadband", "hold_short_deadband", "hold_ki_short", "hold_kc"}
     assert (t.a_kp, t.hold_margin) == (-1000.0, 2.0)
     assert {k for k in g.field_names() if getattr(p6, k) != getattr(t, k)} == {"a_kp",
                                                                               "hold_margin"}
@@ -332,6 +334,54 @@ def _hold_voltage(target, T1=64.0, T2=55.0):
     return math.sqrt(((target - T2) / P.R_t1 + 0.5 * (target - T1)) * r_el)
 
 
+def test_hold_too_short_side_cools_with_a_narrow_dead_zone_and_an_integral():
+    # entered after a cooling at 64 degC (target 64.5), the approach done (e = 0); then
+    # the estimate converges to a wire 1.5e-4 short of r
+    pid = VariablePid(P)
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
+    for k in range(1, 201):
+        v = pid.update(Z.H, 1.5e-4, est(T1=64.0, T2=55.0))
+        # P beyond hold_short_deadband 5e-5: 1e4 * 1e-4 = 1 degC; the integral 5000 * 1e-4
+        # degC per s; the creep action does not count the elongation back to r
+        shift = 1.0 + 5000.0 * 1e-4 * DT * k
+        assert v == pytest.approx(_hold_voltage(64.5 - shift), rel=1e-9)
+    # the integral stays when the wire is back within the dead zone (no wind-back)
+    assert pid.update(Z.H, 4e-5, est(T1=64.0, T2=55.0)) == pytest.approx(
+        _hold_voltage(64.5 - 0.5), rel=1e-9)
+    # bounded by hold_kc_max (10 degC), besides the proportional part
+    for _ in range(20000):
+        v = pid.update(Z.H, 1.5e-4, est(T1=50.0, T2=40.0))
+    assert v == pytest.approx(_hold_voltage(64.5 - 1.0 - 10.0, T1=50.0, T2=40.0), rel=1e-9)
+    # a new hold starts from 0
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
+    # both must say short: with a measured error at r, the estimate alone does not act
+    for _ in range(100):
+        v = pid.update(Z.H, 1.5e-4, est(T1=64.0, T2=55.0), measured_error=0.0)
+    assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
+    # and the smaller of the two is read: the measured error 1e-4 short (measured minus
+    # estimated error -5e-5 throughout, so its low-pass is exact)
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-5e-5)
+    v = pid.update(Z.H, 1.5e-4, est(T1=64.0, T2=55.0), measured_error=1e-4)
+    assert v == pytest.approx(_hold_voltage(64.5 - 0.5 - 5000.0 * 5e-5 * DT), rel=1e-9)
+    # the too-long side keeps its dead zone (1.5e-4) and has no integral
+    pid.update(Z.B, -1e-4, est(T1=64.0))
+    pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
+    assert pid.update(Z.H, -1.4e-4, est(T1=64.0, T2=55.0)) == pytest.approx(
+        _hold_voltage(64.5), rel=1e-9)
+    # P6 tuning: one dead zone of 3e-4 on both sides, no integral
+    p6 = VariablePid(P, VariablePidGains.p6(), options=VariablePidOptions.p6())
+    p6.update(Z.B, -1e-4, est(T1=64.0))
+    p6.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
+    for _ in range(400):
+        v = p6.update(Z.H, 2.9e-4, est(T1=64.0, T2=55.0))
+    assert v == pytest.approx(_hold_voltage(64.5))
+    with pytest.raises(ValueError, match="hold_ki_short"):
+        VariablePidGains(hold_ki_short=-1.0)
+
+
 def test_hold_creep_action_raises_the_target_as_far_as_the_wire_creeps():
     pid = VariablePid(P, VariablePidGains(hold_kc_delay=0.0))
     pid.update(Z.B, -1e-4, est(T1=64.0))
@@ -343,8 +393,8 @@ def test_hold_creep_action_raises_the_target_as_far_as_the_wire_creeps():
         v = pid.update(Z.H, e, est(T1=64.0, T2=55.0))
         assert v == pytest.approx(_hold_voltage(64.5 + 3e4 * max(0.0, -e - 5e-5)), rel=1e-9)
     # a ratchet: when the estimate comes back (noise, the thermal strain of the heating)
-    # the shift is kept
-    for e in (-4e-5, 0.0, 1e-4):
+    # the shift is kept (within hold_short_deadband: beyond it the too-short side acts)
+    for e in (-4e-5, 0.0, 5e-5):
         assert pid.update(Z.H, e, est(T1=64.0, T2=55.0)) == pytest.approx(
             _hold_voltage(64.5 + 1.5), rel=1e-9)
     # bounded by hold_kc_max

@@ -213,7 +213,8 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     assert kw["zone_selector"] == {}
     kw = pc.tuning_kwargs("p6")
     assert kw["gains"] == VariablePidGains.p6() and kw["options"] == VariablePidOptions.p6()
-    assert kw["zone_selector"] == {"heat_when_too_long": False}
+    assert kw["zone_selector"] == {"heat_when_too_long": False, "leave_hold_beyond": 0.0,
+                                   "hold_after_free_heating": False}
     th = pc.tuning_kwargs("thesis")
     assert th["gains"] == VariablePidGains.thesis()
     assert th["options"] == VariablePidOptions.thesis()
@@ -225,7 +226,9 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     rec = pc.tuning("p6")
     assert rec == {"name": "p6",
                    "zone_selector": {"hold_after_cooling": True, "error_deadband": 5e-4,
-                                     "heat_when_too_long": False},
+                                     "heat_when_too_long": False,
+                                     "leave_hold_beyond": 0.0,
+                                     "hold_after_free_heating": False},
                    "variable_gains_changed": {"a_kp": -5000.0, "hold_margin": 0.5},
                    "variable_options": {"error_source": "estimate", "approach": True,
                                         "approach_tolerance": 2e-5,
@@ -239,8 +242,10 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     assert pc.tuning()["variable_options"]["measured_clamp"] == 4e-4
     rec = pc.tuning("thesis")
     assert rec["zone_selector"] == {"hold_after_cooling": False, "error_deadband": 0.0,
-                                    "heat_when_too_long": False}
+                                    "heat_when_too_long": False, "leave_hold_beyond": 0.0,
+                                    "hold_after_free_heating": False}
     assert pc.tuning()["zone_selector"]["heat_when_too_long"] is True
+    assert pc.tuning()["zone_selector"]["leave_hold_beyond"] == 1e-3
     assert rec["variable_gains_changed"] == {}
     assert rec["variable_options"]["error_source"] == "measured"
 

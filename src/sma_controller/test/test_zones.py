@@ -182,6 +182,46 @@ def test_b_start_leaves_h(heat_when_too_long):
     assert 71.0 < 75.0 - 5.0 * DT * (i_b + 1) < 71.4
 
 
+def test_h_is_left_when_the_wire_is_too_long_beyond_leave_hold_beyond():
+    # held at 85 degC (no transformation: the latch would keep H for ever), the wire
+    # creeping longer: H up to 1e-3 too long, then d (full voltage) at once
+    for lhb, exit_zone in ((1e-3, Z.D), (2e-3, Z.D), (0.0, None)):
+        sel = ZoneSelector(P, leave_hold_beyond=lhb)
+        heating_ramp(sel, n=1000)
+        assert sel.zone == Z.H
+        zones = [sel.update(85.0, 200.0, 0.3, 0.3, -1e-5 * k, 0.02) for k in range(1, 301)]
+        if exit_zone is None:  # off (MODEL.md 9): the latch holds H at -3e-3
+            assert set(zones) == {Z.H}
+            continue
+        k_exit = first(zones, exit_zone)
+        assert set(zones[:k_exit]) == {Z.H}
+        # the first tick with e < -lhb (e = -1e-5 (k + 1) at index k)
+        assert 1e-5 * k_exit <= lhb < 1e-5 * (k_exit + 1) + 1e-12
+        assert zones[k_exit:] == [Z.D] * (300 - k_exit)  # (xi 0 would give f)
+    # the wire too short does not leave H (the hold law cools it: a b start leaves H)
+    sel = ZoneSelector(P)
+    heating_ramp(sel, n=1000)
+    assert {sel.update(85.0, 200.0, 0.5, 0.5, 3e-3, 0.02) for _ in range(50)} == {Z.H}
+    with pytest.raises(ValueError, match="leave_hold_beyond"):
+        ZoneSelector(P, leave_hold_beyond=-1e-3)
+
+
+@pytest.mark.parametrize("on", [True, False])
+def test_free_heating_goes_on_to_the_reference_and_enters_h(on):
+    # no transformation seen (40 degC: below every window), the wire contracting in d
+    sel = ZoneSelector(P, hold_after_free_heating=on)
+    zones = [sel.update(40.0, 200.0, 0.5, 0.5, e, 0.03)
+             for e in (-2e-3, -1e-3, -4e-4, -1e-4, 0.0, 1e-4)]
+    if on:  # d up to e = 0, then h (as from a)
+        assert zones == [Z.D, Z.D, Z.D, Z.D, Z.H, Z.H]
+    else:  # MODEL.md 9 with the deadband: d becomes e inside it
+        assert zones == [Z.D, Z.D, Z.E, Z.E, Z.E, Z.E]
+    # a reference change inside the band while in d: e (a too-short wire is not heated)
+    sel = ZoneSelector(P, hold_after_free_heating=on)
+    sel.update(40.0, 200.0, 0.5, 0.5, -2e-3, 0.03)
+    assert sel.update(40.0, 200.0, 0.5, 0.5, 2e-4, 0.03, reference_changed=True) == Z.E
+
+
 def test_reference_step_up_while_heating_does_not_enter_h():
     sel = ZoneSelector(P)
     heating_ramp(sel, n=800, e_cross_T=1e9)  # e < 0 all along: in A at the end
@@ -330,12 +370,16 @@ def cooling_run(sel, n=600, e_cross_T=65.0):
 
 def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
     sel, thesis = ZoneSelector(P), ZoneSelector.thesis(P)
-    assert (sel.hold_after_cooling, sel.error_deadband, sel.heat_when_too_long) == (
-        True, 5e-4, True)
-    assert (thesis.hold_after_cooling, thesis.error_deadband,
-            thesis.heat_when_too_long) == (False, 0.0, False)
+    assert (sel.hold_after_cooling, sel.error_deadband, sel.heat_when_too_long,
+            sel.leave_hold_beyond, sel.hold_after_free_heating) == (True, 5e-4, True, 1e-3,
+                                                                    True)
+    assert (thesis.hold_after_cooling, thesis.error_deadband, thesis.heat_when_too_long,
+            thesis.leave_hold_beyond, thesis.hold_after_free_heating) == (
+                False, 0.0, False, 0.0, False)
     assert dict(THESIS_ZONE_SELECTOR) == {"hold_after_cooling": False, "error_deadband": 0.0,
-                                          "heat_when_too_long": False}
+                                          "heat_when_too_long": False,
+                                          "leave_hold_beyond": 0.0,
+                                          "hold_after_free_heating": False}
     with pytest.raises(TypeError):
         THESIS_ZONE_SELECTOR["error_deadband"] = 1.0  # read-only
     # other arguments pass through; an explicit one wins over the preset
@@ -372,10 +416,11 @@ def test_hold_after_cooling_enters_h_when_the_elongation_reaches_the_reference()
 
 
 def test_error_deadband_avoids_full_voltage_for_small_errors():
-    sel = ZoneSelector(P, error_deadband=3e-4)
+    sel = ZoneSelector(P, error_deadband=3e-4, hold_after_free_heating=False)
     assert sel.update(40.0, 200.0, 0.5, 0.5, -0.001, 0.03) == Z.D
     assert sel.update(40.0, 200.0, 0.5, 0.5, -0.0002, 0.03) == Z.E  # d becomes e
     assert sel.update(40.0, 200.0, 0.5, 0.5, 0.0002, 0.03) == Z.E
+    # (by default d goes on to e = 0: test_free_heating_goes_on_to_the_reference...)
     plain = ZoneSelector.thesis(P)  # the MODEL.md table: any e < 0 is d
     assert plain.update(40.0, 200.0, 0.5, 0.5, -0.0002, 0.03) == Z.D
     tuned = ZoneSelector(P)  # default deadband 5e-4

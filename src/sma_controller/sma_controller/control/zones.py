@@ -139,7 +139,8 @@ _VALID_ESTIMATOR_ZONES = frozenset(int(z) for z in EstimatorZone)
 #: ``ZoneSelector(params, **THESIS_ZONE_SELECTOR)`` (= :meth:`ZoneSelector.thesis`) is the
 #: table of MODEL.md section 9 exactly.
 THESIS_ZONE_SELECTOR: Mapping[str, Any] = MappingProxyType(
-    {"hold_after_cooling": False, "error_deadband": 0.0, "heat_when_too_long": False})
+    {"hold_after_cooling": False, "error_deadband": 0.0, "heat_when_too_long": False,
+     "leave_hold_beyond": 0.0, "hold_after_free_heating": False})
 _TIME_EPS = 1e-9  # [s] tolerance when comparing accumulated times
 
 
@@ -174,14 +175,25 @@ class ZoneSelector:
        |e| > b. A b/c transformation already running when H was entered (possible only
        with ``hold_after_cooling``) does not count until it has stopped once. With b > 0
        a b/c flicker that leaves the strain within the deadband (the hold after a cooling
-       sits on the b boundary, where the estimate's noise toggles the rate sign) keeps H;
+       sits on the b boundary, where the estimate's noise toggles the rate sign) keeps H.
+       Extension (``leave_hold_beyond``, 1e-3 by default, issue 15; 0 = never, MODEL.md,
+       the thesis and the P6 tuning): H is also left when the wire is too long by more
+       than that, e < -``leave_hold_beyond`` (the settling band of the benchmark). The
+       hold works in estimated temperatures; on a wire whose transformation temperatures
+       are 2 degC below the model's, the estimated T1 was 14 degC high after a contraction
+       at h = 5 and the hold kept the true wire below its austenite start, 1.3e-3 too long
+       for the rest of the step (control-bench, cold2, random seed 3, the last step),
+       while the latch waited for a b/c start that never came. Leaving H gives d (full
+       voltage) and the contraction is redone on the measured error;
     4. h entry, no reference change on this tick: the zone was A, e >= 0, e was < 0 at
        some tick of this stay in A (e *reached* 0 from below: a reference step that makes
        e > 0 while heating does not enter H) and the transformation zone is not b or c.
        Extension (``hold_after_cooling``, on by default, the P6 tuning; off in MODEL.md
        and the thesis, which says in 9: "a similar zone could be defined for the cooling
        direction"): also from B or C when e <= 0 after e was > 0 during this stay (the
-       elongation reached the reference);
+       elongation reached the reference). Extension (``hold_after_free_heating``, on by
+       default, issue 15; off in MODEL.md, the thesis and the P6 tuning): also from D when
+       0 <= e <= b and the transformation zone is not b or c (see 8);
     5. f: xi <= xi_tolerance and e < -b (fully austenitic, the wire cannot contract any
        more); g: xi >= 1 - xi_tolerance and e > b (fully martensitic, cannot elongate any
        more). They come before a-e because inside them the error cannot be corrected by
@@ -200,7 +212,12 @@ class ZoneSelector:
     8. |e| <= b and no transformation: the last zone is kept, except that D (full voltage)
        and UNKNOWN become E. With b = 0 this is the measure-zero case e == 0; with b > 0
        (extension) a small error no longer switches to d's full voltage, e.g. when the
-       b-zone PID has just stopped an elongation a hair past the reference.
+       b-zone PID has just stopped an elongation a hair past the reference. With
+       ``hold_after_free_heating`` D stays D while e < 0, so a contraction in d (the
+       estimator sees no transformation: on a wire whose transformation temperatures
+       differ from the model's) goes on to the reference and enters h as one in a does;
+       without it d became e at -b, whose weak PID left the wire 4e-4 too long for 17 s
+       (control-bench, cold2, h = 5, random seed 3, the last step).
 
     **Hold** (thesis 7.5: "holds the current zone for up to 0.1 s after the commutation").
     The strain rate is the backward difference of ``strain`` (the measured strain, as in
@@ -240,7 +257,8 @@ class ZoneSelector:
                  xi_tolerance: float = 0.01, strain_rate_cutoff_hz: float = 1.0,
                  strain_rate_deadband: float = 2e-3, use_estimator_zone: bool = True,
                  hold_after_cooling: bool = True, error_deadband: float = 5e-4,
-                 heat_when_too_long: bool = True) -> None:
+                 heat_when_too_long: bool = True, leave_hold_beyond: float = 1e-3,
+                 hold_after_free_heating: bool = True) -> None:
         self.params = params
         self.dt = _positive("dt", params.t_s if dt is None else dt)
         self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", derivative_cutoff_hz,
@@ -257,6 +275,8 @@ class ZoneSelector:
         self.hold_after_cooling = bool(hold_after_cooling)
         self.error_deadband = _nonneg("error_deadband", error_deadband)
         self.heat_when_too_long = bool(heat_when_too_long)
+        self.leave_hold_beyond = _nonneg("leave_hold_beyond", leave_hold_beyond)
+        self.hold_after_free_heating = bool(hold_after_free_heating)
         self.reset()
 
     @classmethod
@@ -404,13 +424,18 @@ class ZoneSelector:
         cooling = tz in (_EZ_B, _EZ_C)
         if not reference_changed:
             band = self.error_deadband
-            if prev == ControlZone.H and not (cooling and self._h_armed and abs(e) > band):
+            lost = 0.0 < self.leave_hold_beyond < -e
+            if prev == ControlZone.H and not (cooling and self._h_armed and abs(e) > band
+                                              or lost):
                 return ControlZone.H
             if (prev == ControlZone.A and e >= 0.0 and self._a_error_was_negative
                     and not cooling):
                 return ControlZone.H
             if (self.hold_after_cooling and prev in (ControlZone.B, ControlZone.C)
                     and e <= 0.0 and self._cool_error_was_positive):
+                return ControlZone.H
+            if (self.hold_after_free_heating and prev == ControlZone.D
+                    and 0.0 <= e <= band and not cooling):
                 return ControlZone.H
         tol = self.xi_tolerance
         band = self.error_deadband
@@ -430,6 +455,8 @@ class ZoneSelector:
             return ControlZone.D
         if e > band:
             return ControlZone.E
+        if prev == ControlZone.D and self.hold_after_free_heating and e < 0.0:
+            return ControlZone.D
         if prev == ControlZone.UNKNOWN or prev == ControlZone.D:
             return ControlZone.E
         return prev

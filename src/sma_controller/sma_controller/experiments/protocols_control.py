@@ -240,7 +240,8 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
                 "zone_selector": {}}
     if name == "p6":
         return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),
-                "zone_selector": {"heat_when_too_long": False}}
+                "zone_selector": {"heat_when_too_long": False, "leave_hold_beyond": 0.0,
+                                  "hold_after_free_heating": False}}
     if name == "thesis":
         return {"gains": VariablePidGains.thesis(), "options": VariablePidOptions.thesis(),
                 "zone_selector": dict(THESIS_ZONE_SELECTOR)}

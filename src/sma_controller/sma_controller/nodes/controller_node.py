@@ -140,11 +140,18 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
     "hold_margin": ("degC", "zone h: margin above the martensite start on cooling"),
     "hold_cooling_margin": ("degC", "zone h: margin above the entry T1 after a cooling"),
     "hold_ke": ("degC", "zone h: target shift per unit strain error beyond the deadband"),
-    "hold_deadband": ("strain fraction", "zone h: strain error dead zone half-width"),
+    "hold_deadband": ("strain fraction", "zone h: strain error dead zone half-width (the "
+                      "wire too long)"),
+    "hold_short_deadband": ("strain fraction", "zone h: dead zone half-width when the wire "
+                            "is too short (e > 0)"),
+    "hold_ki_short": ("degC/s", "zone h: the target falls at this rate per unit strain "
+                      "error beyond hold_short_deadband (the wire too short; at most "
+                      "hold_kc_max)"),
     "hold_kc": ("degC", "zone h: target shift per unit strain of creep beyond "
                 "hold_kc_deadband"),
     "hold_kc_deadband": ("strain fraction", "zone h: dead zone half-width of the creep"),
-    "hold_kc_max": ("degC", "zone h: bound of the creep target shift"),
+    "hold_kc_max": ("degC", "zone h: bound of the creep target shift and of the too-short "
+                    "integral's"),
     "hold_kc_delay": ("s", "zone h: time after the start of a hold from which its creep "
                       "is measured"),
     "integral_min": ("V", "lower clamp of the integral term"),

@@ -82,17 +82,25 @@ class VariablePidGains:
     energy of the perturbed wires from 1.02-1.04 to 1.05-1.21 times the ideal's, an
     integral on the creep up to 1.22 (it winds up once the creep has stopped, the
     hysteresis keeping the elongation). On the nominal wire the estimated strain stays
-    within 2e-5 in the hold: the creep action does not act. On a wire whose transformation
-    temperatures are below the model's (or whose slopes differ) the estimated T1 is
-    biased high by 2-3.5 degC and the bias grows while the wire is held, so a hold at
-    the estimated entry temperature lets the true wire creep into the martensite band;
-    the proportional term acts only beyond ``hold_deadband`` and, until then, the creep
-    (measured 2.2-4e-4 over 15-20 s, control-bench tuning seeds 101-110, 200 MPa, h = 20)
-    lets the zone selector's measured error leave h on a noise excursion, after which
-    zone b's weak PID lets the wire elongate 1.3-1.4e-3 past r. The integral raises the
-    target until the creep stops, so the bias is learnt within each hold. On the nominal
-    wire the estimated error stays within 2e-5 of r in the hold: the integral does not
-    act.
+    within 2e-5 in the hold: the creep action does not act. The creep is counted from no
+    farther than ``hold_short_deadband`` on the too-short side (an elongation back to r
+    is the too-short correction below, not creep).
+    ``hold_short_deadband`` [fraction] and ``hold_ki_short`` [degC per unit strain and s]
+    (issue 15, defaults 5e-5 and 5000; 3e-4 and 0 in :meth:`p6` and :meth:`thesis`): the
+    too-short side (e > 0) of the hold. Its dead zone is narrower than the too-long
+    side's (``hold_deadband``), and an integral lowers the target at ``hold_ki_short`` *
+    (e - ``hold_short_deadband``) per second (at most ``hold_kc_max``; from 0 at every
+    hold), so the wire is cooled until it has elongated to within the dead zone. Cooling
+    costs no energy, unlike the heating of the too-long side. With the measured guard
+    (:class:`VariablePidOptions`) this side reads the smaller of the estimated and the
+    (filtered) measured error, so both must say the wire is short. Why: on a wire whose
+    transformation temperatures differ from the model's the estimate leads a fast
+    elongation by ~2e-4, the approach at 0 V ends on it and the wire stops 1.2-1.4e-4
+    short of r; inside a 1.5e-4 dead zone it stayed there for the rest of the step, never
+    within the 1e-4 reach tolerance (control-bench, 200 MPa, warm2 h = 20 seed 2 and
+    rho+5_epsL-5 h = 35 seed 2). A proportional action alone leaves an offset (the
+    estimated T1 is biased by 2-3 degC there, and the hysteresis needs the wire colder
+    than where it stopped).
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
     ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
@@ -150,6 +158,8 @@ class VariablePidGains:
     hold_cooling_margin: float = 0.5
     hold_ke: float = 10000.0
     hold_deadband: float = 1.5e-4
+    hold_short_deadband: float = 5e-5
+    hold_ki_short: float = 5000.0
     hold_kc: float = 30000.0
     hold_kc_deadband: float = 5e-5
     hold_kc_max: float = 10.0
@@ -178,8 +188,8 @@ class VariablePidGains:
         for name in ("t2_factor_cold", "t2_factor_hot"):
             _positive(name, getattr(self, name))
         for name in ("hold_kt", "hold_margin", "hold_cooling_margin", "hold_ke",
-                     "hold_deadband", "hold_kc", "hold_kc_deadband", "hold_kc_max",
-                     "hold_kc_delay", "t_max_band"):
+                     "hold_deadband", "hold_short_deadband", "hold_ki_short", "hold_kc",
+                     "hold_kc_deadband", "hold_kc_max", "hold_kc_delay", "t_max_band"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not 0.0 < self.eps_max < 0.2:
@@ -196,12 +206,14 @@ class VariablePidGains:
     _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
 
     #: the fields whose defaults are the "limits" tuning of issue 15, at their P6 values
-    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4), ("hold_kc", 0.0))
+    _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4), ("hold_short_deadband", 3e-4),
+           ("hold_ki_short", 0.0), ("hold_kc", 0.0))
 
     @classmethod
     def p6(cls) -> VariablePidGains:
         """The P6 tuning of issue 5 (the defaults before issue 15): ``hold_ke`` 2000,
-        ``hold_deadband`` 3e-4, no creep action (``hold_kc`` 0)."""
+        ``hold_deadband`` and ``hold_short_deadband`` 3e-4, no creep action (``hold_kc``
+        0)."""
         return cls().replace(**dict(cls._P6))
 
     @classmethod
@@ -410,7 +422,8 @@ class VariablePid:
       T* = min(T1_in + hold_cooling_margin, T_cool(sigma) + hold_margin)
       - ``hold_ke`` dz(e) + the creep shift of ``hold_kc`` (VariablePidGains), at most
       T_MAX - band, with dz the dead zone of half-width
-      ``hold_deadband`` (dz(e) = e - d above d, e + d below -d, else 0). When the wire is
+      ``hold_deadband`` d and ``hold_short_deadband`` d_s (dz(e) = e - d_s above d_s,
+      e + d below -d, else 0; above d_s an integral on e - d_s joins it). When the wire is
       too long (e < -d) the target rises and, past the austenite start, contracts it
       again; when it is too short (e > d, an overshoot of zone a) the target falls below
       T_cool, b starts, the ZoneSelector leaves H and the wire elongates back (with
@@ -491,6 +504,7 @@ class VariablePid:
         self._hold_c = 0.0  # zone h: largest creep since hold_kc_delay [fraction]
         self._hold_e0: float | None = None  # zone h: the error the creep is measured from
         self._hold_age = 0.0  # zone h: time since the start of the hold [s]
+        self._hold_i = 0.0  # zone h: the too-short integral's target shift [degC]
         self._tick_dt = self.dt
 
     def handover(self, integral_term: float) -> None:
@@ -508,6 +522,7 @@ class VariablePid:
         self._hold_c = 0.0
         self._hold_e0 = None
         self._hold_age = 0.0
+        self._hold_i = 0.0
 
     def set_options(self, options: VariablePidOptions) -> None:
         """Replace the options (at run time: the next tick uses them). The integrator and
@@ -595,15 +610,18 @@ class VariablePid:
             return self.v_sat * _clamp((g.t_max - T1) / g.t_max_band, 0.0, 1.0)
         return 0.0 if T1 >= g.t_max else self.v_sat
 
-    def hold_target(self, sigma: float, error: float, t1_entry: float = math.inf) -> float:
+    def hold_target(self, sigma: float, error: float, t1_entry: float = math.inf,
+                    short_error: float | None = None) -> float:
         """Zone h target temperature T* [degC] for the load ``sigma`` [MPa], the error and
-        the T1 at the entry into H (class docstring)."""
+        the T1 at the entry into H (class docstring); ``short_error`` (default ``error``)
+        is the error read on the too-short side, beyond ``hold_short_deadband``."""
         p = self.params
         g = self._gains
         t_cool = max(p.M_S, p.martensite_window(sigma)[0])
         base = min(t1_entry + g.hold_cooling_margin, t_cool + g.hold_margin)
-        d = g.hold_deadband
-        dz = error - d if error > d else error + d if error < -d else 0.0
+        d, ds = g.hold_deadband, g.hold_short_deadband
+        es = error if short_error is None else short_error
+        dz = es - ds if es > ds else error + d if error < -d else 0.0
         return min(base - g.hold_ke * dz, g.t_max - g.t_max_band)
 
     def _r_el(self, estimate: Estimate) -> float:
@@ -767,6 +785,7 @@ class VariablePid:
         self._hold_c = 0.0
         self._hold_e0 = None
         self._hold_age = 0.0
+        self._hold_i = 0.0
 
     def _update_guard(self, error: Any, dt: Any) -> None:
         """The measured error the guard and the clamp read (``measured_cutoff_hz``): the
@@ -808,13 +827,25 @@ class VariablePid:
         """The hold law of zone h (class docstring) around ``_h_entry_T1``."""
         p = self.params
         g = self._gains
-        target = self.hold_target(est.sigma, e, self._h_entry_T1)
+        # with the measured guard, the too-short side reads the smaller of the estimated
+        # and the measured error: both must say the wire is short (the estimate can lead
+        # an elongation by 2e-4 on a perturbed wire)
+        em = self._em_filtered
+        es = e if em is None or self.options.measured_guard <= 0.0 else min(e, em)
+        target = self.hold_target(est.sigma, e, self._h_entry_T1, short_error=es)
+        if g.hold_ki_short > 0.0:
+            self._hold_i = min(self._hold_i + g.hold_ki_short * max(
+                0.0, es - g.hold_short_deadband) * self._tick_dt, g.hold_kc_max)
+            target -= self._hold_i
         if g.hold_kc > 0.0:
             self._hold_age += self._tick_dt
             if self._hold_e0 is None or self._hold_age <= g.hold_kc_delay:
                 self._hold_e0 = e
-            # the elongation since (e falls as the wire elongates), its largest value
-            self._hold_c = max(self._hold_c, self._hold_e0 - e)
+            # the elongation since (e falls as the wire elongates), its largest value;
+            # from no farther than hold_short_deadband on the too-short side, where the
+            # elongation is the dead zone's own correction, not creep
+            e0 = min(self._hold_e0, g.hold_short_deadband)
+            self._hold_c = max(self._hold_c, e0 - e)
             shift = min(g.hold_kc * max(0.0, self._hold_c - g.hold_kc_deadband),
                         g.hold_kc_max)
             target = min(target + shift, g.t_max - g.t_max_band)

@@ -38,7 +38,10 @@ EXPECTED_FIELDS = {
     + [("covariance", "double[81]"), ("estimator_zone", "uint8"), ("innovation", "double"),
        ("nis", "double"), ("stale", "boolean"), ("nis_resistance", "double"),
        ("eps_l_correction", "double"), ("rho_correction", "double"), ("dt_correction", "double"),
-       ("mismatch", "uint8")],
+       ("mismatch", "uint8"), ("dt_a_correction", "double"), ("dt_m_correction", "double"),
+       ("t_inf_correction", "double")]
+    + [(f"{c}_correction_std", "double") for c in ("eps_l", "rho", "dt", "dt_a", "dt_m",
+                                                     "t_inf")],
     "ControlZone": [("tick", "uint64"), ("zone", "uint8"), ("transformation_zone", "uint8"),
                     ("held", "boolean")],
     "StrainReference": [("tick", "uint64"), ("strain", "double"), ("step_index", "uint32"),

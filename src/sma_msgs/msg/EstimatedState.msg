@@ -29,9 +29,23 @@ float64 innovation        # [dimensionless fraction] measured minus predicted st
 float64 nis               # [dimensionless] normalised innovation squared
 bool stale                # true when no new strain sample arrived for this estimate
 
-# Self-sensing and parameter adaptation (issue 14, sma_ekf.adaptive); NaN when not used.
+# Self-sensing and parameter adaptation (issue 14, sma_ekf.filter.adaptive, ekf_node parameter
+# adapt); each correction NaN when not estimated (not in adapt).
 float64 nis_resistance    # [dimensionless] NIS of the resistance channel; NaN without a sample
 float64 eps_l_correction  # [dimensionless fraction] estimated plant eps_L minus the model's
 float64 rho_correction    # [dimensionless] estimated common relative resistivity correction
 float64 dt_correction     # [degC] estimated common offset of A_S, A_F, M_S, M_F (plant minus model)
 uint8 mismatch            # [bit mask] windowed NIS test in alarm: 1 strain, 2 resistance
+# Appended after mismatch (the fields above keep their places); with adapt dT_A / dT_M
+# (instead of dT: dt_correction then NaN) and T_inf.
+float64 dt_a_correction   # [degC] estimated offset of A_S, A_F (plant minus model)
+float64 dt_m_correction   # [degC] estimated offset of M_S, M_F (plant minus model)
+float64 t_inf_correction  # [degC] estimated ambient offset: plant's ambient minus ekf t_inf
+# Standard deviation of each correction above (square root of its filter variance), same
+# unit as the correction; NaN when that correction is not estimated.
+float64 eps_l_correction_std  # [dimensionless fraction] std of eps_l_correction
+float64 rho_correction_std    # [dimensionless] std of rho_correction
+float64 dt_correction_std     # [degC] std of dt_correction
+float64 dt_a_correction_std   # [degC] std of dt_a_correction
+float64 dt_m_correction_std   # [degC] std of dt_m_correction
+float64 t_inf_correction_std  # [degC] std of t_inf_correction

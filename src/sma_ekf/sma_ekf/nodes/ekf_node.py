@@ -57,6 +57,13 @@ from sma_ekf.filter.adaptive import ADAPTABLE, AdaptiveEstimator
 from sma_ekf.filter import (DEFAULT_UNDERWEIGHTING, DEFAULT_UNDERWEIGHTING_RATIO,
                             INTERNAL_STATE, EstimatorDivergence, StateEstimator)
 
+#: the parameter corrections (sma_ekf.filter.adaptive.ADAPTABLE order): adapt name,
+#: EstimatedState field (its std: + "_std"; AdaptiveEstimate: name + "_correction[_std]"),
+#: unit on /diagnostics
+CORRECTIONS = (("eps_L", "eps_l_correction", "strain"), ("rho", "rho_correction", "1"),
+               ("dT", "dt_correction", "degC"), ("dT_A", "dt_a_correction", "degC"),
+               ("dT_M", "dt_m_correction", "degC"), ("T_inf", "t_inf_correction", "degC"))
+
 # chi-square(1) quantiles: a scalar NIS lies in [0.000982, 5.024] with probability 95 %
 NIS_LOW = 0.000982
 NIS_HIGH = 5.024
@@ -341,9 +348,9 @@ class EkfNode(LoopNode):
         m.nis = float(est.nis)
         m.stale = bool(est.stale)
         m.nis_resistance = float(est.nis_resistance)
-        m.eps_l_correction = float(est.eps_L_correction)
-        m.rho_correction = float(est.rho_correction)
-        m.dt_correction = float(est.dT_correction)
+        for a, field, _unit in CORRECTIONS:  # each correction and its std (NaN: off)
+            setattr(m, field, float(getattr(est, f"{a}_correction")))
+            setattr(m, f"{field}_std", float(getattr(est, f"{a}_correction_std")))
         m.mismatch = (1 if "strain" in est.mismatch else 0) | (
             2 if "resistance" in est.mismatch else 0)
         self._last_msg = m
@@ -357,21 +364,17 @@ class EkfNode(LoopNode):
         e = self.estimator.estimate
         t = max(self.last_tick, 0) * self.dt
         delay = self.params["conditioning_delay"]
-        return {"tick": self.last_tick, "sigma [MPa]": e.sigma, "h [W/(m^2 K)]": e.h,
-                "T1 [degC]": e.T1, "nis_inside_95": self.nis_inside_95(),
-                "stale": self.stale, "divergences": self.divergences,
-                "conditioning": t < delay, "sync_dropped": self._sync.dropped,
-                "eps_L correction [strain]": e.eps_L_correction,
-                "eps_L correction std [strain]": e.eps_L_correction_std,
-                "rho correction [1]": e.rho_correction,
-                "dT correction [degC]": e.dT_correction,
-                "dT correction std [degC]": e.dT_correction_std,
-                "dT_A correction [degC]": e.dT_A_correction,
-                "dT_M correction [degC]": e.dT_M_correction,
-                "T_inf correction [degC]": e.T_inf_correction,
-                "strain NIS window mean": self.estimator.monitors["strain"].mean,
-                "resistance NIS window mean": self.estimator.monitors["resistance"].mean,
-                "mismatch": ",".join(e.mismatch) or "none"}
+        d = {"tick": self.last_tick, "sigma [MPa]": e.sigma, "h [W/(m^2 K)]": e.h,
+             "T1 [degC]": e.T1, "nis_inside_95": self.nis_inside_95(),
+             "stale": self.stale, "divergences": self.divergences,
+             "conditioning": t < delay, "sync_dropped": self._sync.dropped}
+        for a, _field, unit in CORRECTIONS:
+            d[f"{a} correction [{unit}]"] = getattr(e, f"{a}_correction")
+            d[f"{a} correction std [{unit}]"] = getattr(e, f"{a}_correction_std")
+        d.update({"strain NIS window mean": self.estimator.monitors["strain"].mean,
+                  "resistance NIS window mean": self.estimator.monitors["resistance"].mean,
+                  "mismatch": ",".join(e.mismatch) or "none"})
+        return d
 
 
 def main(args: list[str] | None = None) -> int:

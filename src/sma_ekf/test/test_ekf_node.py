@@ -4,6 +4,7 @@ rejected samples, coasting on missing strain, parameter validation."""
 from __future__ import annotations
 
 import math
+import struct
 
 import pytest
 
@@ -13,7 +14,8 @@ pytest.importorskip("sma_msgs.msg")
 from rclpy.parameter import Parameter  # noqa: E402
 from sma_msgs.msg import ControlZone, EstimatedState, StrainMeasurement  # noqa: E402
 
-from sma_ekf.nodes.ekf_node import EkfNode  # noqa: E402
+from sma_ekf.filter.adaptive import ADAPTABLE, AdaptiveEstimate  # noqa: E402
+from sma_ekf.nodes.ekf_node import CORRECTIONS, EkfNode  # noqa: E402
 from sma_ekf.filter import StateEstimator  # noqa: E402
 from sma_plant.model import Actuator  # noqa: E402
 from sma_plant.ros import testing  # noqa: E402
@@ -22,6 +24,28 @@ from sma_plant.ros.testing import Harness  # noqa: E402
 
 
 ctx = testing.ctx  # the rclpy Context fixture
+
+
+#: EstimatedState field -> AdaptiveEstimate field (written out: not ekf_node's table)
+CORRECTION_FIELDS = {"eps_l_correction": "eps_L_correction",
+                     "rho_correction": "rho_correction", "dt_correction": "dT_correction",
+                     "dt_a_correction": "dT_A_correction",
+                     "dt_m_correction": "dT_M_correction",
+                     "t_inf_correction": "T_inf_correction"}
+
+
+def _corrections(m: EstimatedState) -> list[float]:
+    """Every parameter correction of an estimate and its standard deviation."""
+    return [getattr(m, f + sfx) for f in CORRECTION_FIELDS for sfx in ("", "_std")]
+
+
+def _same_corrections(m: EstimatedState, e) -> bool:
+    """The message's corrections and stds are the estimate's, bitwise (NaN = NaN)."""
+    ours = struct.pack("<12d", *_corrections(m))
+    theirs = struct.pack("<12d", *(float(getattr(e, name + sfx))
+                                   for name in CORRECTION_FIELDS.values()
+                                   for sfx in ("", "_std")))
+    return ours == theirs
 
 
 def _voltage(k: int) -> float:
@@ -67,6 +91,7 @@ def test_lockstep_equals_the_filter_and_waits_for_zone(ctx):
         assert m.tick == k
         assert (m.t1, m.sigma, m.h, m.strain) == (e.T1, e.sigma, e.h, e.strain)  # bitwise
         assert list(m.covariance) == [float(c) for c in e.covariance.ravel()]
+        assert all(math.isnan(v) for v in _corrections(m))  # adapt: none by default
     # a duplicate strain(k) (plant re-send) is answered with the same estimate
     pub_s.publish(StrainMeasurement(tick=n - 1, strain=samples[n - 1].strain_measured,
                                     voltage_applied=0.0))
@@ -161,6 +186,8 @@ def test_memory_rule_parameter(ctx):
                                                                value="zone_entry")])
     assert node.estimator.memory_rule == "zone_entry"
     node.destroy_node()
+
+
 def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
     """Issue 14: samples with a resistance are fused (the same numbers as
     AdaptiveEstimator called directly), the correction is published, and a strain noise
@@ -193,9 +220,77 @@ def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
         assert (math.isnan(m.nis_resistance) and math.isnan(e.nis_resistance)) or (
             m.nis_resistance == e.nis_resistance)
         assert m.eps_l_correction == e.eps_L_correction and math.isnan(m.rho_correction)
-        assert m.dt_correction == e.dT_correction
+        assert m.dt_correction == e.dT_correction and math.isnan(m.dt_a_correction)
+        assert _same_corrections(m, e)
         plant.step(_voltage(k))
     assert sum(math.isfinite(m.nis_resistance) for m in out) > 300
     assert out[-1].mismatch & 1
     assert node.diag.level == 1 and "mismatch" in node.diag._message
+    h.close()
+
+
+def test_every_correction_has_its_message_fields():
+    """ekf_node's table: each adaptable correction once, in ADAPTABLE order, with its
+    EstimatedState fields (value, std) and its AdaptiveEstimate fields."""
+    assert tuple(a for a, _f, _u in CORRECTIONS) == ADAPTABLE
+    assert {f: f"{a}_correction" for a, f, _u in CORRECTIONS} == CORRECTION_FIELDS
+    msg = EstimatedState.get_fields_and_field_types()
+    est = AdaptiveEstimate.__dataclass_fields__
+    for f, name in CORRECTION_FIELDS.items():
+        assert msg[f] == msg[f + "_std"] == "double"
+        assert name in est and name + "_std" in est
+
+
+def _heat_then_cool(k: int) -> float:
+    """1 V through the austenite window (dT_A, T_inf move), then 0 V through zone b
+    (dT_M moves): the profile of P3's pulses, shortened."""
+    return 1.0 if 40 <= k < 1800 else 0.0
+
+
+@pytest.mark.timeout(240)
+def test_lockstep_publishes_the_law_and_ambient_offsets(ctx):
+    """Issue 14: with adapt rho, dT_A, dT_M, T_inf every correction and its std is
+    published, bitwise AdaptiveEstimator's; eps_L and dT (not estimated) are NaN; each
+    estimated one is learnt where observable (moves from 0, std below its prior) and
+    /diagnostics carries the same numbers."""
+    from sma_plant.model.self_sensing import ResistanceSensor
+
+    from sma_ekf.filter.adaptive import DEFAULT_P0_ADAPT, AdaptiveEstimator
+
+    adapt = ("rho", "dT_A", "dT_M", "T_inf")
+    node = EkfNode(context=ctx, parameter_overrides=[
+        Parameter("clock", value="lockstep"), Parameter("adapt", value=list(adapt))])
+    h = Harness(ctx, node)
+    out: list[EstimatedState] = h.recorder(EstimatedState, "estimate")
+    pub_s = h.publisher(StrainMeasurement, "strain")
+    assert h.spin_until(lambda: pub_s.get_subscription_count() > 0
+                        and h.peer.count_publishers("estimate") > 0, 5.0)
+    plant = Actuator(noise_seed=6)
+    sensor = ResistanceSensor(seed=7)
+    ref = AdaptiveEstimator(adapt=adapt)
+    n = 2100
+    for k in range(n):
+        s = plant.state
+        v = _heat_then_cool(k - 1) if k else 0.0
+        r, var = sensor.measure(v, s.r_el)
+        pub_s.publish(StrainMeasurement(tick=k, strain=s.strain_measured, voltage_applied=v,
+                                        resistance=r, resistance_variance=var))
+        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
+        e = ref.step(v, s.strain_measured, resistance=r, resistance_variance=var)
+        m = out[k]
+        assert (m.tick, m.sigma, m.h, m.t1) == (k, e.sigma, e.h, e.T1)  # bitwise
+        assert _same_corrections(m, e), f"tick {k}"
+        assert math.isnan(m.eps_l_correction) and math.isnan(m.eps_l_correction_std)
+        assert math.isnan(m.dt_correction) and math.isnan(m.dt_correction_std)
+        plant.step(_heat_then_cool(k))
+    last = out[-1]
+    for a, f in (("rho", "rho_correction"), ("dT_A", "dt_a_correction"),
+                 ("dT_M", "dt_m_correction"), ("T_inf", "t_inf_correction")):
+        assert any(getattr(m, f) != 0.0 for m in out), f"{a} never moved"
+        assert 0.0 < getattr(last, f + "_std") < math.sqrt(DEFAULT_P0_ADAPT[a]), a
+    diag = node._diag_values()
+    assert diag["dT_A correction [degC]"] == last.dt_a_correction
+    assert diag["dT_M correction std [degC]"] == last.dt_m_correction_std
+    assert diag["T_inf correction std [degC]"] == last.t_inf_correction_std
+    assert math.isnan(diag["eps_L correction [strain]"])
     h.close()

@@ -123,8 +123,34 @@ class Run:
         return bool(self.messages.get(topic))
 
 
+def _connection_store(conn: Any, store: Any, own: dict[tuple[str, str], Any]) -> Any:
+    """The typestore that decodes ``conn``: ``store`` (the installed definitions) when the
+    bag's definition of the type is the installed one (or the bag has none), else a
+    typestore of the bag's own definition (``own``: cache), so that a bag recorded before
+    a message gained fields (EstimatedState, issue 14) still reads (without them)."""
+    from rosbags.interfaces import MessageDefinitionFormat
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+    msgdef = getattr(conn, "msgdef", None)
+    text = getattr(msgdef, "data", "") or ""
+    if not text or getattr(msgdef, "format", None) != MessageDefinitionFormat.MSG:
+        return store
+    try:
+        if store.generate_msgdef(conn.msgtype, ros_version=2)[0] == text:
+            return store
+    except Exception:  # the type is not installed: the bag's definition then
+        pass
+    key = (conn.msgtype, text)
+    if key not in own:
+        s = get_typestore(Stores.ROS2_JAZZY)
+        s.register(get_types_from_msg(text, conn.msgtype))
+        own[key] = s
+    return own[key]
+
+
 def read_run(path: str | Path) -> Run:
-    """Read a bag with rosbags (sma_msgs from the installed .msg files)."""
+    """Read a bag with rosbags (sma_msgs from the installed .msg files; a connection whose
+    definition in the bag differs from the installed one with the bag's own)."""
     import yaml
     from rosbags.rosbag2 import Reader
 
@@ -142,11 +168,13 @@ def read_run(path: str | Path) -> Run:
     counts: dict[str, int] = {}
     dups: dict[str, int] = {}
     diags: list[Any] = []
+    own: dict[tuple[str, str], Any] = {}
     with Reader(bag) as reader:
+        stores = {c.id: _connection_store(c, store, own) for c in reader.connections}
         for conn, _t, raw in reader.messages():
             topic = conn.topic
             counts[topic] = counts.get(topic, 0) + 1
-            msg = store.deserialize_cdr(raw, conn.msgtype)
+            msg = stores[conn.id].deserialize_cdr(raw, conn.msgtype)
             if topic == "/diagnostics":
                 diags.append(msg)
                 continue

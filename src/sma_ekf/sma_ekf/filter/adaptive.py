@@ -74,8 +74,10 @@ Measured (README): eps_L is not robustly observable on P5 (at the plateau it tra
 against Theta T1 / D with h unknown), and with the resistance channel a resistivity error
 moves dT; so no correction is on by default.
 
-The corrections are reported in :class:`AdaptiveEstimate` (``eps_L_correction``,
-``rho_correction`` and their standard deviations).
+The corrections are reported in :class:`AdaptiveEstimate` (``<name>_correction`` and
+its standard deviation ``<name>_correction_std`` for each name of ``adapt``, NaN for the
+others), and by ``ekf_node`` in ``sma_msgs/EstimatedState`` (``eps_l_correction``, ...,
+``t_inf_correction`` and their ``_std``).
 
 **Mismatch detection** (:class:`NisMonitor`): per channel the mean NIS over the last
 ``window`` samples against the two-sided 95 % bounds of chi^2(n)/n; a channel whose window

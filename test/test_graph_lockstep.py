@@ -15,14 +15,17 @@ to 5 s, so that 20-30 s of closed-loop control are compared (the full-length com
 - the bag holds every message that was published: every tick 0..n on every loop topic,
   counts equal to the ticks plus the re-sends that the nodes count on /diagnostics, and
   the metadata's counts; it is a rosbag2 bag (metadata version 9, MCAP storage) that
-  reads back with both rosbags and mcap (+ mcap-ros2-support), with equal contents;
+  reads back with both rosbags and mcap (+ mcap-ros2-support), with equal contents (the
+  estimate's parameter corrections too: NaN on the default graph);
 - `python -m sma_controller.report` writes the offline runner's metrics.json and plots.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -56,6 +59,16 @@ def p5_run(ros2run, tmp_path_factory):
     _bringup(ros2run, run_dir, "p5_case3", "--duration", str(DURATION),
              "-p", f"reference.delay={DELAY}")
     return run_dir
+
+
+CORRECTIONS = ("eps_l_correction", "rho_correction", "dt_correction", "dt_a_correction",
+               "dt_m_correction", "t_inf_correction")
+
+
+def _corrections(m) -> bytes:
+    """An EstimatedState's parameter corrections and their stds, packed (bitwise)."""
+    return struct.pack("<12d", *(getattr(m, f + s) for f in CORRECTIONS
+                                 for s in ("", "_std")))
 
 
 def _assert_equal(res):
@@ -191,6 +204,7 @@ def test_bag_is_rosbag2_v9_mcap_and_reads_back_with_mcap(p5_run):
     counts: dict[str, int] = {}
     strain: dict[int, float] = {}
     cov: dict[int, list[float]] = {}
+    corr: dict[int, bytes] = {}  # the parameter corrections and stds (issue 14), packed
     with open(run.path / files[0], "rb") as fh:
         reader = make_reader(fh, decoder_factories=[DecoderFactory()])
         summary = reader.get_summary()
@@ -202,11 +216,15 @@ def test_bag_is_rosbag2_v9_mcap_and_reads_back_with_mcap(p5_run):
                 strain.setdefault(decoded.tick, decoded.strain)
             elif channel.topic == "/sma/estimate":
                 cov.setdefault(decoded.tick, list(decoded.covariance))
+                corr.setdefault(decoded.tick, _corrections(decoded))
     assert counts == run.counts
     # the same values, bitwise, through both readers
     assert strain == {k: m.strain for k, m in run.messages["strain"].items()}
     k = max(cov)
     assert np.array_equal(np.asarray(cov[k]), np.asarray(run.messages["estimate"][k].covariance))
+    assert corr == {t: _corrections(m) for t, m in run.messages["estimate"].items()}
+    # adapt: none on the default graph, every correction NaN
+    assert corr[k] == struct.pack("<12d", *[math.nan] * 12)
 
 
 @pytest.mark.timeout(120)

@@ -18,7 +18,7 @@
     # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.experiments.protocols_control):
     # sma_controller.control.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
     # is the same with contraction_overshoot 8e-4, return_across_zones false, measured_guard 0, measured_clamp 0, hold_ke 2000,
-    # hold_deadband 3e-4, hold_short_deadband 3e-4, hold_ki_short 0, hold_kc 0. Thesis 9.1 as implemented before the tuning
+    # hold_deadband 3e-4, hold_short_deadband 3e-4, hold_kc 0. Thesis 9.1 as implemented before the tuning
     # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
     # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false,
     # measured_guard 0.0, measured_clamp 0.0;
@@ -50,8 +50,8 @@
       hold_cooling_margin:  0.5       # [degC] zone h: margin above the entry T1 after a cooling
       hold_ke:              10000.0   # [degC] zone h: target shift per unit strain error beyond the deadband (P6: 2000)
       hold_deadband:        0.00015   # [strain fraction] zone h: strain error dead zone half-width, wire too long (P6: 3e-4)
-      hold_short_deadband:  0.00005   # [strain fraction] zone h: dead zone half-width, wire too short (P6: 3e-4)
-      hold_ki_short:        5000.0    # [degC/s] zone h: target falls at this rate per unit strain beyond hold_short_deadband (P6: 0)
+      hold_short_deadband:  0.00015   # [strain fraction] zone h: dead zone half-width, wire too short (P6: 3e-4; recovery tuning: 5e-5)
+      hold_ki_short:        0.0       # [degC/s] zone h: target falls at this rate per unit strain beyond hold_short_deadband (recovery tuning: 5000)
       hold_kc:              30000.0   # [degC] zone h: target shift per unit strain of creep beyond hold_kc_deadband (P6: 0)
       hold_kc_deadband:     0.00005   # [strain fraction] zone h: dead zone half-width of the creep
       hold_kc_max:          10.0      # [degC] zone h: bound of the creep target shift and of the too-short integral's

@@ -17,8 +17,9 @@
     hold_after_cooling: true       # extension: zone h also after a cooling reaches the reference
     error_deadband: 0.0005         # [strain fraction] error band treated as zero (0: MODEL.md table)
     heat_when_too_long: true       # extension (issue 15): b/c with e < -error_deadband gives d (false: MODEL.md, P6)
-    leave_hold_beyond: 0.001       # [strain fraction] extension (issue 15): h is left when e < -this (0: never; MODEL.md, P6)
-    hold_after_free_heating: true  # extension (issue 15): d goes on to e = 0 and enters h (false: d becomes e in the deadband; MODEL.md, P6)
+    # off by default; on in the "recovery" tuning (leave_hold_beyond 0.001, hold_after_free_heating true; README)
+    leave_hold_beyond: 0.0         # [strain fraction] extension (issue 15): h is left when e < -this (0: never)
+    hold_after_free_heating: false # extension (issue 15): d goes on to e = 0 and enters h (false: d becomes e in the deadband)
     sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)
     qos_depth: 10                  # history depth of the loop topics (read-only)
     executor: events               # events | single | lean (read-only)

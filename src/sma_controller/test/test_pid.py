@@ -180,11 +180,11 @@ def test_defaults_are_the_limits_tuning_and_p6_thesis_presets():
     assert (g.a_kp, g.hold_margin, g.hold_ke, g.hold_deadband) == (-5000.0, 0.5, 1e4, 1.5e-4)
     assert (g.hold_kc, g.hold_kc_deadband, g.hold_kc_max, g.hold_kc_delay) == (
         3e4, 5e-5, 10.0, 2.0)
-    assert (g.hold_short_deadband, g.hold_ki_short) == (5e-5, 5000.0)
+    assert (g.hold_short_deadband, g.hold_ki_short) == (1.5e-4, 0.0)  # off: the mirror
     assert (p6.hold_ke, p6.hold_deadband, p6.hold_kc) == (2000.0, 3e-4, 0.0)
     assert (p6.hold_short_deadband, p6.hold_ki_short) == (3e-4, 0.0)
     assert {k for k in g.field_names() if getattr(g, k) != getattr(p6, k)} == {
-        "hold_ke", "hold_deadband", "hold_short_deadband", "hold_ki_short", "hold_kc"}
+        "hold_ke", "hold_deadband", "hold_short_deadband", "hold_kc"}
     assert (t.a_kp, t.hold_margin) == (-1000.0, 2.0)
     assert {k for k in g.field_names() if getattr(p6, k) != getattr(t, k)} == {"a_kp",
                                                                               "hold_margin"}
@@ -335,9 +335,10 @@ def _hold_voltage(target, T1=64.0, T2=55.0):
 
 
 def test_hold_too_short_side_cools_with_a_narrow_dead_zone_and_an_integral():
-    # entered after a cooling at 64 degC (target 64.5), the approach done (e = 0); then
-    # the estimate converges to a wire 1.5e-4 short of r
-    pid = VariablePid(P)
+    # the "recovery" values (off by default); entered after a cooling at 64 degC (target
+    # 64.5), the approach done (e = 0); then the estimate converges to a wire 1.5e-4 short
+    recovery = VariablePidGains(hold_short_deadband=5e-5, hold_ki_short=5000.0)
+    pid = VariablePid(P, recovery)
     pid.update(Z.B, -1e-4, est(T1=64.0))
     assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
     for k in range(1, 201):
@@ -371,6 +372,15 @@ def test_hold_too_short_side_cools_with_a_narrow_dead_zone_and_an_integral():
     pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
     assert pid.update(Z.H, -1.4e-4, est(T1=64.0, T2=55.0)) == pytest.approx(
         _hold_voltage(64.5), rel=1e-9)
+    # the defaults: one dead zone of 1.5e-4 on both sides, no integral, the estimate read
+    d = VariablePid(P)
+    d.update(Z.B, -1e-4, est(T1=64.0))
+    d.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0)
+    for _ in range(400):
+        v = d.update(Z.H, 1.4e-4, est(T1=64.0, T2=55.0), measured_error=3e-4)
+    assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
+    v = d.update(Z.H, 2e-4, est(T1=64.0, T2=55.0), measured_error=0.0)  # e, not min(e, e_m)
+    assert v == pytest.approx(_hold_voltage(64.5 - 1e4 * 5e-5), rel=1e-9)
     # P6 tuning: one dead zone of 3e-4 on both sides, no integral
     p6 = VariablePid(P, VariablePidGains.p6(), options=VariablePidOptions.p6())
     p6.update(Z.B, -1e-4, est(T1=64.0))

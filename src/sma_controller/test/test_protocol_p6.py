@@ -245,7 +245,15 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
                                     "heat_when_too_long": False, "leave_hold_beyond": 0.0,
                                     "hold_after_free_heating": False}
     assert pc.tuning()["zone_selector"]["heat_when_too_long"] is True
-    assert pc.tuning()["zone_selector"]["leave_hold_beyond"] == 1e-3
+    assert pc.tuning()["zone_selector"]["leave_hold_beyond"] == 0.0
+    rrec = pc.tuning("recovery")
+    assert rrec["zone_selector"]["leave_hold_beyond"] == 1e-3
+    assert rrec["zone_selector"]["hold_after_free_heating"] is True
+    assert rrec["variable_gains_changed"]["hold_ki_short"] == 5000.0
+    kw = pc.tuning_kwargs("recovery")
+    assert kw["gains"] == VariablePidGains().replace(hold_short_deadband=5e-5,
+                                                     hold_ki_short=5000.0)
+    assert kw["options"] == VariablePidOptions()
     assert rec["variable_gains_changed"] == {}
     assert rec["variable_options"]["error_source"] == "measured"
 

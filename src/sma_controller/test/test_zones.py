@@ -199,7 +199,7 @@ def test_h_is_left_when_the_wire_is_too_long_beyond_leave_hold_beyond():
         assert 1e-5 * k_exit <= lhb < 1e-5 * (k_exit + 1) + 1e-12
         assert zones[k_exit:] == [Z.D] * (300 - k_exit)  # (xi 0 would give f)
     # the wire too short does not leave H (the hold law cools it: a b start leaves H)
-    sel = ZoneSelector(P)
+    sel = ZoneSelector(P, leave_hold_beyond=1e-3)
     heating_ramp(sel, n=1000)
     assert {sel.update(85.0, 200.0, 0.5, 0.5, 3e-3, 0.02) for _ in range(50)} == {Z.H}
     with pytest.raises(ValueError, match="leave_hold_beyond"):
@@ -371,8 +371,8 @@ def cooling_run(sel, n=600, e_cross_T=65.0):
 def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
     sel, thesis = ZoneSelector(P), ZoneSelector.thesis(P)
     assert (sel.hold_after_cooling, sel.error_deadband, sel.heat_when_too_long,
-            sel.leave_hold_beyond, sel.hold_after_free_heating) == (True, 5e-4, True, 1e-3,
-                                                                    True)
+            sel.leave_hold_beyond, sel.hold_after_free_heating) == (True, 5e-4, True, 0.0,
+                                                                    False)
     assert (thesis.hold_after_cooling, thesis.error_deadband, thesis.heat_when_too_long,
             thesis.leave_hold_beyond, thesis.hold_after_free_heating) == (
                 False, 0.0, False, 0.0, False)

@@ -176,23 +176,28 @@ class ZoneSelector:
        with ``hold_after_cooling``) does not count until it has stopped once. With b > 0
        a b/c flicker that leaves the strain within the deadband (the hold after a cooling
        sits on the b boundary, where the estimate's noise toggles the rate sign) keeps H.
-       Extension (``leave_hold_beyond``, 1e-3 by default, issue 15; 0 = never, MODEL.md,
-       the thesis and the P6 tuning): H is also left when the wire is too long by more
-       than that, e < -``leave_hold_beyond`` (the settling band of the benchmark). The
+       Extension (``leave_hold_beyond``, issue 15; 0 = never, the default, as MODEL.md,
+       the thesis and the P6 tuning; 1e-3 in the "recovery" tuning of
+       ``sma_controller.experiments.protocols_control``): H is also left when the wire
+       is too long by more than that, e < -``leave_hold_beyond`` (the settling band of
+       the benchmark). The
        hold works in estimated temperatures; on a wire whose transformation temperatures
        are 2 degC below the model's, the estimated T1 was 14 degC high after a contraction
        at h = 5 and the hold kept the true wire below its austenite start, 1.3e-3 too long
        for the rest of the step (control-bench, cold2, random seed 3, the last step),
        while the latch waited for a b/c start that never came. Leaving H gives d (full
-       voltage) and the contraction is redone on the measured error;
+       voltage) and the contraction is redone on the measured error. Not the default: on
+       the control benchmark the recovery tuning fixed that step but not the benchmark
+       as a whole (README, "Controllers against the physical limits");
     4. h entry, no reference change on this tick: the zone was A, e >= 0, e was < 0 at
        some tick of this stay in A (e *reached* 0 from below: a reference step that makes
        e > 0 while heating does not enter H) and the transformation zone is not b or c.
        Extension (``hold_after_cooling``, on by default, the P6 tuning; off in MODEL.md
        and the thesis, which says in 9: "a similar zone could be defined for the cooling
        direction"): also from B or C when e <= 0 after e was > 0 during this stay (the
-       elongation reached the reference). Extension (``hold_after_free_heating``, on by
-       default, issue 15; off in MODEL.md, the thesis and the P6 tuning): also from D when
+       elongation reached the reference). Extension (``hold_after_free_heating``, issue
+       15; off by default as in MODEL.md, the thesis and the P6 tuning, on in the
+       "recovery" tuning): also from D when
        0 <= e <= b and the transformation zone is not b or c (see 8);
     5. f: xi <= xi_tolerance and e < -b (fully austenitic, the wire cannot contract any
        more); g: xi >= 1 - xi_tolerance and e > b (fully martensitic, cannot elongate any
@@ -257,8 +262,8 @@ class ZoneSelector:
                  xi_tolerance: float = 0.01, strain_rate_cutoff_hz: float = 1.0,
                  strain_rate_deadband: float = 2e-3, use_estimator_zone: bool = True,
                  hold_after_cooling: bool = True, error_deadband: float = 5e-4,
-                 heat_when_too_long: bool = True, leave_hold_beyond: float = 1e-3,
-                 hold_after_free_heating: bool = True) -> None:
+                 heat_when_too_long: bool = True, leave_hold_beyond: float = 0.0,
+                 hold_after_free_heating: bool = False) -> None:
         self.params = params
         self.dt = _positive("dt", params.t_s if dt is None else dt)
         self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", derivative_cutoff_hz,

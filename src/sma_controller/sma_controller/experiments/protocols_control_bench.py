@@ -76,7 +76,8 @@ DELAY = 30.0  # [s]
 N_STEPS = 4
 CONTROLLERS = ("variable", "fixed", "ideal")
 #: "thesis": the variable PID with ``--tuning thesis`` (thesis 9.1, MODEL.md 9)
-ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6")
+#: "recovery": the variable PID with ``--tuning recovery`` (protocols_control.RECOVERY)
+ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
          "seeds": (1,), "controllers": ("variable", "fixed", "ideal", "thesis")}
 
@@ -167,14 +168,14 @@ def case_key(case: dict[str, Any]) -> str:
 def _kind_and_tuning(controller: str) -> tuple[str, str]:
     if controller == "thesis":
         return "variable", "thesis"
-    if controller == "p6":
-        return "variable", "p6"
+    if controller in ("p6", "recovery"):
+        return "variable", controller
     return controller, pc.DEFAULT_TUNING
 
 
 def tuning_fingerprint(controller: str) -> str | None:
     """A short hash of the variable PID's gains, options and zone selector arguments of
-    ``controller`` ("variable", "thesis", "p6"; None for the others): a cached result
+    ``controller`` ("variable", "thesis", "p6", "recovery"; None for the others): a cached result
     made with other values (the library defaults changed since) is not reused."""
     kind, tuning = _kind_and_tuning(controller)
     if kind != "variable":
@@ -415,7 +416,7 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
     conds = sorted({(r["case"]["wire"], r["case"]["sigma"], r["case"]["h"],
                      r["case"]["reference"]) for r in results})
     colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green",
-              "thesis": "tab:orange", "p6": "tab:purple"}
+              "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)
     width = 0.8 / max(1, len(ctls))

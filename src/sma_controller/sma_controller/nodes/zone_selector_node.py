@@ -31,9 +31,9 @@ Parameters: the ZoneSelector's (``derivative_cutoff_hz``, ``hold_s``, ``xi_toler
 ``hold_after_cooling``, ``error_deadband``, ``heat_when_too_long``, ``leave_hold_beyond``,
 ``hold_after_free_heating``; changeable at run time, the selector's filter states are
 kept; the defaults are the ZoneSelector's, i.e. the P6 tuning ``hold_after_cooling:
-true``, ``error_deadband: 5e-4`` and issue 15's ``heat_when_too_long: true``,
-``leave_hold_beyond: 1e-3`` and ``hold_after_free_heating: true``: set them to false, 0.0,
-false, 0.0 and false
+true``, ``error_deadband: 5e-4`` and issue 15's ``heat_when_too_long: true``, with
+``leave_hold_beyond: 0.0`` and ``hold_after_free_heating: false`` (issue 15's "recovery"
+tuning sets 1e-3 and true): set the first three to false, 0.0 and false
 (:data:`sma_controller.control.zones.THESIS_ZONE_SELECTOR`) for the MODEL.md section 9 table
 exactly), ``sample_time`` (the selector's dt; ``model.t_s`` is not used) and the
 model parameters ``model.*`` (the selector reads A_S, A_F, M_S, M_F, C_A, C_M,
@@ -93,11 +93,12 @@ SELECTOR_SPECS = [
               "zone d (full voltage); false: MODEL.md 9 and the P6 tuning"),
     ParamSpec("leave_hold_beyond", _D["leave_hold_beyond"], "extension (issue 15): zone h "
               "is left when the wire is too long by more than this (e < -it: the hold has "
-              "lost the wire); 0: never (MODEL.md 9 and the P6 tuning)", "strain fraction",
+              "lost the wire); 0: never (the default, MODEL.md 9; recovery tuning 1e-3)",
+              "strain fraction",
               0.0, 0.01),
     ParamSpec("hold_after_free_heating", _D["hold_after_free_heating"], "extension (issue "
               "15): zone d goes on while e < 0 and enters h at the reference, as a does; "
-              "false: d becomes e inside the error deadband (MODEL.md 9, the P6 tuning)"),
+              "false (the default, MODEL.md 9): d becomes e inside the error deadband"),
 ]
 SELECTOR_KEYS = tuple(s.name for s in SELECTOR_SPECS)
 

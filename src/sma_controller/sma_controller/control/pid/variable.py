@@ -82,17 +82,21 @@ class VariablePidGains:
     energy of the perturbed wires from 1.02-1.04 to 1.05-1.21 times the ideal's, an
     integral on the creep up to 1.22 (it winds up once the creep has stopped, the
     hysteresis keeping the elongation). On the nominal wire the estimated strain stays
-    within 2e-5 in the hold: the creep action does not act. The creep is counted from no
-    farther than ``hold_short_deadband`` on the too-short side (an elongation back to r
-    is the too-short correction below, not creep).
+    within 2e-5 in the hold: the creep action does not act. With the too-short integral
+    below, the creep is counted from no farther than ``hold_short_deadband`` on the
+    too-short side (an elongation back to r is that integral's correction, not creep).
     ``hold_short_deadband`` [fraction] and ``hold_ki_short`` [degC per unit strain and s]
-    (issue 15, defaults 5e-5 and 5000; 3e-4 and 0 in :meth:`p6` and :meth:`thesis`): the
-    too-short side (e > 0) of the hold. Its dead zone is narrower than the too-long
-    side's (``hold_deadband``), and an integral lowers the target at ``hold_ki_short`` *
-    (e - ``hold_short_deadband``) per second (at most ``hold_kc_max``; from 0 at every
-    hold), so the wire is cooled until it has elongated to within the dead zone. Cooling
-    costs no energy, unlike the heating of the too-long side. With the measured guard
-    (:class:`VariablePidOptions`) this side reads the smaller of the estimated and the
+    (issue 15, defaults 1.5e-4 and 0: the too-short side mirrors the too-long side; 3e-4
+    and 0 in :meth:`p6` and :meth:`thesis`; 5e-5 and 5000 in the "recovery" tuning of
+    ``sma_controller.experiments.protocols_control``, not the default: on the control
+    benchmark it fixed the steps below but not the benchmark as a whole, README): the
+    too-short side (e > 0) of the hold. Its dead zone can be narrower than the
+    too-long side's (``hold_deadband``), and an integral (``hold_ki_short`` > 0) lowers
+    the target at ``hold_ki_short`` * (e - ``hold_short_deadband``) per second (at most
+    ``hold_kc_max``; from 0 at every hold), so the wire is cooled until it has elongated
+    to within the dead zone. Cooling costs no energy, unlike the heating of the too-long
+    side. With the integral and the measured guard (:class:`VariablePidOptions`) this
+    side reads the smaller of the estimated and the
     (filtered) measured error, so both must say the wire is short. Why: on a wire whose
     transformation temperatures differ from the model's the estimate leads a fast
     elongation by ~2e-4, the approach at 0 V ends on it and the wire stops 1.2-1.4e-4
@@ -158,8 +162,8 @@ class VariablePidGains:
     hold_cooling_margin: float = 0.5
     hold_ke: float = 10000.0
     hold_deadband: float = 1.5e-4
-    hold_short_deadband: float = 5e-5
-    hold_ki_short: float = 5000.0
+    hold_short_deadband: float = 1.5e-4
+    hold_ki_short: float = 0.0
     hold_kc: float = 30000.0
     hold_kc_deadband: float = 5e-5
     hold_kc_max: float = 10.0
@@ -827,13 +831,16 @@ class VariablePid:
         """The hold law of zone h (class docstring) around ``_h_entry_T1``."""
         p = self.params
         g = self._gains
-        # with the measured guard, the too-short side reads the smaller of the estimated
-        # and the measured error: both must say the wire is short (the estimate can lead
-        # an elongation by 2e-4 on a perturbed wire)
+        # the too-short integral on (hold_ki_short > 0): with the measured guard, the
+        # too-short side reads the smaller of the estimated and the measured error, so
+        # both must say the wire is short (the estimate can lead an elongation by 2e-4 on
+        # a perturbed wire); off, the too-short side is the too-long side's mirror
+        short = g.hold_ki_short > 0.0
         em = self._em_filtered
-        es = e if em is None or self.options.measured_guard <= 0.0 else min(e, em)
+        es = (min(e, em) if short and em is not None and self.options.measured_guard > 0.0
+              else e)
         target = self.hold_target(est.sigma, e, self._h_entry_T1, short_error=es)
-        if g.hold_ki_short > 0.0:
+        if short:
             self._hold_i = min(self._hold_i + g.hold_ki_short * max(
                 0.0, es - g.hold_short_deadband) * self._tick_dt, g.hold_kc_max)
             target -= self._hold_i
@@ -842,9 +849,9 @@ class VariablePid:
             if self._hold_e0 is None or self._hold_age <= g.hold_kc_delay:
                 self._hold_e0 = e
             # the elongation since (e falls as the wire elongates), its largest value;
-            # from no farther than hold_short_deadband on the too-short side, where the
-            # elongation is the dead zone's own correction, not creep
-            e0 = min(self._hold_e0, g.hold_short_deadband)
+            # with the too-short integral, from no farther than hold_short_deadband on
+            # the too-short side, where the elongation is its correction, not creep
+            e0 = min(self._hold_e0, g.hold_short_deadband) if short else self._hold_e0
             self._hold_c = max(self._hold_c, e0 - e)
             shift = min(g.hold_kc * max(0.0, self._hold_c - g.hold_kc_deadband),
                         g.hold_kc_max)

@@ -240,8 +240,8 @@ def _same(a: float, b: float) -> bool:
 
 def replay_estimator(run: Run, ticks: list[int], zones_in: list[int | None]
                      ) -> list[Any] | None:
-    """The ekf_node's estimator replayed on the recorded inputs (the voltage and strain
-    of each strain sample, the zone it was given): its Estimates if they equal the
+    """The ekf_node's estimator replayed on the recorded inputs (the voltage, strain and
+    resistance of each strain sample, the zone it was given): its Estimates if they equal the
     recorded estimates bitwise (then prediction_zone and innovation_variance are the
     filter's own), else None."""
     from sma_ekf.nodes.ekf_node import EKF_SPECS, EkfNode
@@ -264,7 +264,10 @@ def replay_estimator(run: Run, ticks: list[int], zones_in: list[int | None]
         else:
             volt = float(sm.voltage_applied)
             volt = volt if math.isfinite(volt) else 0.0
-        e = est.step(volt, float(sm.strain), zin)
+        # the resistance sample as the node fuses it (NaN: none; bags without the field)
+        e = est.step(volt, float(sm.strain), zin,
+                     resistance=float(getattr(sm, "resistance", math.nan)),
+                     resistance_variance=float(getattr(sm, "resistance_variance", math.nan)))
         rec = m["estimate"][k]
         if not all(_same(float(getattr(e, a)), float(getattr(rec, b))) for a, b in _EST_FIELDS) \
                 or int(e.zone) != int(rec.estimator_zone) \

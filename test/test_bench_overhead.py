@@ -26,7 +26,7 @@ def _synthetic(ratio_composed: float, cpu: float, p99: float) -> dict:
           "graph_cpu_percent": cpu, "exit_code": 0}
     return {"scenario": "p6_square", "controller": "variable", "scheduling": "normal",
             "cores": 2, "load_before": 1.0,
-            "offline": {"sim_s": 10.0, "wall_s": 0.5, "speed_factor": 20.0,
+            "offline": {"ticks": 2000, "sim_s": 10.0, "wall_s": 0.5, "speed_factor": 20.0,
                         "us_per_tick": 250.0},
             "lockstep": {"processes": {"speed_factor": 2.0, "ratio": 0.1,
                                        "graph_cpu_percent": 90.0},
@@ -83,6 +83,56 @@ def test_one_short_run_reports_every_mode(tmp_path):
     assert {"plant", "estimator", "controller"} <= set(r["lockstep"]["processes"]["cpu_percent"])
     # the printed summary carries the same figures
     text = proc.stdout
+    for line in bench_overhead.summary_lines(r):
+        assert f"[overhead] {line}" in text
+
+
+def test_floor_is_set_against_the_budget_of_the_processes():
+    """The floor's time per tick (5 ms / speed) against the time the processes' target
+    allows (the offline loop's 250 us / 0.15 = 1.667 ms), both ways."""
+    r = _synthetic(0.4, 30.0, 1.5)
+    r["lockstep"]["floor"] = {"speed_factor": 4.0, "ratio": 0.2, "graph_cpu_percent": 80.0}
+    text = "\n".join(bench_overhead.summary_lines(r))
+    assert "lockstep processes: 2.00x real time = 0.100x the offline loop (target >= 0.15: " \
+           "NOT met); 2.500 ms per tick" in text
+    assert "floor: the middleware alone costs 1.250 ms per tick = 0.200x the offline loop; " \
+           "the processes target (>= 0.15x) allows 1.667 ms per tick: the floor leaves " \
+           "0.417 ms per tick for the science and the nodes' code" in text
+    assert "processes: 2.500 ms per tick, 1.250 ms above the floor" in text
+    r["lockstep"]["floor"].update(speed_factor=2.0, ratio=0.1)
+    text = "\n".join(bench_overhead.summary_lines(r))
+    assert "floor: the middleware alone costs 2.500 ms per tick = 0.100x the offline loop; " \
+           "the processes target (>= 0.15x) allows 1.667 ms per tick: the floor alone is " \
+           "1.50x the budget: the target is NOT reachable" in text
+
+
+@pytest.mark.timeout(200)
+def test_floor_mode_runs_the_handshake(tmp_path):
+    """--modes floor: the five processes without science tick 600 lockstep handshakes
+    (the plant stops at 3 s only if every voltage_cmd(k) came back) and the figures are
+    finite and consistent with the offline loop's."""
+    out = tmp_path / "floor.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "sma_controller.bench_overhead", "--modes", "floor",
+         "--lockstep-seconds", "3", "--realtime-seconds", "0", "--reference-delay", "1",
+         "--json", str(out), "--log-dir", str(tmp_path / "logs")],
+        capture_output=True, text=True, timeout=180, env=dict(os.environ), check=False)
+    sys.stdout.write(proc.stdout[-3000:])
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    r = json.loads(out.read_text())
+    ls = r["lockstep"]["floor"]
+    assert ls["exit_code"] == 0 and ls["sim_s"] == pytest.approx(3.0)
+    assert math.isfinite(ls["speed_factor"]) and ls["speed_factor"] > 0
+    assert math.isclose(ls["ratio"], ls["speed_factor"] / r["offline"]["speed_factor"])
+    assert r["realtime"] == {}
+    # every role ran as the floor's node, none of the real executables
+    assert {"plant", "estimator", "zone_selector", "controller", "reference"} == set(
+        ls["cpu_percent"])
+    logs = tmp_path / "logs" / "lockstep_floor_events" / "logs"
+    for role in ls["cpu_percent"]:
+        assert f"floor {role}: the topics and handshake of" in (logs / f"{role}.log").read_text()
+    text = proc.stdout
+    assert f"the middleware alone costs {5.0 / ls['speed_factor']:.3f} ms per tick" in text
     for line in bench_overhead.summary_lines(r):
         assert f"[overhead] {line}" in text
 

@@ -2,8 +2,8 @@
 
     python -m sma_controller.bench_overhead [--scenario p6_square] [--controller variable]
         [--lockstep-seconds 30] [--realtime-seconds 30] [--reference-delay 5]
-        [--modes processes,composed] [--priority normal] [--executor events]
-        [--json FILE]
+        [--modes processes,composed[,composed-dds,floor]] [--priority normal]
+        [--executor events] [--json FILE]
 
 On the same scenario and machine, one after the other in this command:
 
@@ -15,7 +15,11 @@ On the same scenario and machine, one after the other in this command:
    in one process, ``bringup --compose``; ``composed-dds``: the same without intra-process
    delivery, to compare): the bring-up's lockstep run (no bag) of the
    same simulated time, its speed (simulated time / wall time of the ticking, from the
-   plant's log) and the **ratio to the offline loop**, and the CPU of the graph;
+   plant's log), its wall time per tick, the **ratio to the offline loop**, and the CPU of
+   the graph; ``floor``: the separate processes' topology (topics, message types, QoS,
+   executor, handshake) with no science (:mod:`sma_controller.graph.floor`), what the
+   middleware alone costs per tick, set against the time per tick the target of the
+   separate processes allows (lockstep only);
 3. **real time**, per mode: :func:`sma_controller.graph.bench.run_bench` (200 Hz, the
    probe, :class:`~sma_controller.graph.bench.StallMonitor` and CPU windows): tick rate,
    missed ticks, strain-to-voltage latency p50 / p99 (probe and the plant's own), CPU of
@@ -59,15 +63,17 @@ from sma_controller.graph.bringup import (
     priority_text,
 )
 
-MODES = ("processes", "composed", "composed-dds")
+MODES = ("processes", "composed", "composed-dds", "floor")
 #: the modes run by default (composed-dds: composed without intra-process delivery, to
-#: compare)
+#: compare; floor: the separate processes' topology without science, lockstep only)
 DEFAULT_MODES = ("processes", "composed")
-#: mode -> (compose, intra_process)
-MODE_OPTIONS = {"processes": (False, True), "composed": (True, True),
-                "composed-dds": (True, False)}
-#: the issue's targets (ratios to the offline loop; real time composed)
-TARGET_LOCKSTEP = {"composed": 0.35, "processes": 0.15, "composed-dds": 0.35}
+#: mode -> the bring-up's RunOptions of the mode
+MODE_OPTIONS: dict[str, dict[str, bool]] = {
+    "processes": {}, "composed": {"compose": True},
+    "composed-dds": {"compose": True, "intra_process": False}, "floor": {"floor": True}}
+#: the issue's targets (ratios to the offline loop; real time composed); the floor is
+#: held against the target of the separate processes it is the floor of
+TARGET_LOCKSTEP = {"composed": 0.35, "processes": 0.15, "composed-dds": 0.35, "floor": 0.15}
 TARGET_RT_CPU = 35.0  # [% of one core], composed
 TARGET_RT_P99_MS = 2.0
 
@@ -112,13 +118,13 @@ def offline_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controller
 
 
 def lockstep_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controller: str,
-                   seconds: float, dom: int, workdir: Path, compose: bool,
-                   executor: str = "events", intra_process: bool = True) -> dict[str, Any]:
-    """One lockstep bring-up (no bag) of ``seconds`` simulated: its speed and CPU."""
+                   seconds: float, dom: int, workdir: Path, executor: str = "events",
+                   **mode: bool) -> dict[str, Any]:
+    """One lockstep bring-up (no bag) of ``seconds`` simulated, with the RunOptions
+    ``mode`` (:data:`MODE_OPTIONS`): its speed and CPU."""
     opts = RunOptions(scenario=sc, clock="lockstep", controller=controller,
                       duration=float(seconds), log_dir=workdir, domain_id=dom,
-                      overrides=overrides, compose=compose, executor=executor, quiet=True,
-                      intra_process=intra_process)
+                      overrides=overrides, executor=executor, quiet=True, **mode)
     b = Bringup(opts)
     b.plan()
     code = b.run()
@@ -136,6 +142,36 @@ def ratio(a: float | None, b: float | None) -> float:
     return a / b
 
 
+def ms_per_tick(ls: dict[str, Any], dt: float) -> float:
+    """Wall time [ms] of one tick of a lockstep run of tick period ``dt`` [s]."""
+    return 1e3 * dt / ls["speed_factor"] if ls.get("speed_factor") else math.nan
+
+
+def floor_lines(r: dict[str, Any], dt: float) -> list[str]:
+    """What the floor says of the processes' target: its time per tick against the
+    time per tick the target allows (the offline loop's / the target ratio), and what
+    the real processes spend above it (the science and the nodes' own code)."""
+    lines = []
+    allowed = r["offline"]["us_per_tick"] * 1e-3 / TARGET_LOCKSTEP["processes"]
+    for key, ls in r.get("lockstep", {}).items():
+        if key.split(" ")[0] != "floor":
+            continue
+        floor = ms_per_tick(ls, dt)
+        verdict = (f"the floor alone is {floor / allowed:.2f}x the budget: the target is NOT "
+                   "reachable with this middleware and topology" if floor > allowed else
+                   f"the floor leaves {allowed - floor:.3f} ms per tick for the science and "
+                   "the nodes' code")
+        lines.append(f"{key}: the middleware alone costs {floor:.3f} ms per tick = "
+                     f"{ls['ratio']:.3f}x the offline loop; the processes target "
+                     f"(>= {TARGET_LOCKSTEP['processes']:g}x) allows {allowed:.3f} ms per "
+                     f"tick: {verdict}")
+        real = r["lockstep"].get(key.replace("floor", "processes", 1))
+        if real is not None:
+            lines.append(f"  processes: {ms_per_tick(real, dt):.3f} ms per tick, "
+                         f"{ms_per_tick(real, dt) - floor:.3f} ms above the floor")
+    return lines
+
+
 def summary_lines(r: dict[str, Any]) -> list[str]:
     """The report's lines (also what the test parses)."""
     off = r["offline"]
@@ -144,13 +180,16 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
              f"{r.get('load_before', '?')}",
              f"offline ClosedLoop: {off['sim_s']:.1f} s simulated in {off['wall_s']:.2f} s: "
              f"{off['speed_factor']:.2f}x real time ({off['us_per_tick']:.0f} us per tick)"]
+    dt = off["sim_s"] / off["ticks"] if off.get("ticks") else math.nan
     for key, ls in r.get("lockstep", {}).items():
         mode = key.split(" ")[0]
         target = TARGET_LOCKSTEP.get(mode)
         met = "met" if ls["ratio"] >= target else "NOT met"
         lines.append(f"lockstep {key:9s}: {ls['speed_factor']:.2f}x real time = "
                      f"{ls['ratio']:.3f}x the offline loop (target >= {target:g}: {met}); "
+                     f"{ms_per_tick(ls, dt):.3f} ms per tick; "
                      f"graph CPU {ls['graph_cpu_percent']:.1f} % of one core")
+    lines += floor_lines(r, dt)
     for mode, rt in r.get("realtime", {}).items():
         p = rt["probe"]
         pl = rt.get("plant_log", {})
@@ -195,7 +234,8 @@ def build_parser() -> argparse.ArgumentParser:
                          "to this, so a short run is closed-loop control; default 5)")
     ap.add_argument("--modes", default=",".join(DEFAULT_MODES),
                     help="graph modes, comma separated: processes, composed, composed-dds "
-                         "(composed without intra-process delivery; default: processes,"
+                         "(composed without intra-process delivery), floor (the processes' "
+                         "topology without science, lockstep only; default: processes,"
                          "composed)")
     ap.add_argument("--executor", default="events", metavar="events|lean|single[,...]",
                     help="the nodes' executor (default events); several, comma separated: "
@@ -223,7 +263,7 @@ def main(argv: list[str] | None = None) -> int:
         modes = [m.strip() for m in ns.modes.split(",") if m.strip()]
         bad = [m for m in modes if m not in MODES]
         if bad or not modes:
-            raise BringupError(f"--modes {ns.modes!r}: processes, composed, composed-dds")
+            raise BringupError(f"--modes {ns.modes!r}: {', '.join(MODES)}")
         executors = [e.strip() for e in ns.executor.split(",") if e.strip()]
         if not executors or any(e not in EXECUTORS for e in executors):
             raise BringupError(f"--executor {ns.executor!r}: {', '.join(EXECUTORS)}")
@@ -247,21 +287,18 @@ def main(argv: list[str] | None = None) -> int:
             # the key: the mode, with the executor when it is not the only, default one
             key = mode if executors == ["events"] else f"{mode} ({ex})"
             print(f"[overhead] lockstep, {key}", flush=True)
-            compose, intra = MODE_OPTIONS[mode]
             ls = lockstep_speed(sc, overrides, controller, ns.lockstep_seconds, dom,
-                                workdir / f"lockstep_{mode}_{ex}", compose, executor=ex,
-                                intra_process=intra)
+                                workdir / f"lockstep_{mode}_{ex}", executor=ex,
+                                **MODE_OPTIONS[mode])
             ls["ratio"] = ratio(ls["speed_factor"], report["offline"]["speed_factor"])
             report["lockstep"][key] = ls
             code = code or ls["exit_code"]
     if ns.realtime_seconds > 0:
-        for mode in modes:
+        for mode in (m for m in modes if m != "floor"):  # the floor: lockstep only
             print(f"[overhead] real time, {mode}, {ns.realtime_seconds:g} s", flush=True)
-            compose, intra = MODE_OPTIONS[mode]
             c, rt = run_bench(sc, overrides, ns.realtime_seconds, priority, dom,
                               workdir / f"realtime_{mode}", controller=controller,
-                              compose=compose, quiet=True, intra_process=intra,
-                              executor=executors[0])
+                              quiet=True, executor=executors[0], **MODE_OPTIONS[mode])
             print_report(rt)
             report["realtime"][mode] = rt
             code = code or c

@@ -26,6 +26,7 @@ from sma_controller.graph.bringup.scenario import (
     EXIT_OK,
     EXIT_USAGE,
     PLANTS,
+    ROLES,
     Scenario,
     expand_covariances,
     node_parameters,
@@ -327,6 +328,10 @@ class RunOptions:
     compose: bool = False
     executor: str = "events"
     intra_process: bool = True  # --compose: composed_graph's intra-process delivery
+    #: every node replaced by its role's node of :mod:`sma_controller.graph.floor` (the
+    #: same topics, QoS, executor and lockstep handshake, no science): the middleware's
+    #: floor (lockstep, separate processes, no recorder)
+    floor: bool = False
 
 
 #: the nodes' executors (``--executor``): sma_plant.ros.node_util.EXECUTORS, named here
@@ -335,6 +340,8 @@ EXECUTORS = ("events", "single", "lean")
 
 #: the role of the one process of a composed graph
 COMPOSED_ROLE = "graph"
+#: the module of the nodes of ``RunOptions.floor`` (run as ``python -m``)
+FLOOR_MODULE = "sma_controller.graph.floor"
 
 
 class Bringup:
@@ -375,6 +382,10 @@ class Bringup:
                 raise BringupError("--plant serial runs in real time only (--clock realtime)")
             if not self.o.port:
                 raise BringupError("--plant serial needs --port PATH")
+        if self.o.floor and (self.o.clock != "lockstep" or self.o.compose or self.bag_dir
+                             or self.o.plant != "sim" or set(self.roles()) != set(ROLES)):
+            raise BringupError("the floor graph runs the five roles in lockstep as separate "
+                               "processes, without a recorder")
         children = []
         order = [r for r in self.roles() if r != "plant"] + ["plant"]
         if self.bag_dir is not None:
@@ -413,7 +424,11 @@ class Bringup:
                 params.setdefault("record_clock", self.o.record_clock)
             self.node_params[role] = params
             pfile = write_params_file(self.params_dir / f"{role}.yaml", params)
-            children.append(Child(role, pkg, exe, path, pfile, self.log_dir / f"{role}.log"))
+            child = Child(role, pkg, exe, path, pfile, self.log_dir / f"{role}.log")
+            if self.o.floor:
+                child.executable, child.path = f"{FLOOR_MODULE} {role}", sys.executable
+                child.args = ["-m", FLOOR_MODULE, role, *child.command(self.o.namespace)[1:]]
+            children.append(child)
         self.params_dir.mkdir(parents=True, exist_ok=True)
         (self.params_dir / "scenario.yaml").write_text(self.resolved_scenario_text(),
                                                        encoding="utf-8")

@@ -98,7 +98,14 @@ def test_floor_is_set_against_the_budget_of_the_processes():
     assert "floor: the middleware alone costs 1.250 ms per tick = 0.200x the offline loop; " \
            "the processes target (>= 0.15x) allows 1.667 ms per tick: the floor leaves " \
            "0.417 ms per tick for the science and the nodes' code" in text
-    assert "processes: 2.500 ms per tick, 1.250 ms above the floor" in text
+    assert "  processes: 2.500 ms per tick, 1.250 ms above the floor" in text
+    # a variant's floor is set against the processes of the same variant
+    r["lockstep"]["floor [pin0]"] = dict(r["lockstep"]["floor"])
+    r["lockstep"]["processes [pin0]"] = {"speed_factor": 2.5, "ratio": 0.125,
+                                         "graph_cpu_percent": 90.0}
+    text = "\n".join(bench_overhead.summary_lines(r))
+    assert "floor [pin0]: the middleware alone costs 1.250 ms per tick" in text
+    assert "  processes [pin0]: 2.000 ms per tick, 0.750 ms above the floor" in text
     r["lockstep"]["floor"].update(speed_factor=2.0, ratio=0.1)
     text = "\n".join(bench_overhead.summary_lines(r))
     assert "floor: the middleware alone costs 2.500 ms per tick = 0.100x the offline loop; " \
@@ -135,6 +142,16 @@ def test_floor_mode_runs_the_handshake(tmp_path):
     assert f"the middleware alone costs {5.0 / ls['speed_factor']:.3f} ms per tick" in text
     for line in bench_overhead.summary_lines(r):
         assert f"[overhead] {line}" in text
+
+
+def test_variant_settings():
+    assert bench_overhead.parse_variant("pin0:cpus=0") == ("pin0", {}, (0,))
+    assert bench_overhead.parse_variant("d:common.qos_depth=100; cpus=0,1") == (
+        "d", {"common": {"qos_depth": 100}}, (0, 1))
+    for bad in ("nolabel", ":cpus=0", "x:", "x:cpus=a"):
+        with pytest.raises(bench_overhead.BringupError):
+            bench_overhead.parse_variant(bad)
+    assert bench_overhead.main(["--variant", "x:"]) == 2
 
 
 def test_executor_choices_and_keys():

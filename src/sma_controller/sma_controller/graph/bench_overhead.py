@@ -119,9 +119,9 @@ def offline_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controller
 
 def lockstep_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controller: str,
                    seconds: float, dom: int, workdir: Path, executor: str = "events",
-                   **mode: bool) -> dict[str, Any]:
+                   **mode: Any) -> dict[str, Any]:
     """One lockstep bring-up (no bag) of ``seconds`` simulated, with the RunOptions
-    ``mode`` (:data:`MODE_OPTIONS`): its speed and CPU."""
+    ``mode`` (:data:`MODE_OPTIONS`, ``cpus``): its speed and CPU."""
     opts = RunOptions(scenario=sc, clock="lockstep", controller=controller,
                       duration=float(seconds), log_dir=workdir, domain_id=dom,
                       overrides=overrides, executor=executor, quiet=True, **mode)
@@ -129,7 +129,8 @@ def lockstep_speed(sc: Scenario, overrides: dict[str, dict[str, Any]], controlle
     b.plan()
     code = b.run()
     r = b.result
-    return {"exit_code": code, "sim_s": r.get("sim_s"), "tick_wall_s": r.get("tick_wall_s"),
+    return {"exit_code": code, "cpus": mode.get("cpus"), "sim_s": r.get("sim_s"),
+            "tick_wall_s": r.get("tick_wall_s"),
             "speed_factor": r.get("speed_factor"),
             "graph_cpu_percent": r.get("graph_cpu_percent"),
             "cpu_percent": {k: e.get("cpu_percent") for k, e in r.get("nodes", {}).items()},
@@ -165,9 +166,10 @@ def floor_lines(r: dict[str, Any], dt: float) -> list[str]:
                      f"{ls['ratio']:.3f}x the offline loop; the processes target "
                      f"(>= {TARGET_LOCKSTEP['processes']:g}x) allows {allowed:.3f} ms per "
                      f"tick: {verdict}")
-        real = r["lockstep"].get(key.replace("floor", "processes", 1))
+        real_key = key.replace("floor", "processes", 1)
+        real = r["lockstep"].get(real_key)
         if real is not None:
-            lines.append(f"  processes: {ms_per_tick(real, dt):.3f} ms per tick, "
+            lines.append(f"  {real_key}: {ms_per_tick(real, dt):.3f} ms per tick, "
                          f"{ms_per_tick(real, dt) - floor:.3f} ms above the floor")
     return lines
 
@@ -219,6 +221,25 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
     return lines
 
 
+def parse_variant(text: str) -> tuple[str, dict[str, dict[str, Any]], tuple[int, ...] | None]:
+    """``--variant LABEL:ITEM[;ITEM...]``, ITEM ``cpus=0[,1...]`` (the node processes' CPU
+    affinity) or ``ROLE.NAME=VALUE`` (a parameter, as ``--param``): (label, parameter
+    overrides, cpus or None)."""
+    label, sep, items = text.partition(":")
+    if not sep or not label.strip() or not items.strip():
+        raise BringupError(f"--variant {text!r}: LABEL:ITEM[;ITEM...]")
+    params, cpus = [], None
+    for item in (i.strip() for i in items.split(";") if i.strip()):
+        if item.startswith("cpus="):
+            try:
+                cpus = tuple(int(c) for c in item[5:].split(","))
+            except ValueError:
+                raise BringupError(f"--variant {text!r}: cpus=N[,N...]") from None
+        else:
+            params.append(item)
+    return label.strip(), parse_overrides(params), cpus
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sma_controller.bench_overhead",
                                  description="offline loop vs lockstep and real-time graph "
@@ -240,6 +261,11 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--executor", default="events", metavar="events|lean|single[,...]",
                     help="the nodes' executor (default events); several, comma separated: "
                          "each lockstep mode runs with each (real time: the first)")
+    ap.add_argument("--variant", action="append", default=[],
+                    metavar="LABEL:cpus=N[,N]|ROLE.NAME=VALUE[;...]",
+                    help="also run every lockstep mode with these settings, right after "
+                         "the default (key 'MODE [LABEL]'); e.g. 'pin0:cpus=0', "
+                         "'depth100:common.qos_depth=100'; repeatable")
     ap.add_argument("--priority", default="normal", metavar="normal|nice:N|rt:N|auto",
                     help="scheduling of the real-time runs (default normal: the target's)")
     ap.add_argument("--param", "-p", action="append", default=[], metavar="ROLE.NAME=VALUE")
@@ -269,6 +295,8 @@ def main(argv: list[str] | None = None) -> int:
             raise BringupError(f"--executor {ns.executor!r}: {', '.join(EXECUTORS)}")
         if not ns.lockstep_seconds > 0 or ns.realtime_seconds < 0:
             raise BringupError("--lockstep-seconds must be > 0, --realtime-seconds >= 0")
+        variants = [("", {}, None)] + [parse_variant(v) for v in ns.variant]
+        texts = dict(zip((v[0] for v in variants[1:]), ns.variant))
     except BringupError as exc:
         print(f"[overhead] error: {exc}", file=sys.stderr)
         return EXIT_USAGE
@@ -284,15 +312,22 @@ def main(argv: list[str] | None = None) -> int:
     report["offline"] = offline_speed(sc, overrides, controller, ns.lockstep_seconds)
     for mode in modes:
         for ex in executors:
-            # the key: the mode, with the executor when it is not the only, default one
-            key = mode if executors == ["events"] else f"{mode} ({ex})"
-            print(f"[overhead] lockstep, {key}", flush=True)
-            ls = lockstep_speed(sc, overrides, controller, ns.lockstep_seconds, dom,
-                                workdir / f"lockstep_{mode}_{ex}", executor=ex,
-                                **MODE_OPTIONS[mode])
-            ls["ratio"] = ratio(ls["speed_factor"], report["offline"]["speed_factor"])
-            report["lockstep"][key] = ls
-            code = code or ls["exit_code"]
+            for label, extra, cpus in variants:
+                # the key: the mode, with the executor when it is not the only, default
+                # one, and the variant's label
+                key = (mode if executors == ["events"] else f"{mode} ({ex})") + (
+                    f" [{label}]" if label else "")
+                run = f"lockstep_{mode}_{ex}" + (f"_{label}" if label else "")
+                print(f"[overhead] lockstep, {key}", flush=True)
+                ov = {r: {**overrides.get(r, {}), **extra.get(r, {})}
+                      for r in {*overrides, *extra}}
+                ls = lockstep_speed(sc, ov, controller, ns.lockstep_seconds, dom,
+                                    workdir / run,
+                                    executor=ex, cpus=cpus, **MODE_OPTIONS[mode])
+                ls["ratio"] = ratio(ls["speed_factor"], report["offline"]["speed_factor"])
+                ls["variant"] = texts.get(label)
+                report["lockstep"][key] = ls
+                code = code or ls["exit_code"]
     if ns.realtime_seconds > 0:
         for mode in (m for m in modes if m != "floor"):  # the floor: lockstep only
             print(f"[overhead] real time, {mode}, {ns.realtime_seconds:g} s", flush=True)

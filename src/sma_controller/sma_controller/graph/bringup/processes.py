@@ -184,9 +184,11 @@ def priority_text(priority: tuple[str, int] | None) -> str:
     return f"nice {n}" if kind == "nice" else f"SCHED_FIFO {n}"
 
 
-def child_setup(priority: tuple[str, int] | None):
+def child_setup(priority: tuple[str, int] | None, cpus: tuple[int, ...] | None = None):
     def setup() -> None:  # pragma: no cover - runs in the child
         _set_pdeathsig()
+        if cpus:
+            os.sched_setaffinity(0, cpus)
         if priority is None:
             return
         kind, n = priority
@@ -232,14 +234,15 @@ class Child:
                + (f", pid {self.proc.pid})" if self.proc else ")")
 
     def start(self, namespace: str, env: dict[str, str],
-              priority: tuple[str, int] | None = None) -> None:
+              priority: tuple[str, int] | None = None,
+              cpus: tuple[int, ...] | None = None) -> None:
         self.log_file.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_file, "wb")  # noqa: SIM115 - owned by the child
         cmd = self.command(namespace)
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True,
-                                     preexec_fn=child_setup(priority))
+                                     preexec_fn=child_setup(priority, cpus))
         log.close()
         self.started = time.monotonic()
 
@@ -332,6 +335,8 @@ class RunOptions:
     #: same topics, QoS, executor and lockstep handshake, no science): the middleware's
     #: floor (lockstep, separate processes, no recorder)
     floor: bool = False
+    #: the CPUs the node processes may run on (``os.sched_setaffinity``; None: all)
+    cpus: tuple[int, ...] | None = None
 
 
 #: the nodes' executors (``--executor``): sma_plant.ros.node_util.EXECUTORS, named here
@@ -542,7 +547,7 @@ class Bringup:
                     self._wait(monitor, lambda: "recorder" in monitor.subscribers("strain"),
                                o.start_timeout, "the recorder's subscriptions")
                 for c in downstream:
-                    c.start(o.namespace, env, o.priority)
+                    c.start(o.namespace, env, o.priority, o.cpus)
                 need = len(downstream) + (1 if rec is not None else 0)
                 if o.compose:
                     need = 0  # composed_graph orders its own start (its docstring)
@@ -566,7 +571,7 @@ class Bringup:
                 if o.settle > 0:
                     monitor.spin(o.settle)
                 plant = by_role[self.plant_role]
-                plant.start(o.namespace, env, o.priority)
+                plant.start(o.namespace, env, o.priority, o.cpus)
                 t_plant = time.monotonic()
                 self.say(f"graph up: {', '.join(c.role for c in self.children)}")
                 failure, code = self._supervise(monitor, plant, t_plant)

@@ -113,6 +113,27 @@ def test_floor_is_set_against_the_budget_of_the_processes():
            "1.50x the budget: the target is NOT reachable" in text
 
 
+def test_floor_plan(tmp_path):
+    """RunOptions(floor=True): every role's process is ``python -m
+    sma_controller.graph.floor ROLE`` with the role's params file and namespace (CPU
+    affinity from RunOptions.cpus); not composed, recorded or in real time."""
+    from sma_controller.graph.bringup import Bringup, BringupError, RunOptions, Scenario
+
+    sc = Scenario.load("p6_square")
+    opts = dict(scenario=sc, clock="lockstep", controller="variable", duration=1.0,
+                log_dir=tmp_path / "run", floor=True)
+    children = Bringup(RunOptions(**opts)).plan()
+    assert {c.role for c in children} == {"plant", "estimator", "zone_selector",
+                                          "controller", "reference"}
+    for c in children:
+        assert c.command("/sma") == [sys.executable, "-m", "sma_controller.graph.floor",
+                                     c.role, "--ros-args", "--params-file",
+                                     str(c.params_file), "-r", "__ns:=/sma"]
+    for bad in ({"compose": True}, {"clock": "realtime"}, {"record": tmp_path / "rec"}):
+        with pytest.raises(BringupError, match="floor"):
+            Bringup(RunOptions(**{**opts, **bad})).plan()
+
+
 @pytest.mark.timeout(200)
 def test_floor_mode_runs_the_handshake(tmp_path):
     """--modes floor: the five processes without science tick 600 lockstep handshakes

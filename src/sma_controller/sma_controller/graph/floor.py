@@ -143,10 +143,13 @@ class FloorPlant(LoopNode):
         if self.last_tick > 0 and self.tick >= self.last_tick:
             self.get_logger().info(f"plant: duration {self.params['duration']} s reached at "
                                    f"tick {self.tick}")
+            self.get_logger().info(f"floor plant: {self.diag.counters.get('lockstep_resends', 0)}"
+                                   " re-sends of a strain sample without its command")
             self.shutdown_requested = True
 
     def _resend(self) -> None:
         if time.monotonic() - self._last_send >= self.params["lockstep_resend_s"]:
+            self.diag.count("lockstep_resends")
             self._publish()
 
     def _publish(self) -> None:

@@ -96,8 +96,8 @@ def test_floor_is_set_against_the_budget_of_the_processes():
     assert "lockstep processes: 2.00x real time = 0.100x the offline loop (target >= 0.15: " \
            "NOT met); 2.500 ms per tick" in text
     assert "floor: the middleware alone costs 1.250 ms per tick = 0.200x the offline loop; " \
-           "the processes target (>= 0.15x) allows 1.667 ms per tick: the floor leaves " \
-           "0.417 ms per tick for the science and the nodes' code" in text
+           "the processes target (>= 0.15x) allows 1.667 ms per tick: floor and science " \
+           "(0.250 ms) leave 0.167 ms per tick for the nodes' own code" in text
     assert "  processes: 2.500 ms per tick, 1.250 ms above the floor" in text
     # a variant's floor is set against the processes of the same variant
     r["lockstep"]["floor [pin0]"] = dict(r["lockstep"]["floor"])
@@ -106,6 +106,10 @@ def test_floor_is_set_against_the_budget_of_the_processes():
     text = "\n".join(bench_overhead.summary_lines(r))
     assert "floor [pin0]: the middleware alone costs 1.250 ms per tick" in text
     assert "  processes [pin0]: 2.000 ms per tick, 0.750 ms above the floor" in text
+    r["lockstep"]["floor"].update(speed_factor=3.5, ratio=0.175)  # 1.429 ms
+    text = "\n".join(bench_overhead.summary_lines(r))
+    assert "allows 1.667 ms per tick: with the science itself (0.250 ms, serial on the " \
+           "chain) 1.679 ms = 1.01x the budget: the target is NOT reachable" in text
     r["lockstep"]["floor"].update(speed_factor=2.0, ratio=0.1)
     text = "\n".join(bench_overhead.summary_lines(r))
     assert "floor: the middleware alone costs 2.500 ms per tick = 0.100x the offline loop; " \

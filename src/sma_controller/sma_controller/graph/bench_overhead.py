@@ -71,8 +71,8 @@ DEFAULT_MODES = ("processes", "composed")
 MODE_OPTIONS: dict[str, dict[str, bool]] = {
     "processes": {}, "composed": {"compose": True},
     "composed-dds": {"compose": True, "intra_process": False}, "floor": {"floor": True}}
-#: the issue's targets (ratios to the offline loop; real time composed); the floor is
-#: held against the target of the separate processes it is the floor of
+#: the issue's targets (ratios to the offline loop; real time composed); the floor has
+#: none of its own: it is set against the target of the separate processes
 TARGET_LOCKSTEP = {"composed": 0.35, "processes": 0.15, "composed-dds": 0.35, "floor": 0.15}
 TARGET_RT_CPU = 35.0  # [% of one core], composed
 TARGET_RT_P99_MS = 2.0
@@ -150,18 +150,28 @@ def ms_per_tick(ls: dict[str, Any], dt: float) -> float:
 
 def floor_lines(r: dict[str, Any], dt: float) -> list[str]:
     """What the floor says of the processes' target: its time per tick against the
-    time per tick the target allows (the offline loop's / the target ratio), and what
-    the real processes spend above it (the science and the nodes' own code)."""
+    time per tick the target allows (the offline loop's / the target ratio), the floor
+    plus the science itself (the offline loop's time per tick: plant, estimator, zone
+    selector and controller run one after the other on the chain) against it, and what
+    the real processes spend above the floor (the science and the nodes' own code)."""
     lines = []
-    allowed = r["offline"]["us_per_tick"] * 1e-3 / TARGET_LOCKSTEP["processes"]
+    science = r["offline"]["us_per_tick"] * 1e-3
+    allowed = science / TARGET_LOCKSTEP["processes"]
     for key, ls in r.get("lockstep", {}).items():
         if key.split(" ")[0] != "floor":
             continue
         floor = ms_per_tick(ls, dt)
-        verdict = (f"the floor alone is {floor / allowed:.2f}x the budget: the target is NOT "
-                   "reachable with this middleware and topology" if floor > allowed else
-                   f"the floor leaves {allowed - floor:.3f} ms per tick for the science and "
-                   "the nodes' code")
+        if floor > allowed:
+            verdict = (f"the floor alone is {floor / allowed:.2f}x the budget: the target is "
+                       "NOT reachable with this middleware and topology")
+        elif floor + science > allowed:
+            verdict = (f"with the science itself ({science:.3f} ms, serial on the chain) "
+                       f"{floor + science:.3f} ms = {(floor + science) / allowed:.2f}x the "
+                       "budget: the target is NOT reachable with this middleware and "
+                       "topology")
+        else:
+            verdict = (f"floor and science ({science:.3f} ms) leave "
+                       f"{allowed - floor - science:.3f} ms per tick for the nodes' own code")
         lines.append(f"{key}: the middleware alone costs {floor:.3f} ms per tick = "
                      f"{ls['ratio']:.3f}x the offline loop; the processes target "
                      f"(>= {TARGET_LOCKSTEP['processes']:g}x) allows {allowed:.3f} ms per "
@@ -187,8 +197,10 @@ def summary_lines(r: dict[str, Any]) -> list[str]:
         mode = key.split(" ")[0]
         target = TARGET_LOCKSTEP.get(mode)
         met = "met" if ls["ratio"] >= target else "NOT met"
+        goal = (f"target >= {target:g}: {met}" if mode != "floor" else
+                "no science: set against the processes' target below")
         lines.append(f"lockstep {key:9s}: {ls['speed_factor']:.2f}x real time = "
-                     f"{ls['ratio']:.3f}x the offline loop (target >= {target:g}: {met}); "
+                     f"{ls['ratio']:.3f}x the offline loop ({goal}); "
                      f"{ms_per_tick(ls, dt):.3f} ms per tick; "
                      f"graph CPU {ls['graph_cpu_percent']:.1f} % of one core")
     lines += floor_lines(r, dt)

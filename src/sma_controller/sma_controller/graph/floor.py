@@ -8,8 +8,9 @@ Each role's node has the node name, topics, message types, QoS (``LoopNode``'s l
 and ``/clock``'s), executor (``spin``: EventsExecutor by default, ``gc.freeze``, the
 switch interval) and lockstep handshake of the real node, and none of its science:
 
-* plant: publishes strain(k), then /clock(k) (and plant/state only when somebody reads
-  it), waits for voltage_cmd(k), then tick k+1; re-sends strain(k) after
+* plant: publishes strain(k), then /clock(k) (every ``lockstep_clock_every`` ticks; and
+  plant/state only when somebody reads it), waits for voltage_cmd(k), then tick k+1;
+  re-sends strain(k) after
   ``lockstep_resend_s`` without its command; holds the first tick until the graph is
   matched (``start_after_subscribers``); stops at ``duration`` with the real plant's log
   lines, so that the bring-up measures it as it measures the real plant;
@@ -60,7 +61,8 @@ NODES: dict[str, tuple[str, tuple[tuple[str, Any], ...], tuple[tuple[str, Any], 
 }
 ROLES = ("plant", *NODES)
 
-_PLANT_KEYS = ("duration", "lockstep_resend_s", "start_after_subscribers", "frame_id")
+_PLANT_KEYS = ("duration", "lockstep_resend_s", "lockstep_clock_every",
+               "start_after_subscribers", "frame_id")
 FLOOR_PLANT_SPECS = [*loop_specs(), *(s for s in PLANT_SPECS if s.name in _PLANT_KEYS)]
 #: the estimator's zone input (the real node's TickSync fills it itself unless
 #: ``use_zone``) and, with ``voltage_source: command``, voltage_cmd: subscribed, not waited for
@@ -158,7 +160,8 @@ class FloorPlant(LoopNode):
         self.strain.header.stamp = stamp
         self.strain.tick = self.tick
         self.pub_strain.publish(self.strain)
-        self.pub_clock.publish(Clock(clock=stamp))
+        if self.tick % self.params["lockstep_clock_every"] == 0:
+            self.pub_clock.publish(Clock(clock=stamp))
         if self.pub_state.get_subscription_count() > 0:
             self.state.header = self.strain.header
             self.state.tick = self.tick

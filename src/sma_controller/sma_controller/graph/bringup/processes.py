@@ -26,6 +26,7 @@ from sma_controller.graph.bringup.scenario import (
     EXIT_OK,
     EXIT_USAGE,
     PLANTS,
+    ROLES,
     Scenario,
     expand_covariances,
     node_parameters,
@@ -183,9 +184,11 @@ def priority_text(priority: tuple[str, int] | None) -> str:
     return f"nice {n}" if kind == "nice" else f"SCHED_FIFO {n}"
 
 
-def child_setup(priority: tuple[str, int] | None):
+def child_setup(priority: tuple[str, int] | None, cpus: tuple[int, ...] | None = None):
     def setup() -> None:  # pragma: no cover - runs in the child
         _set_pdeathsig()
+        if cpus:
+            os.sched_setaffinity(0, cpus)
         if priority is None:
             return
         kind, n = priority
@@ -231,14 +234,15 @@ class Child:
                + (f", pid {self.proc.pid})" if self.proc else ")")
 
     def start(self, namespace: str, env: dict[str, str],
-              priority: tuple[str, int] | None = None) -> None:
+              priority: tuple[str, int] | None = None,
+              cpus: tuple[int, ...] | None = None) -> None:
         self.log_file.parent.mkdir(parents=True, exist_ok=True)
         log = open(self.log_file, "wb")  # noqa: SIM115 - owned by the child
         cmd = self.command(namespace)
         self.proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log,
                                      stderr=subprocess.STDOUT, env=env,
                                      start_new_session=True,
-                                     preexec_fn=child_setup(priority))
+                                     preexec_fn=child_setup(priority, cpus))
         log.close()
         self.started = time.monotonic()
 
@@ -327,6 +331,12 @@ class RunOptions:
     compose: bool = False
     executor: str = "events"
     intra_process: bool = True  # --compose: composed_graph's intra-process delivery
+    #: every node replaced by its role's node of :mod:`sma_controller.graph.floor` (the
+    #: same topics, QoS, executor and lockstep handshake, no science): the middleware's
+    #: floor (lockstep, separate processes, no recorder)
+    floor: bool = False
+    #: the CPUs the node processes may run on (``os.sched_setaffinity``; None: all)
+    cpus: tuple[int, ...] | None = None
 
 
 #: the nodes' executors (``--executor``): sma_plant.ros.node_util.EXECUTORS, named here
@@ -335,6 +345,8 @@ EXECUTORS = ("events", "single", "lean")
 
 #: the role of the one process of a composed graph
 COMPOSED_ROLE = "graph"
+#: the module of the nodes of ``RunOptions.floor`` (run as ``python -m``)
+FLOOR_MODULE = "sma_controller.graph.floor"
 
 
 class Bringup:
@@ -375,6 +387,10 @@ class Bringup:
                 raise BringupError("--plant serial runs in real time only (--clock realtime)")
             if not self.o.port:
                 raise BringupError("--plant serial needs --port PATH")
+        if self.o.floor and (self.o.clock != "lockstep" or self.o.compose or self.bag_dir
+                             or self.o.plant != "sim" or set(self.roles()) != set(ROLES)):
+            raise BringupError("the floor graph runs the five roles in lockstep as separate "
+                               "processes, without a recorder")
         children = []
         order = [r for r in self.roles() if r != "plant"] + ["plant"]
         if self.bag_dir is not None:
@@ -413,7 +429,11 @@ class Bringup:
                 params.setdefault("record_clock", self.o.record_clock)
             self.node_params[role] = params
             pfile = write_params_file(self.params_dir / f"{role}.yaml", params)
-            children.append(Child(role, pkg, exe, path, pfile, self.log_dir / f"{role}.log"))
+            child = Child(role, pkg, exe, path, pfile, self.log_dir / f"{role}.log")
+            if self.o.floor:
+                child.executable, child.path = f"{FLOOR_MODULE} {role}", sys.executable
+                child.args = ["-m", FLOOR_MODULE, role, *child.command(self.o.namespace)[1:]]
+            children.append(child)
         self.params_dir.mkdir(parents=True, exist_ok=True)
         (self.params_dir / "scenario.yaml").write_text(self.resolved_scenario_text(),
                                                        encoding="utf-8")
@@ -527,7 +547,7 @@ class Bringup:
                     self._wait(monitor, lambda: "recorder" in monitor.subscribers("strain"),
                                o.start_timeout, "the recorder's subscriptions")
                 for c in downstream:
-                    c.start(o.namespace, env, o.priority)
+                    c.start(o.namespace, env, o.priority, o.cpus)
                 need = len(downstream) + (1 if rec is not None else 0)
                 if o.compose:
                     need = 0  # composed_graph orders its own start (its docstring)
@@ -551,7 +571,7 @@ class Bringup:
                 if o.settle > 0:
                     monitor.spin(o.settle)
                 plant = by_role[self.plant_role]
-                plant.start(o.namespace, env, o.priority)
+                plant.start(o.namespace, env, o.priority, o.cpus)
                 t_plant = time.monotonic()
                 self.say(f"graph up: {', '.join(c.role for c in self.children)}")
                 failure, code = self._supervise(monitor, plant, t_plant)

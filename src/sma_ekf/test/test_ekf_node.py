@@ -206,27 +206,34 @@ def test_lockstep_fuses_resistance_adapts_and_warns_on_mismatch(ctx):
     plant = Actuator(noise_seed=3, noise_variance=2e-7)  # 4x the estimator's noise
     sensor = ResistanceSensor(seed=4)
     ref = AdaptiveEstimator(adapt=("eps_L", "dT"), nis_window=50, nis_hold=100)
-    n = 420
-    for k in range(n):
-        s = plant.state
-        v = _voltage(k - 1) if k else 0.0
-        r, var = sensor.measure(v, s.r_el)
-        pub_s.publish(StrainMeasurement(tick=k, strain=s.strain_measured, voltage_applied=v,
-                                        resistance=r, resistance_variance=var))
-        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
-        e = ref.step(v, s.strain_measured, resistance=r, resistance_variance=var)
-        m = out[k]
+    for _k, m, e in _lockstep_with_resistance(h, pub_s, out, plant, sensor, ref, 420,
+                                              _voltage):
         assert (m.sigma, m.h, m.t1) == (e.sigma, e.h, e.T1)  # bitwise
         assert (math.isnan(m.nis_resistance) and math.isnan(e.nis_resistance)) or (
             m.nis_resistance == e.nis_resistance)
         assert m.eps_l_correction == e.eps_L_correction and math.isnan(m.rho_correction)
         assert m.dt_correction == e.dT_correction and math.isnan(m.dt_a_correction)
         assert _same_corrections(m, e)
-        plant.step(_voltage(k))
     assert sum(math.isfinite(m.nis_resistance) for m in out) > 300
     assert out[-1].mismatch & 1
     assert node.diag.level == 1 and "mismatch" in node.diag._message
     h.close()
+
+
+def _lockstep_with_resistance(h, pub_s, out, plant, sensor, ref, n, voltage):
+    """Publish ``n`` plant samples with a resistance sample each (the voltage profile
+    ``voltage(k)``, applied one tick late as the plant does), wait for each estimate and
+    yield (k, the node's EstimatedState, ``ref``'s estimate of the same sample); the
+    plant steps after the caller has checked the tick."""
+    for k in range(n):
+        s = plant.state
+        v = voltage(k - 1) if k else 0.0
+        r, var = sensor.measure(v, s.r_el)
+        pub_s.publish(StrainMeasurement(tick=k, strain=s.strain_measured, voltage_applied=v,
+                                        resistance=r, resistance_variance=var))
+        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
+        yield k, out[k], ref.step(v, s.strain_measured, resistance=r, resistance_variance=var)
+        plant.step(voltage(k))
 
 
 def test_every_correction_has_its_message_fields():
@@ -268,21 +275,12 @@ def test_lockstep_publishes_the_law_and_ambient_offsets(ctx):
     plant = Actuator(noise_seed=6)
     sensor = ResistanceSensor(seed=7)
     ref = AdaptiveEstimator(adapt=adapt)
-    n = 2100
-    for k in range(n):
-        s = plant.state
-        v = _heat_then_cool(k - 1) if k else 0.0
-        r, var = sensor.measure(v, s.r_el)
-        pub_s.publish(StrainMeasurement(tick=k, strain=s.strain_measured, voltage_applied=v,
-                                        resistance=r, resistance_variance=var))
-        assert h.spin_until(lambda k=k: len(out) == k + 1, 5.0), f"tick {k}"
-        e = ref.step(v, s.strain_measured, resistance=r, resistance_variance=var)
-        m = out[k]
+    for k, m, e in _lockstep_with_resistance(h, pub_s, out, plant, sensor, ref, 2100,
+                                             _heat_then_cool):
         assert (m.tick, m.sigma, m.h, m.t1) == (k, e.sigma, e.h, e.T1)  # bitwise
         assert _same_corrections(m, e), f"tick {k}"
         assert math.isnan(m.eps_l_correction) and math.isnan(m.eps_l_correction_std)
         assert math.isnan(m.dt_correction) and math.isnan(m.dt_correction_std)
-        plant.step(_heat_then_cool(k))
     last = out[-1]
     for a, f in (("rho", "rho_correction"), ("dT_A", "dt_a_correction"),
                  ("dT_M", "dt_m_correction"), ("T_inf", "t_inf_correction")):

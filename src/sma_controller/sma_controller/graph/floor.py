@@ -32,7 +32,6 @@ import sys
 import time
 from typing import Any
 
-from builtin_interfaces.msg import Time
 from rclpy.clock import Clock as RclClock
 from rclpy.clock import ClockType
 from rosgraph_msgs.msg import Clock
@@ -43,7 +42,7 @@ from sma_controller.nodes.inputs import TickInputsNode
 from sma_ekf.nodes.ekf_node import EKF_SPECS
 from sma_plant.nodes.plant_node import PLANT_SPECS
 from sma_plant.ros.node_util import (Diagnostics, LoopNode, TickSync, clock_qos,
-                                     has_readers, loop_specs, spin)
+                                     has_readers, loop_specs, spin, tick_stamp)
 
 #: role -> (node name, the inputs that make a tick, outputs: the first always published,
 #: the others only when read, as the real nodes do with controller/status)
@@ -155,8 +154,7 @@ class FloorPlant(LoopNode):
             self._publish()
 
     def _publish(self) -> None:
-        ns = round(self.tick * self.dt * 1e9)
-        stamp = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+        stamp = tick_stamp(self.tick, self.dt)
         self.strain.header.stamp = stamp
         self.strain.tick = self.tick
         self.pub_strain.publish(self.strain)

@@ -51,6 +51,7 @@ from sma_plant.ros.node_util import (
     sanitize_voltage,
     sample_time_spec,
     spin,
+    tick_stamp,
     timing_line,
     validator,
 )
@@ -326,10 +327,7 @@ class PlantNode(LoopNode):
     # ---- output -------------------------------------------------------------------
     def _stamp(self, tick: int):
         if self.lockstep:
-            ns = int(round(tick * self.dt * 1e9))
-            from builtin_interfaces.msg import Time
-
-            return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+            return tick_stamp(tick, self.dt)
         return self.get_clock().now().to_msg()
 
     def _publish(self, s: ActuatorState) -> None:

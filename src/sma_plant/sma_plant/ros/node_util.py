@@ -80,6 +80,15 @@ def clock_qos() -> QoSProfile:
                       history=HistoryPolicy.KEEP_LAST, depth=1)
 
 
+def tick_stamp(tick: int, dt: float):
+    """The header stamp of lockstep tick ``tick`` [tick count] of period ``dt`` [s]: the
+    tick time k dt as builtin_interfaces/Time (nanoseconds rounded)."""
+    from builtin_interfaces.msg import Time
+
+    ns = int(round(tick * dt * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
 # -------------------------------------------------------------------------------------
 # Parameters
 

@@ -158,3 +158,33 @@ def test_a_cached_variable_result_of_another_tuning_is_not_reused(tmp_path, monk
 
     monkeypatch.setattr(pc, "tuning_kwargs", other)
     assert cb.tuning_fingerprint("variable") != fp and cb.cached(case) is None
+
+
+def test_the_adaptive_controller_reads_the_estimator_with_the_corrections(monkeypatch):
+    # "adaptive": the variable PID of the default tuning reading AdaptiveEstimator with the
+    # dT_A, dT_M corrections (strain only); "variable" keeps the plain EKF
+    from sma_ekf.filter.adaptive import AdaptiveEstimator
+    from sma_controller.experiments import protocols_control as pc
+
+    made = []
+    real = AdaptiveEstimator.__init__
+
+    def spy(self, *a, **kw):
+        made.append((kw.get("adapt"), kw.get("use_resistance")))
+        real(self, *a, **kw)
+
+    monkeypatch.setattr(AdaptiveEstimator, "__init__", spy)
+    assert cb._kind_and_tuning("adaptive") == ("variable", pc.DEFAULT_TUNING)
+    assert cb.tuning_fingerprint("adaptive") == cb.tuning_fingerprint("variable")
+    plain, adaptive = (cb.run_one(c) for c in cb.cases(
+        loads=(200.0,), convections=(35.0,), references=("square",), seeds=(4,),
+        controllers=("variable", "adaptive"), n_steps=1, delay=1.0,
+        wires={"warm2": cb.PERTURBED_WIRES["warm2"]}))
+    assert made == [(cb.ADAPTIVE_CORRECTIONS, False)]
+    assert plain["case"]["controller"] == "variable"
+    assert adaptive["case"]["controller"] == "adaptive"
+    assert plain["key"] != adaptive["key"]
+    # one full transition on each; the estimates differ, so the voltages do
+    assert plain["steps"][0]["transition_s"] is not None
+    assert adaptive["steps"][0]["transition_s"] is not None
+    assert plain["energy_J"] != adaptive["energy_J"]

@@ -182,6 +182,7 @@ from typing import Any
 
 import numpy as np
 from sma_ekf.filter import StateEstimator
+from sma_ekf.filter.adaptive import AdaptiveEstimator
 from sma_plant.model import DEFAULT_MEMORY, Actuator, Parameters
 
 from sma_controller.experiments import batch
@@ -443,7 +444,8 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
                    bang_bang: bool = True, noise: bool = True, sigma: float = SIGMA,
                    ideal: bool = False, estimator: str = "ekf",
                    plant_params: Parameters | None = None,
-                   memory: str = DEFAULT_MEMORY, record: str = "full") -> dict[str, Any]:
+                   memory: str = DEFAULT_MEMORY, record: str = "full",
+                   adapt: tuple[str, ...] = ()) -> dict[str, Any]:
     """One closed-loop run. Returns ``{"traces": TraceRecorder arrays, "steps": [...],
     "energy_J": ..., "n": ticks}``; each step has its tick ``k``, ``t`` [s],
     ``reference``, ``strain_start`` (true), ``energy_start_J`` and ``bang_bang_s``.
@@ -459,6 +461,9 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
     do not read the estimate, e.g. the fixed PID: bitwise the same voltages, tested; the
     ideal policy always uses it). ``plant_params``: the plant's parameters when they
     differ from the controller's and estimator's ``params`` (a perturbed wire).
+    ``adapt``: parameter corrections of the "ekf" estimator
+    (:class:`sma_ekf.filter.adaptive.AdaptiveEstimator` on the strain alone, e.g.
+    ``("dT_A", "dT_M")``, as ``ekf_node``'s ``adapt``); empty: the plain EKF.
     ``memory``: the memory rule of MODEL.md 6 of the plant and the estimator. ``record``:
     "full" (``loop.TraceRecorder``, every column) or "metrics" (:class:`MetricsRecorder`,
     the columns of :func:`controller_metrics`: the same metrics, cheaper). With ``ideal``
@@ -471,8 +476,11 @@ def run_controller(kind: str, reference: Reference, h: float, duration: float,
     if kind == "ideal" or estimator == "truth":
         est = TruthEstimator(plant)
     elif estimator == "ekf":
-        est = StateEstimator(p, sigma0=sigma, h0=h, dt=p.t_s,
-                             p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]}, memory=memory)
+        ekf_kw: dict[str, Any] = dict(sigma0=sigma, h0=h, dt=p.t_s,
+                                      p0={"sigma": P0_CORRECT[0], "h": P0_CORRECT[1]},
+                                      memory=memory)
+        est = (AdaptiveEstimator(p, adapt=tuple(adapt), use_resistance=False, **ekf_kw)
+               if adapt else StateEstimator(p, **ekf_kw))
     else:
         raise ValueError(f"estimator: ekf or truth, got {estimator!r}")
     if kind == "ideal":

@@ -77,7 +77,10 @@ N_STEPS = 4
 CONTROLLERS = ("variable", "fixed", "ideal")
 #: "thesis": the variable PID with ``--tuning thesis`` (thesis 9.1, MODEL.md 9)
 #: "recovery": the variable PID with ``--tuning recovery`` (protocols_control.RECOVERY)
-ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery")
+#: "adaptive": the variable PID (default tuning) reading the estimator with the
+#: transformation-temperature corrections :data:`ADAPTIVE_CORRECTIONS` (issue 14; strain only)
+ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery", "adaptive")
+ADAPTIVE_CORRECTIONS = ("dT_A", "dT_M")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
          "seeds": (1,), "controllers": ("variable", "fixed", "ideal", "thesis")}
 
@@ -170,6 +173,8 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
         return "variable", "thesis"
     if controller in ("p6", "recovery"):
         return "variable", controller
+    if controller == "adaptive":
+        return "variable", pc.DEFAULT_TUNING
     return controller, pc.DEFAULT_TUNING
 
 
@@ -260,7 +265,8 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
                             estimator="ekf" if kind == "variable" else "truth",
                             plant_params=plant_p,
                             memory=case.get("memory", DEFAULT_MEMORY), record="metrics",
-                            **kw)
+                            adapt=(ADAPTIVE_CORRECTIONS if case["controller"] == "adaptive"
+                                   else ()), **kw)
     m = pc.controller_metrics(run, case["delay"], p, kw.get("gains"))
     if kind == "ideal":
         for s in m["steps"]:
@@ -416,7 +422,8 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
     conds = sorted({(r["case"]["wire"], r["case"]["sigma"], r["case"]["h"],
                      r["case"]["reference"]) for r in results})
     colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green",
-              "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown"}
+              "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown",
+              "adaptive": "tab:cyan"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)
     width = 0.8 / max(1, len(ctls))

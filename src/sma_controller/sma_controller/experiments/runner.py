@@ -63,6 +63,7 @@ PROTOCOLS: dict[str, str] = {
     "memory": "sma_controller.experiments.protocols_memory",
     "robustness": "sma_controller.experiments.protocols_robustness",
     "control-bench": "sma_controller.experiments.protocols_control_bench",
+    "bound": "sma_controller.experiments.protocols_bound",
 }
 
 #: one-line descriptions shown by --list (MODEL.md section 10)
@@ -77,6 +78,8 @@ DESCRIPTIONS: dict[str, str] = {
     "robustness": "estimator on wires that are not the nominal one: grid, Monte Carlo",
     "control-bench": "controllers against the physical limits (bang-bang time, ideal "
                      "energy) over loads, h, references, seeds, wires",
+    "bound": "the estimator's yardstick: Cramer-Rao bound of sigma, h, T1 on the "
+             "robustness run given the wire's spreads",
 }
 
 

@@ -1,7 +1,9 @@
 """fast_cdr: the decoded message equals rclpy's deserialisation field by field (the same
 types, floats bitwise, NaN and infinities included, numpy arrays of the same dtype),
-on random messages of every type the loop's nodes subscribe; a type it does not cover has
-no decoder; a fast subscription is the same subscription seen from outside."""
+on random messages of every type the loop's nodes subscribe; the encoded bytes are
+rclpy's serialisation but the padding (zeros) on random messages of every type the loop's
+nodes publish; a type it does not cover has no decoder nor encoder; a fast subscription
+and a raw publisher are the same subscription and publication seen from outside."""
 
 from __future__ import annotations
 
@@ -17,6 +19,8 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.serialization import deserialize_message, serialize_message
 from rosgraph_msgs.msg import Clock
 from sma_msgs.msg import (
+    ActuatorState,
+    ControllerStatus,
     ControlZone,
     EstimatedState,
     StrainMeasurement,
@@ -30,6 +34,8 @@ from sma_plant.ros.node_util import control_qos
 ctx = testing.ctx
 LOOP_TYPES = (StrainMeasurement, EstimatedState, ControlZone, StrainReference,
               VoltageCommand, Clock)
+#: what the loop's nodes publish (the plant's ground truth and the controller's status too)
+PUBLISHED_TYPES = (*LOOP_TYPES, ActuatorState, ControllerStatus)
 
 
 def same(a, b) -> bool:
@@ -68,6 +74,8 @@ def messages(draw, msg_type):
             setattr(m, name, draw(st.integers(0, 255)))
         elif typ == "boolean":
             setattr(m, name, draw(st.booleans()))
+        elif typ == "string":
+            setattr(m, name, draw(st.text(max_size=12)))
         elif typ == "double[81]":
             setattr(m, name, np.array(draw(st.lists(floats, min_size=81, max_size=81))))
         elif typ == "builtin_interfaces/Time":
@@ -126,6 +134,71 @@ def test_the_decoded_message_is_an_ordinary_message():
 
 def test_a_type_with_a_sequence_has_no_fast_decoder():
     assert fast_cdr.decoder(DiagnosticArray) is None
+
+
+def padding_only_differs(ours: bytes, theirs: bytes) -> bool:
+    """Same length, and every byte that differs is a zero of ours (rclpy's CDR padding
+    holds whatever its buffer held: that rclpy decodes ours to the same message is
+    checked apart)."""
+    return len(ours) == len(theirs) and all(
+        a == b or a == 0 for a, b in zip(ours, theirs))
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.sampled_from(PUBLISHED_TYPES).flatmap(messages))
+def test_encoded_bytes_are_rclpy_serialisation(msg):
+    ours = fast_cdr.encoder(type(msg))(msg)
+    assert padding_only_differs(ours, serialize_message(msg))
+    assert same(deserialize_message(ours, type(msg)), msg)
+    assert same(fast_cdr.decoder(type(msg))(ours), msg)
+
+
+def test_encoding_reads_what_the_setters_stored():
+    # a covariance given as a list is stored by rclpy as a numpy array; a header stamp
+    # replaced as a whole; a frame id with a multi-byte character (its UTF-8 length)
+    m = EstimatedState(tick=9, stale=True, estimator_zone=3, mismatch=2)
+    m.covariance = [float(i) for i in range(81)]
+    m.header.stamp = Clock(clock=m.header.stamp).clock
+    m.header.stamp.sec = 12
+    m.header.frame_id = "dra\u0308ht"
+    ours = fast_cdr.encoder(EstimatedState)(m)
+    assert padding_only_differs(ours, serialize_message(m))
+    assert same(deserialize_message(ours, EstimatedState), m)
+
+
+def test_a_type_with_a_sequence_or_float32_has_no_encoder():
+    from geometry_msgs.msg import Vector3Stamped  # float64 only: encodable
+    from std_msgs.msg import Float32
+
+    assert fast_cdr.encoder(DiagnosticArray) is None
+    assert fast_cdr.encoder(Float32) is None
+    assert fast_cdr.encoder(Vector3Stamped) is not None
+
+
+def test_a_raw_publisher_is_the_same_publication(ctx):
+    node = rclpy.create_node("g", namespace="/t", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    got = []
+    try:
+        plain = node.create_publisher(EstimatedState, "e", control_qos())
+        pub = fast_cdr.publisher(plain)
+        assert isinstance(pub, fast_cdr.RawPublisher) and pub.pub is plain
+        assert pub.topic_name == "/t/e" and pub.msg_type is EstimatedState
+        assert pub.qos_profile == plain.qos_profile
+        node.create_subscription(EstimatedState, "e", got.append, control_qos())
+        assert testing.spin_until(ex, lambda: pub.get_subscription_count() == 1, 5.0)
+        m = EstimatedState(tick=4, t1=math.nan, sigma=-0.0, stale=True)
+        m.covariance[80] = math.inf
+        m.header.frame_id = "sma_wire"
+        pub.publish(m)
+        pub.publish(serialize_message(EstimatedState(tick=5)))  # bytes: as they are
+        assert testing.spin_until(ex, lambda: len(got) == 2, 5.0)
+        assert same(got[0], m) and got[1].tick == 5
+        diag = node.create_publisher(DiagnosticArray, "d", 10)
+        assert fast_cdr.publisher(diag) is diag  # no encoder: rclpy's own publisher
+    finally:
+        node.destroy_node()
 
 
 def test_a_fast_subscription_is_the_same_subscription(ctx):

@@ -1,4 +1,5 @@
-"""Fast decoding of the loop's serialised messages into rclpy message objects (issue 16).
+"""Fast decoding of the loop's serialised messages into rclpy message objects, and fast
+encoding of the messages a node publishes (issue 16).
 
 rclpy builds a received message by calling the message class (its ``__init__`` makes a
 default value for every field, a Header and its Time included) and then setting every
@@ -9,17 +10,27 @@ the separate-process graph. :func:`decoder` compiles, once per message type, a f
 that reads the CDR bytes DDS delivers (what a ``raw`` subscription takes) with
 :func:`struct.unpack_from` and fills a message made with ``__new__`` slot by slot: the
 same class, the same field values (the float64 fields bitwise: they are copied, not
-converted), without the setters. :func:`subscription` makes a node's subscription take the
-raw bytes and hand the decoded message to the callback; seen from outside, it is the
-same subscription (topic, type, QoS).
+converted), without the setters (one ``unpack_from`` per run of consecutive basic fields, its layout
+compiled for each start offset modulo 8). :func:`subscription` makes a node's
+subscription take the raw bytes and hand the decoded message to the callback; seen from
+outside, it is the same subscription (topic, type, QoS).
+
+The other way, rclpy's ``publish`` of a message converts every field into a C message
+(the getters, a check per field) and serialises that (6-13 us per loop message here,
+against 1-4 us for :func:`encoder`, which packs the message's slots with
+:func:`struct.pack`, one call per run of basic fields). :class:`RawPublisher` publishes
+those bytes (rclpy publishes ``bytes`` raw): the same sample for every reader; only the
+CDR padding bytes differ (zeros here, whatever the serialiser's buffer held in rclpy's).
 
 Covered: messages whose fields are basic numeric types (float32/64, [u]int8..64, boolean),
 strings, nested messages of such fields and fixed-size numeric arrays (numpy arrays, as
 rclpy gives them), in little-endian CDR (the encapsulation rclpy/Fast DDS write on x86
 and ARM). Anything else (sequences, wide strings, char/octet fields, big-endian data)
 has no fast decoder (:func:`decoder` returns None) and goes through rclpy's own
-deserialisation. ``test_fast_cdr.py`` compares the result with
-:func:`rclpy.serialization.deserialize_message` field by field on random messages.
+deserialisation; nor has it an :func:`encoder` (float32 neither: rclpy's rounding and
+overflow are left to rclpy), and its messages are published by rclpy. ``test_fast_cdr.py``
+compares the decoded message with :func:`rclpy.serialization.deserialize_message` and the
+encoded bytes with :func:`rclpy.serialization.serialize_message` on random messages.
 """
 
 from __future__ import annotations
@@ -70,19 +81,28 @@ def _compile(msg_type: type) -> Callable[[bytes, int], tuple[Any, int]]:
     check = getattr(__import__(msg_type.__module__, fromlist=["_"]),
                     "ros_python_check_fields", "") == "1"
     lines = ["def decode(b, o):", "    m = new(cls)", f"    m._check_fields = {check!r}"]
+    run: list[tuple[str, str, int]] = []  # consecutive basic fields: (slot, code, size)
+
+    def flush() -> None:
+        # one unpack_from per run of basic fields, its layout per start offset mod 8
+        if run:
+            env[f"R{i}"] = _run_layout([("basic", slot, code, size)
+                                        for slot, code, size in run])
+            lines.append(f"    f, n = R{i}[o & 7]")
+            lines.append("    " + ", ".join(f"m._{slot}" for slot, _c, _s in run)
+                         + ", = unpack_from(f, b, o)")
+            lines.append("    o += n")
+            run.clear()
+
     for i, (name, slot) in enumerate(zip(names, msg_type.SLOT_TYPES)):
         if isinstance(slot, d.BasicType):
             if slot.typename not in _BASIC:
                 raise _Unsupported(slot.typename)
             code, size, conv = _BASIC[slot.typename]
-            if size > 1:
-                lines.append(f"    o = (o + {size - 1}) & -{size}")
-            value = f"unpack_from('<{code}', b, o)[0]"
-            if conv == "bool":
-                value = f"{value} != 0"
-            lines.append(f"    m._{name} = {value}")
-            lines.append(f"    o += {size}")
-        elif isinstance(slot, d.UnboundedString) or isinstance(slot, d.BoundedString):
+            run.append((name, "?" if conv == "bool" else code, size))
+            continue
+        flush()
+        if isinstance(slot, d.UnboundedString) or isinstance(slot, d.BoundedString):
             lines.append("    o = (o + 3) & -4")
             lines.append("    n = unpack_from('<I', b, o)[0]")
             lines.append(f"    m._{name} = b[o + 4:o + 3 + n].decode('utf-8') if n else ''")
@@ -100,6 +120,8 @@ def _compile(msg_type: type) -> Callable[[bytes, int], tuple[Any, int]]:
             lines.append(f"    o += {size * slot.size}")
         else:
             raise _Unsupported(type(slot).__name__)
+    i = len(names)
+    flush()
     lines.append("    return m, o")
     exec("\n".join(lines), env)  # noqa: S102 - generated from the message definition
     return env["decode"]
@@ -134,6 +156,145 @@ def decoder(msg_type: type) -> Callable[[bytes], Any] | None:
         return deserialize_message(data, msg_type)
 
     return decode
+
+
+# -------------------------------------------------------------------------------------
+# Encoding: a message object to the CDR bytes a raw publication takes
+
+#: the encodable basic types (float32 is left to rclpy: its rounding and overflow rules)
+_ENCODE = {k: v for k, v in _BASIC.items() if k != "float"}
+_PAD = tuple(b"\x00" * n for n in range(8))
+
+
+def _flatten(msg_type: type, path: str, out: list[tuple]) -> None:
+    """The fields of ``msg_type`` in CDR order, nested messages expanded: ``("basic",
+    access, code, size)``, ``("string", access)``, ``("array", access, dtype, count,
+    size)``; ``access`` reads the slot behind the property (``m._header._stamp._sec``)."""
+    from rosidl_parser import definition as d
+
+    names = list(msg_type.get_fields_and_field_types())
+    for name, slot in zip(names, msg_type.SLOT_TYPES):
+        access = f"{path}._{name}"
+        if isinstance(slot, d.BasicType):
+            if slot.typename not in _ENCODE:
+                raise _Unsupported(slot.typename)
+            code, size, _conv = _ENCODE[slot.typename]
+            out.append(("basic", access, "?" if slot.typename == "boolean" else code, size))
+        elif isinstance(slot, d.UnboundedString) or isinstance(slot, d.BoundedString):
+            out.append(("string", access))
+        elif isinstance(slot, d.NamespacedType):
+            _flatten(_msg_class(slot), access, out)
+        elif isinstance(slot, d.Array) and isinstance(slot.value_type, d.BasicType) \
+                and slot.value_type.typename in _NUMPY and slot.value_type.typename != "float":
+            dtype = _NUMPY[slot.value_type.typename]
+            out.append(("array", access, dtype, slot.size, int(dtype[-1])))
+        else:
+            raise _Unsupported(type(slot).__name__)
+
+
+def _run_layout(fields: list[tuple]) -> tuple[tuple[str, int], ...]:
+    """For a run of basic fields: per start offset modulo 8, the struct format (with the
+    CDR alignment padding as pad bytes) and the run's length in bytes."""
+    table = []
+    for start in range(8):
+        o = start
+        fmt = "<"
+        for _kind, _access, code, size in fields:
+            pad = -o & (size - 1)
+            fmt += f"{pad}x{code}" if pad else code
+            o += pad + size
+        table.append((fmt, o - start))
+    return tuple(table)
+
+
+def _compile_encoder(msg_type: type) -> Callable[[Any], bytes]:
+    """The ``encode(message) -> bytes`` of ``msg_type``: encapsulation header and
+    little-endian CDR payload, every value read from the message's slots; padding bytes
+    are zeros."""
+    items: list[tuple] = []
+    _flatten(msg_type, "m", items)
+    env: dict[str, Any] = {"pack": struct.pack, "PAD": _PAD, "np": np,
+                           "asarray": np.asarray, "ndarray": np.ndarray}
+    lines = ["def encode(m):", "    parts = [b'\\x00\\x01\\x00\\x00']", "    o = 0"]
+    runs = 0
+    i = 0
+    while i < len(items):
+        kind = items[i][0]
+        if kind == "basic":
+            j = i
+            while j < len(items) and items[j][0] == "basic":
+                j += 1
+            env[f"R{runs}"] = _run_layout(items[i:j])
+            args = ", ".join(it[1] for it in items[i:j])
+            lines += [f"    f, n = R{runs}[o & 7]", f"    parts.append(pack(f, {args}))",
+                      "    o += n"]
+            runs += 1
+            i = j
+            continue
+        if kind == "string":
+            access = items[i][1]
+            lines += [f"    s = {access}.encode('utf-8')", "    p = -o & 3",
+                      "    parts.append(PAD[p])",
+                      "    parts.append(pack('<I', len(s) + 1))", "    parts.append(s)",
+                      "    parts.append(b'\\x00')", "    o += p + 5 + len(s)"]
+        else:  # a fixed-size numeric array
+            _kind, access, dtype, count, size = items[i]
+            lines += [f"    a = {access}",
+                      f"    if type(a) is not ndarray or a.dtype != {dtype!r} "
+                      f"or a.shape != ({count},):",
+                      f"        a = asarray(a, {dtype!r}).reshape({count})",
+                      f"    p = -o & {size - 1}", "    parts.append(PAD[p])",
+                      "    parts.append(a.tobytes())", f"    o += p + {size * count}"]
+        i += 1
+    lines.append("    return b''.join(parts)")
+    exec("\n".join(lines), env)  # noqa: S102 - generated from the message definition
+    return env["encode"]
+
+
+_encoders: dict[type, Callable[[Any], bytes] | None] = {}
+
+
+def encoder(msg_type: type) -> Callable[[Any], bytes] | None:
+    """A function ``message -> bytes`` giving the serialised form of a message of
+    ``msg_type`` that :func:`rclpy.serialization.serialize_message` gives (the same bytes
+    but the CDR padding, zeros here), or None when the type has a field this module does
+    not encode (sequences, wide strings, char/octet, float32)."""
+    if msg_type not in _encoders:
+        try:
+            _encoders[msg_type] = _compile_encoder(msg_type)
+        except _Unsupported:
+            _encoders[msg_type] = None
+    return _encoders[msg_type]
+
+
+class RawPublisher:
+    """A publisher whose ``publish(msg)`` serialises a message of its type with
+    :func:`encoder` and publishes the bytes (rclpy's ``publish`` of bytes); the same
+    publication seen from outside (topic, type, QoS, bytes but the padding). Bytes and
+    messages of another class go to rclpy's ``publish`` as they are. Every other
+    attribute is the wrapped publisher's."""
+
+    __slots__ = ("pub", "_type", "_encode", "_publish", "get_subscription_count")
+
+    def __init__(self, pub: Any, encode: Callable[[Any], bytes]) -> None:
+        self.pub = pub
+        self._type = pub.msg_type
+        self._encode = encode
+        self._publish = pub.publish
+        self.get_subscription_count = pub.get_subscription_count  # asked every tick
+
+    def publish(self, msg: Any) -> None:
+        self._publish(self._encode(msg) if type(msg) is self._type else msg)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.pub, name)
+
+
+def publisher(pub: Any) -> Any:
+    """``pub`` as a :class:`RawPublisher` when its type has an :func:`encoder` (else
+    ``pub`` itself)."""
+    encode = encoder(pub.msg_type)
+    return pub if encode is None else RawPublisher(pub, encode)
 
 
 def subscription(node: Any, msg_type: type, topic: str, callback: Callable[[Any], None],

@@ -791,8 +791,12 @@ class LoopNode(Node):
         return self.local_publisher(pub)
 
     def local_publisher(self, pub: Any) -> Any:
-        """``pub`` through the intra-process bus of a composed graph (else ``pub``)."""
-        return pub if self.intra_process is None else self.intra_process.publisher(pub)
+        """``pub`` through the intra-process bus of a composed graph; else ``pub``
+        publishing the bytes of :func:`sma_plant.ros.fast_cdr.encoder` (the same
+        publication without rclpy's conversion of the message, issue 16)."""
+        if self.intra_process is None:
+            return fast_cdr.publisher(pub)
+        return self.intra_process.publisher(pub)
 
     def loop_subscription(self, msg_type: Any, topic: str,
                           callback: Callable[[Any], None]) -> Any:

@@ -64,6 +64,10 @@ CORRECTIONS = (("eps_L", "eps_l_correction", "strain"), ("rho", "rho_correction"
                ("dT", "dt_correction", "degC"), ("dT_A", "dt_a_correction", "degC"),
                ("dT_M", "dt_m_correction", "degC"), ("T_inf", "t_inf_correction", "degC"))
 
+#: CORRECTIONS as attribute names: (estimate's correction, its std, message field, its std)
+_CORRECTION_ATTRS = tuple((f"{a}_correction", f"{a}_correction_std", field, f"{field}_std")
+                          for a, field, _unit in CORRECTIONS)
+
 # chi-square(1) quantiles: a scalar NIS lies in [0.000982, 5.024] with probability 95 %
 NIS_LOW = 0.000982
 NIS_HIGH = 5.024
@@ -335,7 +339,7 @@ class EkfNode(LoopNode):
 
     # ---- output -------------------------------------------------------------------
     def _publish(self, est, tick: int, stamp) -> None:
-        m = EstimatedState()
+        m = self.output_message(EstimatedState)  # every field set below
         m.header.stamp = stamp
         m.header.frame_id = "sma_wire"
         m.tick = tick
@@ -348,9 +352,9 @@ class EkfNode(LoopNode):
         m.nis = float(est.nis)
         m.stale = bool(est.stale)
         m.nis_resistance = float(est.nis_resistance)
-        for a, field, _unit in CORRECTIONS:  # each correction and its std (NaN: off)
-            setattr(m, field, float(getattr(est, f"{a}_correction")))
-            setattr(m, f"{field}_std", float(getattr(est, f"{a}_correction_std")))
+        for corr, std, field, field_std in _CORRECTION_ATTRS:  # each and its std (NaN: off)
+            setattr(m, field, float(getattr(est, corr)))
+            setattr(m, field_std, float(getattr(est, std)))
         m.mismatch = (1 if "strain" in est.mismatch else 0) | (
             2 if "resistance" in est.mismatch else 0)
         self._last_msg = m

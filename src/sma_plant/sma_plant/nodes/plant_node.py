@@ -181,6 +181,7 @@ class PlantNode(LoopNode):
         self.latencies_s: deque[float] = deque(maxlen=200_000)
         self.missed_commands = 0
         self.diag = Diagnostics(self, "simulated plant", "sma_plant/sim", values=self._diag_values)
+        self._constant_inputs: dict[str, Any] | None = None  # values applied, no profile
         self._apply_inputs(0.0)
         self._last_state = self.actuator.state
         self.ticker = None
@@ -241,8 +242,12 @@ class PlantNode(LoopNode):
         return None
 
     def _apply_inputs(self, t: float) -> None:
-        """Load and h for the step starting at time t (profiles or constant parameters)."""
+        """Load and h for the step starting at time t (profiles or constant parameters;
+        constant ones are set again only after a parameter change)."""
         v = self.params.values
+        if v is self._constant_inputs:
+            return
+        self._constant_inputs = None if v["load_profile"] or v["h_profile"] else v
         sigma = profile_value(v["load_profile"], t, float(v["sigma"]))
         h = profile_value(v["h_profile"], t, float(v["h"]))
         self.actuator.sigma = sigma
@@ -333,7 +338,7 @@ class PlantNode(LoopNode):
     def _publish(self, s: ActuatorState) -> None:
         stamp = self._stamp(s.tick)
         frame = self.params["frame_id"]
-        m = StrainMeasurement()
+        m = self.output_message(StrainMeasurement)  # every field set below
         m.header.stamp = stamp
         m.header.frame_id = frame
         m.tick = s.tick
@@ -352,10 +357,12 @@ class PlantNode(LoopNode):
         # starts before the four /clock samples are written (no node's lockstep logic
         # reads the ROS time; measured: 1.3-1.5x the lockstep speed of separate processes)
         if self.pub_clock is not None and s.tick % self._clock_every == 0:
-            self.pub_clock.publish(Clock(clock=stamp))
+            c = self.output_message(Clock)
+            c.clock = stamp
+            self.pub_clock.publish(c)
         # nobody to read the ground truth (no recorder): not built nor serialised
         if self.params["publish_state"] and self.pub_state.get_subscription_count() > 0:
-            g = ActuatorStateMsg()
+            g = self.output_message(ActuatorStateMsg)  # every field set below
             g.header.stamp = stamp
             g.header.frame_id = frame
             g.tick = s.tick

@@ -33,6 +33,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import (
     FloatingPointRange,
@@ -83,10 +84,8 @@ def clock_qos() -> QoSProfile:
 def tick_stamp(tick: int, dt: float):
     """The header stamp of lockstep tick ``tick`` [tick count] of period ``dt`` [s]: the
     tick time k dt as builtin_interfaces/Time (nanoseconds rounded)."""
-    from builtin_interfaces.msg import Time
-
-    ns = int(round(tick * dt * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    sec, nanosec = divmod(int(round(tick * dt * 1e9)), 1_000_000_000)
+    return Time(sec=sec, nanosec=nanosec)
 
 
 # -------------------------------------------------------------------------------------
@@ -797,6 +796,20 @@ class LoopNode(Node):
         if self.intra_process is None:
             return fast_cdr.publisher(pub)
         return self.intra_process.publisher(pub)
+
+    def output_message(self, msg_type: Any) -> Any:
+        """The node's one message object of ``msg_type``, for an output it fills anew
+        every tick (a publisher serialises it at once, so reusing it changes nothing a
+        subscriber sees; it saves building the message, its Header and its Time on every
+        tick); a new one per call in a composed graph with intra-process delivery (the
+        subscribers get the object itself)."""
+        if self.intra_process is not None:
+            return msg_type()
+        cache = self.__dict__.setdefault("_out_messages", {})
+        msg = cache.get(msg_type)
+        if msg is None:
+            msg = cache[msg_type] = msg_type()
+        return msg
 
     def loop_subscription(self, msg_type: Any, topic: str,
                           callback: Callable[[Any], None]) -> Any:

@@ -352,10 +352,9 @@ class ControllerNode(TickInputsNode, LoopNode):
             self.diag.count("rejected_nonfinite_reference")
             return "non-finite reference"
         if self.controller.kind == "variable":
-            bad = est.bad_fields()
-            if bad:
+            if not est.finite():
                 self.diag.count("rejected_nonfinite_estimate")
-                return "non-finite estimate (" + ", ".join(bad) + ")"
+                return "non-finite estimate (" + ", ".join(est.bad_fields()) + ")"
             if est.stale:
                 self.diag.count("stale_estimates")
                 return "stale estimate"

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
+from operator import attrgetter, itemgetter
 from typing import Any
 
 GOOD_TICKS_TO_CLEAR = 200  # a warning stays on /diagnostics for >= 1 s of good ticks
@@ -30,30 +31,32 @@ ESTIMATE_FIELDS = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", 
 _MSG_FIELDS = ("t1", "t2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
 
 
-class EstimateView:
+class EstimateView(tuple):
     """Read-only view of an EstimatedState message (module docstring): the nine
     quantities [degC, fraction, ohm, MPa, W/(m^2 K)], ``zone`` = the message's
-    ``estimator_zone``, ``stale``, ``tick``."""
+    ``estimator_zone``, ``stale``, ``tick``. A tuple of those values read once (one
+    C-level pass over the message: issue 16), named by properties."""
 
-    __slots__ = (*ESTIMATE_FIELDS, "zone", "stale", "tick")
+    __slots__ = ()
 
-    def __init__(self, msg: Any) -> None:
-        for name, field in zip(ESTIMATE_FIELDS, _MSG_FIELDS):
-            object.__setattr__(self, name, float(getattr(msg, field)))
-        object.__setattr__(self, "zone", int(msg.estimator_zone))
-        object.__setattr__(self, "stale", bool(msg.stale))
-        object.__setattr__(self, "tick", int(msg.tick))
-
-    def __setattr__(self, name: str, value: Any) -> None:
-        raise AttributeError("EstimateView is read-only")
+    def __new__(cls, msg: Any) -> EstimateView:
+        return tuple.__new__(cls, (*map(float, _read_fields(msg)), int(msg.estimator_zone),
+                                   bool(msg.stale), int(msg.tick)))
 
     def finite(self) -> bool:
         """True when all nine quantities are finite."""
-        return all(math.isfinite(getattr(self, n)) for n in ESTIMATE_FIELDS)
+        return all(map(math.isfinite, self[:_N_FIELDS]))
 
     def bad_fields(self) -> list[str]:
         """Names of the non-finite quantities."""
-        return [n for n in ESTIMATE_FIELDS if not math.isfinite(getattr(self, n))]
+        return [n for n, v in zip(ESTIMATE_FIELDS, self) if not math.isfinite(v)]
+
+
+_read_fields = attrgetter(*_MSG_FIELDS)
+_N_FIELDS = len(ESTIMATE_FIELDS)
+for _i, _name in enumerate((*ESTIMATE_FIELDS, "zone", "stale", "tick")):
+    setattr(EstimateView, _name, property(itemgetter(_i)))
+del _i, _name
 
 
 class TickInputs:
@@ -122,9 +125,9 @@ class LastOutput:
     * :meth:`_republish` re-publishes it for a duplicate of its tick (counted
       ``duplicates_republished``);
     * :meth:`_output_message` gives the node's one message object of a type, which it
-      fills anew every tick (``publish`` serialises it at once, so reusing it changes
-      nothing a subscriber sees; it saves building the message, its Header and its Time
-      on every tick). Every field must be set every tick.
+      fills anew every tick (the node's ``output_message``,
+      :meth:`sma_plant.ros.node_util.LoopNode.output_message`). Every field must be set
+      every tick.
     """
 
     _last_out: Any = None  # the last output message published by _publish_output
@@ -137,16 +140,8 @@ class LastOutput:
         pub.publish(msg)
 
     def _output_message(self, msg_type: Any) -> Any:
-        """The node's reused message of ``msg_type`` (class docstring); a new one per
-        call in a composed graph with intra-process delivery (the subscribers get the
-        object itself)."""
-        if getattr(self, "intra_process", None) is not None:
-            return msg_type()
-        cache = self.__dict__.setdefault("_out_messages", {})
-        msg = cache.get(msg_type)
-        if msg is None:
-            msg = cache[msg_type] = msg_type()
-        return msg
+        """The node's reused message of ``msg_type`` (class docstring)."""
+        return self.output_message(msg_type)
 
     def _republish(self, tick: int) -> bool:
         """Re-publish the last output if it is the one of ``tick``; True if it was."""

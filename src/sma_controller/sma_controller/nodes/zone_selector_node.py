@@ -177,7 +177,7 @@ class ZoneSelectorNode(TickInputsNode, LoopNode):
         """Count and report what the selector will reject (it keeps the zone)."""
         problems = []
         needed = (est.T1, est.sigma, est.xi, est.xi_s)
-        if not all(math.isfinite(x) for x in needed):
+        if not all(map(math.isfinite, needed)):
             self.diag.count("rejected_nonfinite_estimate")
             problems.append("estimate")
         if not math.isfinite(y):

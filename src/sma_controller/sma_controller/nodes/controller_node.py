@@ -323,13 +323,14 @@ class ControllerNode(TickInputsNode, LoopNode):
             voltage = ctrl.command(tick * self.dt, r, y, zone, est, dt)
             stepped = True
         voltage = self._sanitize(voltage)
-        self._report_fault(tick, None if problem is None else f"tick {tick}: {problem}: 0 V")
 
         cmd = self._output_message(VoltageCommand)  # every field set below
         cmd.header = strain_msg.header
         cmd.tick = tick
         cmd.voltage = voltage
         self._publish_output(self.pub_cmd, cmd)  # re-published for a duplicate of the tick
+        # after the command, which the plant waits for
+        self._report_fault(tick, None if problem is None else f"tick {tick}: {problem}: 0 V")
         # the tick's status, built when it is wanted (published, or on /diagnostics):
         # nobody reads controller/status without a bag, and nothing is written then
         self._last_status = None

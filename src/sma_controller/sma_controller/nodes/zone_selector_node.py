@@ -161,7 +161,6 @@ class ZoneSelectorNode(TickInputsNode, LoopNode):
         index = int(ref.step_index)
         changed = reference_changed(self._prev_index, index)
         self._prev_index = index
-        self._check_inputs(tick, est, y, r)
         zs = self.selector
         zone = zs.update(est.T1, est.sigma, est.xi, est.xi_s, strain_error(r, y), y,
                          reference_changed=changed, estimator_zone=est.zone, dt=dt)
@@ -172,9 +171,10 @@ class ZoneSelectorNode(TickInputsNode, LoopNode):
         out.transformation_zone = int(zs.transformation_zone)
         out.held = bool(zs.held)
         self._publish_output(self.pub, out)  # re-published for a duplicate of the tick
+        self._check_inputs(tick, est, y, r)  # after the zone, which the controller waits for
 
     def _check_inputs(self, tick: int, est: EstimateView, y: float, r: float) -> None:
-        """Count and report what the selector will reject (it keeps the zone)."""
+        """Count and report what the selector rejected (it kept the zone)."""
         problems = []
         needed = (est.T1, est.sigma, est.xi, est.xi_s)
         if not all(map(math.isfinite, needed)):

@@ -285,16 +285,16 @@ class EkfNode(LoopNode):
             self.diag.error(f"estimator diverged at tick {tick}: {exc}; estimate kept")
             self.last_tick = self.filter_tick = tick
             return
+        self.last_tick = self.filter_tick = tick
+        self._publish(est, tick, msg.header.stamp)  # first: the tick's chain waits for it
         if self.stale:
             self.stale = False
             self.diag.ok("strain samples resumed")
-        self.last_tick = self.filter_tick = tick
         self._last_wall = time.monotonic()
         self._nis.append(NIS_LOW <= est.nis <= NIS_HIGH)
         if math.isfinite(est.nis_resistance):
             self.diag.count("resistance_samples")
         self._check_mismatch(est)
-        self._publish(est, tick, msg.header.stamp)
 
     def _check_mismatch(self, est) -> None:
         """WARN on /diagnostics while a channel's windowed NIS test is in alarm

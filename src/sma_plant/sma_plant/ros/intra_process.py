@@ -12,7 +12,9 @@ same nodes, publishers, subscriptions, topics, types and QoS.
 How the local subscriptions ignore their own process's DDS copies: a subscription made
 through the bus is a DDS subscription of its node like any other, but ``raw`` (it takes
 the serialised bytes, without building a message); the bus's publisher serialises the
-message once (:func:`rclpy.serialization.serialize_message`), publishes those bytes
+message once (:func:`sma_plant.ros.fast_cdr.encoder`, or
+:func:`rclpy.serialization.serialize_message` for a type it does not cover), publishes
+those bytes
 (``publish_raw``: what DDS carries is the same), and notes them as expected at each
 local subscription of the topic. A DDS sample whose bytes a subscription expects is its
 own process's copy and is dropped; any other sample (another process's publisher) is
@@ -146,6 +148,8 @@ class IntraProcessPublisher:
         # a volatile topic has no history for late joiners: nobody outside, no DDS sample
         self._volatile = publisher.qos_profile.durability == DurabilityPolicy.VOLATILE
         self.dds_skipped = 0  # publications that no subscription outside wanted
+        # the bytes for DDS: fast_cdr's encoding (rclpy's serialisation for other types)
+        self._serialize = fast_cdr.encoder(publisher.msg_type) or serialize_message
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self.publisher, name)
@@ -170,12 +174,12 @@ class IntraProcessPublisher:
         if self._volatile and pub.get_subscription_count() <= len(subs):
             self.dds_skipped += 1  # nobody outside this process (rclcpp does the same)
         elif subs:
-            data = serialize_message(msg)
+            data = self._serialize(msg)
             for s in subs:
                 s.expect(data)
             pub.publish(data)  # rclpy: bytes are published raw
         else:
-            pub.publish(msg)
+            pub.publish(self._serialize(msg))
         if subs:
             bus.deliver(subs, msg)
 

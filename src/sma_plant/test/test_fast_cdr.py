@@ -218,3 +218,19 @@ def test_a_fast_subscription_is_the_same_subscription(ctx):
         assert isinstance(got[0], StrainMeasurement) and got[0].tick == 3
     finally:
         node.destroy_node()
+
+
+def test_a_constructed_message_is_a_default_message_of_its_own():
+    for msg_type in PUBLISHED_TYPES:
+        make = fast_cdr.constructor(msg_type)
+        a, b = make(), make()
+        assert same(a, msg_type()), msg_type
+        if hasattr(a, "header"):  # nested messages of its own
+            a.header.stamp.sec = 5
+            a.header.frame_id = "x"
+            assert b.header.stamp.sec == 0 and b.header.frame_id == ""
+    e1, e2 = (fast_cdr.constructor(EstimatedState)() for _ in range(2))
+    e1.covariance[3] = 2.0  # an array of its own
+    e1.t1 = 1.5  # setters work
+    assert e2.covariance[3] == 0.0 and e1.t1 == 1.5
+    assert fast_cdr.constructor(DiagnosticArray) is DiagnosticArray  # a sequence: __init__

@@ -13,7 +13,9 @@ same class, the same field values (the float64 fields bitwise: they are copied, 
 converted), without the setters (one ``unpack_from`` per run of consecutive basic fields, its layout
 compiled for each start offset modulo 8). :func:`subscription` makes a node's
 subscription take the raw bytes and hand the decoded message to the callback; seen from
-outside, it is the same subscription (topic, type, QoS).
+outside, it is the same subscription (topic, type, QoS). :func:`constructor` makes a
+new default message the same way (a composed graph's nodes build a new output message
+every tick).
 
 The other way, rclpy's ``publish`` of a message converts every field into a C message
 (the getters, a check per field) and serialises that (6-13 us per loop message here,
@@ -156,6 +158,50 @@ def decoder(msg_type: type) -> Callable[[bytes], Any] | None:
         return deserialize_message(data, msg_type)
 
     return decode
+
+
+# -------------------------------------------------------------------------------------
+# A new message without the generated __init__
+
+
+_constructors: dict[type, Callable[[], Any]] = {}
+
+
+def constructor(msg_type: type) -> Callable[[], Any]:
+    """A function returning a new message of ``msg_type`` equal to ``msg_type()`` (every
+    field its default, nested messages and arrays of its own), made as :func:`decoder`
+    makes one: ``__new__`` and the slots filled, without the generated ``__init__``
+    (which sets every field through its property and builds every nested message through
+    its own ``__init__``: 7 us for an EstimatedState here, against 1-2 us)."""
+    make = _constructors.get(msg_type)
+    if make is None:
+        from rosidl_parser import definition as d
+
+        template = msg_type()
+        env: dict[str, Any] = {"new": object.__new__, "cls": msg_type}
+        lines = ["def make():", "    m = new(cls)",
+                 f"    m._check_fields = {template._check_fields!r}"]
+        names = list(msg_type.get_fields_and_field_types())
+        for i, (name, slot) in enumerate(zip(names, msg_type.SLOT_TYPES)):
+            value = getattr(template, f"_{name}")
+            if isinstance(slot, d.NamespacedType):
+                env[f"make{i}"] = constructor(type(value))
+                lines.append(f"    m._{name} = make{i}()")
+            elif isinstance(value, (bool, int, float, str, bytes)):
+                env[f"v{i}"] = value  # immutable: shared
+                lines.append(f"    m._{name} = v{i}")
+            elif isinstance(value, np.ndarray):
+                env[f"v{i}"] = value
+                lines.append(f"    m._{name} = v{i}.copy()")
+            else:  # sequences and the like: the generated __init__
+                make = msg_type
+                break
+        else:
+            lines.append("    return m")
+            exec("\n".join(lines), env)  # noqa: S102 - generated from the message definition
+            make = env["make"]
+        _constructors[msg_type] = make
+    return make
 
 
 # -------------------------------------------------------------------------------------

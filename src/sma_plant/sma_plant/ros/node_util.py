@@ -802,9 +802,9 @@ class LoopNode(Node):
         every tick (a publisher serialises it at once, so reusing it changes nothing a
         subscriber sees; it saves building the message, its Header and its Time on every
         tick); a new one per call in a composed graph with intra-process delivery (the
-        subscribers get the object itself)."""
+        subscribers get the object itself), made by :func:`fast_cdr.constructor`."""
         if self.intra_process is not None:
-            return msg_type()
+            return fast_cdr.constructor(msg_type)()
         cache = self.__dict__.setdefault("_out_messages", {})
         msg = cache.get(msg_type)
         if msg is None:

@@ -112,7 +112,8 @@ class FloorPlant(LoopNode):
         super().__init__("plant", FLOOR_PLANT_SPECS, **kwargs)
         self.pub_strain = self.loop_publisher(StrainMeasurement, "strain")
         self.pub_state = self.loop_publisher(ActuatorState, "plant/state")
-        self.pub_clock = self.create_publisher(Clock, "/clock", clock_qos())
+        self.pub_clock = self.local_publisher(self.create_publisher(Clock, "/clock",
+                                                                    clock_qos()))
         self.sub_cmd = self.loop_subscription(VoltageCommand, "voltage_cmd", self._on_command)
         self.strain = StrainMeasurement()
         self.strain.header.frame_id = self.params["frame_id"]

@@ -31,7 +31,8 @@ CORRECTION_FIELDS = {"eps_l_correction": "eps_L_correction",
                      "rho_correction": "rho_correction", "dt_correction": "dT_correction",
                      "dt_a_correction": "dT_A_correction",
                      "dt_m_correction": "dT_M_correction",
-                     "t_inf_correction": "T_inf_correction"}
+                     "t_inf_correction": "T_inf_correction",
+                     "c2_correction": "c2_correction", "p_in_correction": "P_in_correction"}
 
 
 def _corrections(m: EstimatedState) -> list[float]:
@@ -41,8 +42,9 @@ def _corrections(m: EstimatedState) -> list[float]:
 
 def _same_corrections(m: EstimatedState, e) -> bool:
     """The message's corrections and stds are the estimate's, bitwise (NaN = NaN)."""
-    ours = struct.pack("<12d", *_corrections(m))
-    theirs = struct.pack("<12d", *(float(getattr(e, name + sfx))
+    n = 2 * len(CORRECTION_FIELDS)
+    ours = struct.pack(f"<{n}d", *_corrections(m))
+    theirs = struct.pack(f"<{n}d", *(float(getattr(e, name + sfx))
                                    for name in CORRECTION_FIELDS.values()
                                    for sfx in ("", "_std")))
     return ours == theirs
@@ -256,7 +258,7 @@ def _heat_then_cool(k: int) -> float:
 
 @pytest.mark.timeout(240)
 def test_lockstep_publishes_the_law_and_ambient_offsets(ctx):
-    """Issue 14: with adapt rho, dT_A, dT_M, T_inf every correction and its std is
+    """Issue 14: with adapt rho, dT_A, dT_M, T_inf, c2, P_in every correction and its std is
     published, bitwise AdaptiveEstimator's; eps_L and dT (not estimated) are NaN; each
     estimated one is learnt where observable (moves from 0, std below its prior) and
     /diagnostics carries the same numbers."""
@@ -264,7 +266,7 @@ def test_lockstep_publishes_the_law_and_ambient_offsets(ctx):
 
     from sma_ekf.filter.adaptive import DEFAULT_P0_ADAPT, AdaptiveEstimator
 
-    adapt = ("rho", "dT_A", "dT_M", "T_inf")
+    adapt = ("rho", "dT_A", "dT_M", "T_inf", "c2", "P_in")
     node = EkfNode(context=ctx, parameter_overrides=[
         Parameter("clock", value="lockstep"), Parameter("adapt", value=list(adapt))])
     h = Harness(ctx, node)
@@ -283,12 +285,15 @@ def test_lockstep_publishes_the_law_and_ambient_offsets(ctx):
         assert math.isnan(m.dt_correction) and math.isnan(m.dt_correction_std)
     last = out[-1]
     for a, f in (("rho", "rho_correction"), ("dT_A", "dt_a_correction"),
-                 ("dT_M", "dt_m_correction"), ("T_inf", "t_inf_correction")):
+                 ("dT_M", "dt_m_correction"), ("T_inf", "t_inf_correction"),
+                 ("c2", "c2_correction"), ("P_in", "p_in_correction")):
         assert any(getattr(m, f) != 0.0 for m in out), f"{a} never moved"
         assert 0.0 < getattr(last, f + "_std") < math.sqrt(DEFAULT_P0_ADAPT[a]), a
     diag = node._diag_values()
     assert diag["dT_A correction [degC]"] == last.dt_a_correction
     assert diag["dT_M correction std [degC]"] == last.dt_m_correction_std
     assert diag["T_inf correction std [degC]"] == last.t_inf_correction_std
+    assert diag["c2 correction [1]"] == last.c2_correction
+    assert diag["P_in correction std [1]"] == last.p_in_correction_std
     assert math.isnan(diag["eps_L correction [strain]"])
     h.close()

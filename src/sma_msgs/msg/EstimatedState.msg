@@ -49,3 +49,9 @@ float64 dt_correction_std     # [degC] std of dt_correction
 float64 dt_a_correction_std   # [degC] std of dt_a_correction
 float64 dt_m_correction_std   # [degC] std of dt_m_correction
 float64 t_inf_correction_std  # [degC] std of t_inf_correction
+# Appended after the stds above (the fields above keep their places): with adapt c2 and
+# P_in, the thermal scales (issue 14), each NaN when not estimated.
+float64 c2_correction         # [dimensionless] estimated relative error of the coating's heat capacity m2 c2 (plant / model - 1)
+float64 p_in_correction       # [dimensionless] estimated relative error of the Joule heat V^2/R_el the wire takes up (plant / model - 1)
+float64 c2_correction_std     # [dimensionless] std of c2_correction
+float64 p_in_correction_std   # [dimensionless] std of p_in_correction

@@ -93,15 +93,15 @@ def test_decoded_message_equals_rclpy_deserialisation(msg):
 #: EstimatedState's parameter corrections and their standard deviations (issue 14): the
 #: ones after ``mismatch`` (a uint8) start on padding
 CORRECTIONS = ("eps_l_correction", "rho_correction", "dt_correction", "dt_a_correction",
-               "dt_m_correction", "t_inf_correction")
+               "dt_m_correction", "t_inf_correction", "c2_correction", "p_in_correction")
 
 
 def test_estimated_state_corrections_decode_as_rclpy():
     fields = EstimatedState.get_fields_and_field_types()
     names = [*CORRECTIONS, *(f"{c}_std" for c in CORRECTIONS)]
     assert all(fields[n] == "double" for n in names)
-    values = [math.nan, -0.0, 1.5e-3, -2.25, math.inf, 3.0,
-              1e-300, math.nan, 0.5, 7.0, -math.inf, 2.0 ** -1074]
+    values = [math.nan, -0.0, 1.5e-3, -2.25, math.inf, 3.0, 0.08, -0.04,
+              1e-300, math.nan, 0.5, 7.0, -math.inf, 2.0 ** -1074, math.nan, 1e-3]
     m = EstimatedState(tick=2 ** 63 + 5, mismatch=3, stale=True, nis=4.0)
     for n, v in zip(names, values):
         setattr(m, n, v)

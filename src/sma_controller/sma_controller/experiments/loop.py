@@ -202,7 +202,8 @@ _EST_VAR = ("T1", "T2", "xi_s", "xi_t", "xi", "strain", "r_el", "sigma", "h")
 #: estimate attributes recorded when the estimator has them (NaN otherwise): the
 #: resistance channel and the parameter corrections of issue 14
 _EST_OPTIONAL = ("nis_strain", "nis_resistance", "innovation_resistance", "eps_L_correction",
-                 "dT_correction", "dT_A_correction", "dT_M_correction", "T_inf_correction")
+                 "dT_correction", "dT_A_correction", "dT_M_correction", "T_inf_correction",
+                 "c2_correction", "P_in_correction")
 
 
 class TraceRecorder:
@@ -212,7 +213,8 @@ class TraceRecorder:
     sigma, h, zone; ``est_<q>`` for the estimate's nine quantities, zone,
     prediction_zone, innovation, innovation_variance, nis (and, with ``optional`` and when
     the estimate has them, nis_strain, nis_resistance, innovation_resistance,
-    eps_L_correction, dT_correction, dT_A_correction, dT_M_correction, T_inf_correction:
+    eps_L_correction, dT_correction, dT_A_correction, dT_M_correction, T_inf_correction,
+    c2_correction, P_in_correction:
     the issue-14 channels);
     ``var_<q>`` the diagonal of the estimate's 9x9 covariance."""
 

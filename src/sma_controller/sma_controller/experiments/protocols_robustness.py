@@ -171,6 +171,19 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
     "strain_dTAM_Tinf": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M", "T_inf"),
                                                       "use_resistance": False},
                          "resistance": False},
+    # strain only, dT_A, dT_M and the coating's heat capacity scale
+    "strain_dTAM_c2": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M", "c2"),
+                                                    "use_resistance": False},
+                       "resistance": False},
+    # strain only, dT_A, dT_M and the Joule heat's scale
+    "strain_dTAM_P": {"adaptive": True, "kwargs": {"adapt": ("dT_A", "dT_M", "P_in"),
+                                                   "use_resistance": False},
+                      "resistance": False},
+    # strain only, dT_A, dT_M, the heat capacity and the Joule heat's scales
+    "strain_dTAM_c2_P": {"adaptive": True,
+                         "kwargs": {"adapt": ("dT_A", "dT_M", "c2", "P_in"),
+                                    "use_resistance": False},
+                         "resistance": False},
     # strain + resistance, eps_L and dT
     "adaptive_eps_dT": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "dT")},
                         "resistance": True},
@@ -318,7 +331,7 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     if channels:
         entry["nis_channels"] = channels
     for key in ("eps_L_correction", "dT_correction", "dT_A_correction", "dT_M_correction",
-                "T_inf_correction"):
+                "T_inf_correction", "c2_correction", "P_in_correction"):
         corr = a.get("est_" + key)
         if corr is not None and np.isfinite(corr).any():
             entry[key + "_final"] = float(corr[-1])

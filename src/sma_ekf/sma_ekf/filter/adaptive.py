@@ -3,8 +3,9 @@ measurement (the self-sensing resistance), slowly varying parameter corrections 
 state, and a windowed NIS test per channel for mismatch detection.
 
 :class:`AdaptiveEstimator` extends :class:`sma_ekf.filter.estimator.StateEstimator`: eps_L
-and rho enter only the measurement equations; dT enters the base transition (which has
-its exact Jacobian column, ``StateEstimator.dT_index``); the corrections are random walks
+and rho enter only the measurement equations; dT, T_inf, c2 and P_in enter the base
+transition (which has their exact Jacobian columns, ``StateEstimator.dT_index``,
+``Tinf_index``, ``c2_index``, ``P_in_index``); the corrections are random walks
 (identity rows). Units: MODEL.md section 1.
 
 **Resistance channel** (``use_resistance``). y_R = R_m, the board's V/I
@@ -64,6 +65,30 @@ step, prior ``p0_adapt``, hard bounds ``adapt_bounds`` (a clamp, as the h floor)
   seen only through Theta T1 / D, collinear with sigma / D). Experimental: measured
   (README) worse than none on P5, and collinear with dT (only dT - T_inf is seen in
   steady state); a measured ambient (``t_inf``) is the fix there.
+* ``c2``: k_c2 [1], the relative error of the coating's heat capacity: the T2 equation of
+  MODEL.md 3 with m2 c2 (1 + k_c2), i.e. the plant with c2 (1 + k_c2) (or the silicone
+  density so scaled). It multiplies only dT2/dt: in a steady state (dT2/dt = 0) it drops
+  out and the heat balance (T1 - T2)/R_t1 = (T2 - T_inf)/R_t2(h) fixes h alone, so what a
+  c2 error does to an estimator without this state is an h error in every transient of
+  the coating (the grid's c2 rows: h max 8.6). Per unit, h changes dT2/dt by
+  -(T2 - T_inf) / (R_t2 h m2 c2) and k_c2 by -dT2/dt: the two are told apart only where
+  dT2/dt is not proportional to T2 - T_inf, i.e. in P5's band (T2 ~60-85 degC, T2 - T_inf
+  nearly constant while dT2/dt changes sign every half period), and not in the first
+  heating out of the ambient (T2 - T_inf small, dT2/dt large: a wrong start of h, 10
+  instead of 15 on P5, looks like a smaller c2 there: on the nominal wire k_c2 went to
+  -0.06 and h 3.3 off at 140 s with the prior (0.1)^2). T2 is seen only through T1 (the
+  conduction (T1 - T2)/R_t1) and T1 only while a law ties it to xi: learnt only while a
+  law moves a fraction. (A second gate, learning only once std(h) <= 1 or 3, was tried
+  on noise seed 1 and not kept: the nominal wire's h max 3.3 -> 5.3, T1 max 1.2 -> 3.6,
+  k_c2 then ran to its bound +0.3 once released.)
+* ``P_in``: k_P [1], the relative error of the Joule heat the wire takes up:
+  P_in = (1 + k_P) V^2/R_el in the T1 equation (a resistivity error of the heat balance,
+  rho_A / rho_M -> 1/(1 + k_P); a voltage or contact error alike; with the resistance
+  channel R_el itself is measured and ``rho`` is its correction). In steady state
+  T1 - T_inf = (1 + k_P) P_in (R_t1 + R_t2(h)) at every power: collinear with h. Seen in
+  the T1 transients (time constant m1 c1 R_t1 ~ 2 s, where dT1/dt ~ (1 + k_P) P_in / C
+  whatever h) while a law ties T1 to xi; inside the austenite window C holds the latent
+  heat m1 L_h dxi/dT1, so an L_h error partly projects on it. Same gate as ``c2``.
 
 **Gates** (README, issue 14): a correction gets no gain where it is not observable (dT:
 no law moves a fraction; eps_L: that, or xi > ``eps_L_xi_max``; after its release the
@@ -77,7 +102,7 @@ moves dT; so no correction is on by default.
 The corrections are reported in :class:`AdaptiveEstimate` (``<name>_correction`` and
 its standard deviation ``<name>_correction_std`` for each name of ``adapt``, NaN for the
 others), and by ``ekf_node`` in ``sma_msgs/EstimatedState`` (``eps_l_correction``, ...,
-``t_inf_correction`` and their ``_std``).
+``t_inf_correction``, ``c2_correction``, ``p_in_correction`` and their ``_std``).
 
 **Mismatch detection** (:class:`NisMonitor`): per channel the mean NIS over the last
 ``window`` samples against the two-sided 95 % bounds of chi^2(n)/n; a channel whose window
@@ -114,23 +139,31 @@ from sma_ekf.filter.estimator import Estimate, StateEstimator, _check_number
 from sma_ekf.filter.zones import KINETICS
 
 #: parameter corrections that can be estimated, in state order
-ADAPTABLE = ("eps_L", "rho", "dT", "dT_A", "dT_M", "T_inf")
+ADAPTABLE = ("eps_L", "rho", "dT", "dT_A", "dT_M", "T_inf", "c2", "P_in")
 #: the transformation-temperature offsets: ``dT`` common, or ``dT_A`` (A_S, A_F) and
 #: ``dT_M`` (M_S, M_F) separately (not both forms at once: dT = dT_A = dT_M is one of them)
 OFFSETS = ("dT", "dT_A", "dT_M")
-#: default random-walk process noise per step of t_s (eps_L: strain^2, rho: 1, dT: K^2)
+#: default random-walk process noise per step of t_s (eps_L: strain^2, rho: 1, dT: K^2,
+#: c2, P_in: 1; the relative scales as dT: 4e-8 of a (2-sigma) prior per step)
 DEFAULT_Q_ADAPT = {"eps_L": 1e-14, "rho": 1e-12, "dT": 1e-7, "dT_A": 1e-7, "dT_M": 1e-7,
-                   "T_inf": 1e-8}
+                   "T_inf": 1e-8, "c2": 4e-10, "P_in": 1e-10}
 #: default prior variance: 2 sigma of the Monte Carlo spreads (3 % of eps_L, 5 % of rho,
 #: 1.5 degC of the transformation temperatures, A and M windows drawn independently;
-#: 3 degC of the ambient, room temperature not measured)
+#: 3 degC of the ambient, room temperature not measured; 5 % of the Joule heat, the
+#: resistivities' 5 %). c2: 7.1 % of the coating's heat capacity (variance 0.005), 1.4
+#: sigma of the 5 % spread, tuned on noise seed 1: with the 2-sigma (0.1)^2 the
+#: nominal wire's k_c2 took up the first heating's h error (h max 3.3), with (0.05)^2 a
+#: -10 % wire was not fitted (h max 4.9)
 DEFAULT_P0_ADAPT = {"eps_L": (0.03 * 0.03953) ** 2, "rho": 0.05 ** 2, "dT": 1.5 ** 2,
-                    "dT_A": 1.5 ** 2, "dT_M": 1.5 ** 2, "T_inf": 3.0 ** 2}
+                    "dT_A": 1.5 ** 2, "dT_M": 1.5 ** 2, "T_inf": 3.0 ** 2, "c2": 0.005,
+                    "P_in": 0.05 ** 2}
 #: default bounds (clamped): +-10 % of eps_L, +-15 % of the resistivities, +-5 degC
-#: (thesis Tables 1 and 4, DSC against the curve fit, differ by up to 4.9 degC)
+#: (thesis Tables 1 and 4, DSC against the curve fit, differ by up to 4.9 degC), +-30 %
+#: of m2 c2 (silicone rubbers: 1.1-1.5 kJ/(kg K) and the density's fillers), +-15 % of
+#: the Joule heat (as rho)
 DEFAULT_BOUNDS = {"eps_L": (-0.1 * 0.03953, 0.1 * 0.03953), "rho": (-0.15, 0.15),
                   "dT": (-5.0, 5.0), "dT_A": (-5.0, 5.0), "dT_M": (-5.0, 5.0),
-                  "T_inf": (-8.0, 8.0)}
+                  "T_inf": (-8.0, 8.0), "c2": (-0.3, 0.3), "P_in": (-0.15, 0.15)}
 #: default innovation gate: a scalar update whose NIS exceeds it moves no correction
 DEFAULT_INNOVATION_GATE = 9.0
 #: default observability gate of eps_L: learnt only while xi <= this (module docstring)
@@ -206,8 +239,8 @@ class AdaptiveEstimate(Estimate):
     ``nis_resistance``, ``innovation_resistance`` [ohm], ``innovation_variance_resistance``
     [ohm^2] (NaN without a resistance sample); ``eps_L_correction`` [strain] and
     ``rho_correction`` [1], ``dT_correction`` [degC] (or ``dT_A_correction``,
-    ``dT_M_correction``), ``T_inf_correction`` [degC] with their standard deviations (NaN
-    when not estimated);
+    ``dT_M_correction``), ``T_inf_correction`` [degC], ``c2_correction`` and
+    ``P_in_correction`` [1] with their standard deviations (NaN when not estimated);
     ``mismatch``: names of the channels whose windowed NIS test is in alarm."""
 
     nis_strain: float = math.nan
@@ -226,6 +259,10 @@ class AdaptiveEstimate(Estimate):
     dT_M_correction_std: float = math.nan
     T_inf_correction: float = math.nan
     T_inf_correction_std: float = math.nan
+    c2_correction: float = math.nan
+    c2_correction_std: float = math.nan
+    P_in_correction: float = math.nan
+    P_in_correction_std: float = math.nan
     mismatch: tuple = ()
 
     def as_dict(self) -> dict[str, Any]:
@@ -293,6 +330,8 @@ class AdaptiveEstimator(StateEstimator):
         self.bounds = {a: tuple(map(float, b_a[a])) for a in self.adapt}
         self.dT_index = self.idx.get("dT")  # the base kinetics run at T1 - dT
         self.Tinf_index = self.idx.get("T_inf")  # the ambient is t_inf + dTi
+        self.c2_index = self.idx.get("c2")  # the coating's m2 c2 (1 + k_c2)
+        self.P_in_index = self.idx.get("P_in")  # the Joule heat (1 + k_P) V^2/R_el
         if "dT_A" in self.idx or "dT_M" in self.idx:
             # one offset per law: the austenite law at T1 - dT_A, the martensite laws
             # (zones b and c) at T1 - dT_M
@@ -464,6 +503,9 @@ class AdaptiveEstimator(StateEstimator):
             obs["dT"] = moving
         if "T_inf" in obs:
             obs["T_inf"] = moving
+        for a in ("c2", "P_in"):  # the thermal scales: while T1 is tied to xi
+            if a in obs:
+                obs[a] = moving
         if "dT_A" in obs or "dT_M" in obs:
             # each law's offset only while that law moves a fraction (heating through
             # the austenite window / cooling through zone b or c)
@@ -566,7 +608,8 @@ class AdaptiveEstimator(StateEstimator):
             x, P = self._kf.x, self._kf.P
             for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction"),
                            ("dT", "dT_correction"), ("dT_A", "dT_A_correction"),
-                           ("dT_M", "dT_M_correction"), ("T_inf", "T_inf_correction")):
+                           ("dT_M", "dT_M_correction"), ("T_inf", "T_inf_correction"),
+                           ("c2", "c2_correction"), ("P_in", "P_in_correction")):
                 i = self.idx.get(a)
                 if i is not None and i < len(x):
                     extra[key] = float(x[i])

@@ -13,9 +13,9 @@ most 1.10).
 ``--compare`` (issue 14) times, in the same run and on the same recording (with the
 self-sensing resistance of :class:`sma_plant.model.self_sensing.ResistanceSensor`), today's
 strain-only ``StateEstimator`` and the ``sma_ekf.filter.adaptive.AdaptiveEstimator`` variants
-(strain + dT; strain + dT_A, dT_M; resistance fused; + dT; + eps_L; + eps_L and dT; + eps_L
-and rho), alternating the runs, and prints each median and its ratio to the strain-only one
-(target of issue 14: <= 1.5).
+(strain + dT; strain + dT_A, dT_M; + c2; + c2 and P_in; resistance fused; + dT; + eps_L;
++ eps_L and dT; + eps_L and rho), alternating the runs, and prints each median and its
+ratio to the strain-only one (target of issue 14: <= 1.5).
 """
 
 from __future__ import annotations
@@ -124,6 +124,10 @@ def compare(seconds: float, repeat: int, p: Parameters) -> int:
             p, adapt=("dT",), use_resistance=False),
         "strain + dT_A, dT_M (use_resistance=False)": lambda: AdaptiveEstimator(
             p, adapt=("dT_A", "dT_M"), use_resistance=False),
+        "strain + dT_A, dT_M, c2 (use_resistance=False)": lambda: AdaptiveEstimator(
+            p, adapt=("dT_A", "dT_M", "c2"), use_resistance=False),
+        "strain + dT_A, dT_M, c2, P_in (use_resistance=False)": lambda: AdaptiveEstimator(
+            p, adapt=("dT_A", "dT_M", "c2", "P_in"), use_resistance=False),
         "fused R + dT": lambda: AdaptiveEstimator(p, adapt=("dT",)),
         "fused R + eps_L": lambda: AdaptiveEstimator(p, adapt=("eps_L",)),
         "fused R + eps_L + dT": lambda: AdaptiveEstimator(p, adapt=("eps_L", "dT")),

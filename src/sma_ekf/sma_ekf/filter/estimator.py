@@ -284,6 +284,12 @@ class StateEstimator:
         self.dT_law_index: dict[int, int] | None = None
         #: index of the ambient-temperature offset state (issue 14; None: t_inf exact)
         self.Tinf_index: int | None = None
+        #: index of the relative correction k_c2 of the coating's heat capacity
+        #: (m2 c2 (1 + k_c2); issue 14; None: m2 c2 exact)
+        self.c2_index: int | None = None
+        #: index of the relative correction k_P of the Joule heat the wire takes up
+        #: (P_in (1 + k_P); issue 14; None: P_in exact)
+        self.P_in_index: int | None = None
         self.reset()
 
     # ---- set-up ------------------------------------------------------------------------
@@ -330,10 +336,16 @@ class StateEstimator:
     # ---- model pieces ------------------------------------------------------------------
     def _rates(self, V: float, T1: float, T2: float, xs: float, xt: float, s: float,
                h: float, kz: int, mem: Memory, kin: Memory, fr: tuple | None,
-               dT: float = 0.0, dTi: float = 0.0):
+               dT: float = 0.0, dTi: float = 0.0, kc2: float | None = None,
+               kP: float | None = None):
         """Continuous rates (dT1/dt, dT2/dt) [degC/s] of MODEL.md 3 with the exact latent
         heat and dsigma/dt = 0, and their gradients over (T1, T2, xi_s, xi_t, sigma, h, dT,
-        dTi).
+        dTi, k_c2, k_P).
+
+        ``kc2`` [1] (None: exact): the relative error of the coating's heat capacity, the
+        T2 equation's m2 c2 taken as m2 c2 (1 + kc2) (issue 14); ``kP`` [1] (None: exact):
+        the relative error of the Joule heat, P_in = (1 + kP) V^2/R_el in the T1 equation
+        (a resistivity or voltage error seen by the heat balance; issue 14).
 
         ``dTi`` [degC]: the offset of the ambient (the plant's T_inf minus ``t_inf``;
         issue 14): the heat lost to the ambient is (T2 - t_inf - dTi)/R_t2(h).
@@ -353,9 +365,14 @@ class StateEstimator:
         r, dr_de, dr_dxi = resistance_partials(p, eps, xs + xt)
         t_inf = self.t_inf + dTi
         p_in, q12, q_amb = heat_flows(p, V, T1, T2, r, h, t_inf, True)
+        dpin_dr = -V * V / (r * r)
+        p_raw = 0.0  # d(P_in)/d(kP)
+        if kP is not None:
+            p_raw = p_in
+            p_in = (1.0 + kP) * p_in
+            dpin_dr = (1.0 + kP) * dpin_dr
         num = p_in - q12
         inv_rt1 = self._inv_rt1
-        dpin_dr = -V * V / (r * r)
         dn_dT1 = dpin_dr * dr_de * de_dT - inv_rt1
         dn_dxs = dpin_dr * (dr_de * de_dxs + dr_dxi)
         dn_dxt = dpin_dr * (dr_de * de_dxt + dr_dxi)
@@ -365,7 +382,7 @@ class StateEstimator:
             k = num / C
             inv = 1.0 / C
             gk = (dn_dT1 * inv, inv_rt1 * inv, dn_dxs * inv, dn_dxt * inv, dn_ds * inv, 0.0,
-                  0.0, 0.0)
+                  0.0, 0.0, 0.0, p_raw * inv)
         else:
             th = T1 - dT
             if fr is None:
@@ -386,13 +403,17 @@ class StateEstimator:
             # dC/dx = -m1 L_h da/dx ; dk/dx = (dnum/dx - k dC/dx) / C
             gk = ((dn_dT1 + k * m1lh * da_dT) * inv, inv_rt1 * inv, dn_dxs * inv,
                   dn_dxt * inv, (dn_ds + k * m1lh * da_ds) * inv, 0.0,
-                  -(k * m1lh * da_dT) * inv, 0.0)
+                  -(k * m1lh * da_dT) * inv, 0.0, 0.0, p_raw * inv)
         m2c2 = p.m2c2
+        if kc2 is not None:
+            m2c2 = m2c2 * (1.0 + kc2)
         rt2 = p.R_t2(h)
         dT2 = (q12 - q_amb) / m2c2
+        # d(dT2)/d(kc2) = -dT2 / (1 + kc2)
+        dl_dc2 = 0.0 if kc2 is None else -dT2 / (1.0 + kc2)
         # d(1/R_t2)/dh = 1/(h R_t2(h)) for R_t2 = 1/(2 pi a2 h L0) (MODEL.md 3)
         gl = (inv_rt1 / m2c2, -(inv_rt1 + 1.0 / rt2) / m2c2, 0.0, 0.0, 0.0,
-              -(T2 - t_inf) / (h * rt2) / m2c2, 0.0, 1.0 / (rt2 * m2c2))
+              -(T2 - t_inf) / (h * rt2) / m2c2, 0.0, 1.0 / (rt2 * m2c2), dl_dc2, 0.0)
         return k, dT2, gk, gl, num
 
     def transition(self, x: Sequence[float], voltage: float, zone: int, mem: Memory,
@@ -424,6 +445,12 @@ class StateEstimator:
         dT = 0.0 if idT is None else float(xn[idT])
         iTi = self.Tinf_index
         dTi = 0.0 if iTi is None else float(xn[iTi])
+        ic2, iP = self.c2_index, self.P_in_index
+        kc2 = None if ic2 is None else float(xn[ic2])
+        kP = None if iP is None else float(xn[iP])
+        # the correction columns: state index and position in the gradients (6: the
+        # offset of this law, 7: the ambient offset, 8: k_c2, 9: k_P)
+        extra = [(c, g) for c, g in ((idT, 6), (iTi, 7), (ic2, 8), (iP, 9)) if c is not None]
         V = float(voltage)
         F = self._I.copy()
         rp = reach is not None and kz != ZONE_NONE
@@ -443,7 +470,7 @@ class StateEstimator:
         else:
             fr0 = fractions(p, kz, T1 - dT, s, kin)
         k1, l1, gk1, gl1, _ = self._rates(V, T1, T2, xs, xt, s, h, kz1, mem, kin, fr0, dT,
-                                          dTi)
+                                          dTi, kc2, kP)
         if self.discretisation == "euler":
             T1n = T1 + dt * k1
             T2n = T2 + dt * l1
@@ -472,17 +499,18 @@ class StateEstimator:
                 frp = fractions(p, kz, T1p - dT, s, kin)
             if frp is None or frp is fr0:
                 xs_p, xt_p = xs, xt
-                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0)
+                dxsp = (0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+                dxtp = (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
             else:
                 xs_p, xt_p, dxsp, dxtp = _fractions_moved(xs, xt, fr0, frp, dT1p)
             k2, l2, gk2, gl2, _ = self._rates(V, T1p, T2p, xs_p, xt_p, s, h, kz2, mem, kin,
-                                              frp, dT, dTi)
+                                              frp, dT, dTi, kc2, kP)
             half = 0.5 * dt
             T1n = T1 + half * (k1 + k2)
             T2n = T2 + half * (l1 + l2)
-            # chain rule through the predicted point (its sigma, h, dT, dTi are the state's)
-            ng = 7 if iTi is None else 8
+            # chain rule through the predicted point (its sigma, h, dT, dTi, k_c2, k_P are
+            # the state's)
+            ng = max([7] + [g + 1 for _c, g in extra])
             dT1n = [0.0] * ng
             dT2n = [0.0] * ng
             for j in range(ng):
@@ -500,15 +528,16 @@ class StateEstimator:
                     dk2 += gk2[6]
                 elif j == 7:
                     dl2 += gl2[7]
+                elif j == 8:
+                    dl2 += gl2[8]
+                elif j == 9:
+                    dk2 += gk2[9]
                 dT1n[j] = half * (gk1[j] + dk2)
                 dT2n[j] = half * (gl1[j] + dl2)
             dT1n[0] += 1.0
             dT2n[1] += 1.0
         xn[I_T1] = T1n
         xn[I_T2] = T2n
-        # the correction columns: state index and position in the gradients (6: the
-        # offset of this law, 7: the ambient offset)
-        extra = [(c, g) for c, g in ((idT, 6), (iTi, 7)) if c is not None]
         F[I_T1, :6] = dT1n[:6]
         F[I_T2, :6] = dT2n[:6]
         for c, g in extra:
@@ -584,7 +613,8 @@ class StateEstimator:
             voltage = self.last_voltage
         if mem is None:
             mem = self.memory
-        return self._zone_of(self.outputs(x, mem)[0], voltage, *self._zone_offsets(x))
+        return self._zone_of(self.outputs(x, mem)[0], voltage, *self._zone_offsets(x),
+                             heat=self._heat_scale(x))
 
     def _offset_index(self, law: int) -> int | None:
         """State index of the transformation-temperature offset of the kinetic ``law``
@@ -607,17 +637,27 @@ class StateEstimator:
             return self._offset(x), None
         return self._offset(x, ZONE_AUSTENITE), self._offset(x, ZONE_STRESS_MARTENSITE)
 
+    def _heat_scale(self, x: Sequence[float]) -> float | None:
+        """1 + k_P, the scale of the Joule heat in the state ``x`` (None without that
+        correction state, :attr:`P_in_index`)."""
+        i = self.P_in_index
+        return None if i is None else 1.0 + float(x[i])
+
     def _zone_of(self, vals: list[float], voltage: float, dT: float = 0.0,
-                 dT_M: float | None = None) -> int:
+                 dT_M: float | None = None, heat: float | None = None) -> int:
         """Own zone from the reported quantities ``vals`` (order REPORTED_STATE); the zone
         conditions with the transformation temperatures shifted by ``dT`` [degC], or with
         A_S, A_F shifted by ``dT`` and M_S, M_F by ``dT_M`` when given. (With dsigma/dt = 0
         only the austenite zone can hold while T1 rises and only the martensite zones
         while it falls, so the zone is :func:`estimator_zone` at T1 - dT when the rate
-        is positive and at T1 - dT_M otherwise: exactly the shifted parameters.)"""
+        is positive and at T1 - dT_M otherwise: exactly the shifted parameters.) ``heat``:
+        the Joule heat's scale 1 + k_P (:meth:`_heat_scale`; None: exact), so that the
+        sign of the rate is that of the model the prediction integrates."""
         p = self.params
         T1, T2, xs, xt, _, _, r, s, h = vals
         p_in, q12, _ = heat_flows(p, voltage, T1, T2, r, h, self.t_inf, True)
+        if heat is not None:
+            p_in = heat * p_in
         rate = (p_in - q12) / p.m1c1
         if dT_M is not None and not rate > 0.0:
             dT = dT_M
@@ -948,7 +988,8 @@ class StateEstimator:
         vals, G = self.outputs(kf.x, self.memory)
         cov = G @ kf.P @ G.T
         cov = 0.5 * (cov + cov.T)
-        zone = self._zone_of(vals, self.last_voltage, *self._zone_offsets(kf.x))
+        zone = self._zone_of(vals, self.last_voltage, *self._zone_offsets(kf.x),
+                             heat=self._heat_scale(kf.x))
         return self._estimate_type(vals[0], vals[1], vals[2], vals[3], vals[4], vals[5],
                                    vals[6], vals[7], vals[8], zone, self.prediction_zone, cov,
                                    innov, S, nis, stale, self.tick,

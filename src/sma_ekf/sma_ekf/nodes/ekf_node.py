@@ -62,7 +62,8 @@ from sma_ekf.filter import (DEFAULT_UNDERWEIGHTING, DEFAULT_UNDERWEIGHTING_RATIO
 #: unit on /diagnostics
 CORRECTIONS = (("eps_L", "eps_l_correction", "strain"), ("rho", "rho_correction", "1"),
                ("dT", "dt_correction", "degC"), ("dT_A", "dt_a_correction", "degC"),
-               ("dT_M", "dt_m_correction", "degC"), ("T_inf", "t_inf_correction", "degC"))
+               ("dT_M", "dt_m_correction", "degC"), ("T_inf", "t_inf_correction", "degC"),
+               ("c2", "c2_correction", "1"), ("P_in", "p_in_correction", "1"))
 
 # chi-square(1) quantiles: a scalar NIS lies in [0.000982, 5.024] with probability 95 %
 NIS_LOW = 0.000982

@@ -11,6 +11,7 @@ import math
 import struct
 
 import numpy as np
+import pytest
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from hypothesis import given, settings
@@ -54,13 +55,18 @@ def same(a, b) -> bool:
 floats = st.floats(allow_nan=True, allow_infinity=True, width=64)
 
 
+#: strings a ROS message carries: no NUL (a C string on the wire; a NUL ends it, below)
+TEXT = st.text(st.characters(exclude_characters="\x00", exclude_categories=("Cs",)),
+               max_size=12)
+
+
 @st.composite
 def messages(draw, msg_type):
     m = msg_type()
     if hasattr(m, "header"):
         m.header.stamp.sec = draw(st.integers(-2 ** 31, 2 ** 31 - 1))
         m.header.stamp.nanosec = draw(st.integers(0, 2 ** 32 - 1))
-        m.header.frame_id = draw(st.text(max_size=12))
+        m.header.frame_id = draw(TEXT)
     for name, typ in msg_type.get_fields_and_field_types().items():
         if name == "header":
             continue
@@ -75,7 +81,7 @@ def messages(draw, msg_type):
         elif typ == "boolean":
             setattr(m, name, draw(st.booleans()))
         elif typ == "string":
-            setattr(m, name, draw(st.text(max_size=12)))
+            setattr(m, name, draw(TEXT))
         elif typ == "double[81]":
             setattr(m, name, np.array(draw(st.lists(floats, min_size=81, max_size=81))))
         elif typ == "builtin_interfaces/Time":
@@ -166,6 +172,15 @@ def test_encoding_reads_what_the_setters_stored():
     assert same(deserialize_message(ours, EstimatedState), m)
 
 
+def test_a_string_ends_at_its_first_nul_as_in_rclpy():
+    # found by the property test: rclpy writes a string as a C string, up to its first NUL
+    m = ControlZone(tick=1)
+    m.header.frame_id = "ab\x00cd"
+    ours = fast_cdr.encoder(ControlZone)(m)
+    assert padding_only_differs(ours, serialize_message(m))
+    assert fast_cdr.decoder(ControlZone)(ours).header.frame_id == "ab"
+
+
 def test_a_type_with_a_sequence_or_float32_has_no_encoder():
     from geometry_msgs.msg import Vector3Stamped  # float64 only: encodable
     from std_msgs.msg import Float32
@@ -175,49 +190,51 @@ def test_a_type_with_a_sequence_or_float32_has_no_encoder():
     assert fast_cdr.encoder(Vector3Stamped) is not None
 
 
-def test_a_raw_publisher_is_the_same_publication(ctx):
-    node = rclpy.create_node("g", namespace="/t", context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    got = []
-    try:
-        plain = node.create_publisher(EstimatedState, "e", control_qos())
-        pub = fast_cdr.publisher(plain)
-        assert isinstance(pub, fast_cdr.RawPublisher) and pub.pub is plain
-        assert pub.topic_name == "/t/e" and pub.msg_type is EstimatedState
-        assert pub.qos_profile == plain.qos_profile
-        node.create_subscription(EstimatedState, "e", got.append, control_qos())
-        assert testing.spin_until(ex, lambda: pub.get_subscription_count() == 1, 5.0)
-        m = EstimatedState(tick=4, t1=math.nan, sigma=-0.0, stale=True)
-        m.covariance[80] = math.inf
-        m.header.frame_id = "sma_wire"
-        pub.publish(m)
-        pub.publish(serialize_message(EstimatedState(tick=5)))  # bytes: as they are
-        assert testing.spin_until(ex, lambda: len(got) == 2, 5.0)
-        assert same(got[0], m) and got[1].tick == 5
-        diag = node.create_publisher(DiagnosticArray, "d", 10)
-        assert fast_cdr.publisher(diag) is diag  # no encoder: rclpy's own publisher
-    finally:
-        node.destroy_node()
-
-
-def test_a_fast_subscription_is_the_same_subscription(ctx):
+@pytest.fixture
+def node_ex(ctx):
+    """A node in namespace /t spun by its own single-threaded executor."""
     node = rclpy.create_node("f", namespace="/t", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    got = []
     try:
-        sub = fast_cdr.subscription(node, StrainMeasurement, "s", got.append, control_qos())
-        assert sub.msg_type is StrainMeasurement and sub.topic_name == "/t/s"
-        pub = node.create_publisher(StrainMeasurement, "s", control_qos())
-        assert testing.spin_until(ex, lambda: pub.get_subscription_count() == 1, 5.0)
-        info = node.get_subscriptions_info_by_topic("/t/s")
-        assert len(info) == 1 and info[0].topic_type == "sma_msgs/msg/StrainMeasurement"
-        pub.publish(StrainMeasurement(tick=3, strain=0.5))
-        assert testing.spin_until(ex, lambda: got, 5.0)
-        assert isinstance(got[0], StrainMeasurement) and got[0].tick == 3
+        yield node, ex
     finally:
         node.destroy_node()
+
+
+def test_a_raw_publisher_is_the_same_publication(node_ex):
+    node, ex = node_ex
+    got = []
+    plain = node.create_publisher(EstimatedState, "e", control_qos())
+    pub = fast_cdr.publisher(plain)
+    assert isinstance(pub, fast_cdr.RawPublisher) and pub.pub is plain
+    assert pub.topic_name == "/t/e" and pub.msg_type is EstimatedState
+    assert pub.qos_profile == plain.qos_profile
+    node.create_subscription(EstimatedState, "e", got.append, control_qos())
+    assert testing.spin_until(ex, lambda: pub.get_subscription_count() == 1, 5.0)
+    m = EstimatedState(tick=4, t1=math.nan, sigma=-0.0, stale=True)
+    m.covariance[80] = math.inf
+    m.header.frame_id = "sma_wire"
+    pub.publish(m)
+    pub.publish(serialize_message(EstimatedState(tick=5)))  # bytes: as they are
+    assert testing.spin_until(ex, lambda: len(got) == 2, 5.0)
+    assert same(got[0], m) and got[1].tick == 5
+    diag = node.create_publisher(DiagnosticArray, "d", 10)
+    assert fast_cdr.publisher(diag) is diag  # no encoder: rclpy's own publisher
+
+
+def test_a_fast_subscription_is_the_same_subscription(node_ex):
+    node, ex = node_ex
+    got = []
+    sub = fast_cdr.subscription(node, StrainMeasurement, "s", got.append, control_qos())
+    assert sub.msg_type is StrainMeasurement and sub.topic_name == "/t/s"
+    pub = node.create_publisher(StrainMeasurement, "s", control_qos())
+    assert testing.spin_until(ex, lambda: pub.get_subscription_count() == 1, 5.0)
+    info = node.get_subscriptions_info_by_topic("/t/s")
+    assert len(info) == 1 and info[0].topic_type == "sma_msgs/msg/StrainMeasurement"
+    pub.publish(StrainMeasurement(tick=3, strain=0.5))
+    assert testing.spin_until(ex, lambda: got, 5.0)
+    assert isinstance(got[0], StrainMeasurement) and got[0].tick == 3
 
 
 def test_a_constructed_message_is_a_default_message_of_its_own():

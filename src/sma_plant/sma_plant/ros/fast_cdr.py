@@ -279,7 +279,10 @@ def _compile_encoder(msg_type: type) -> Callable[[Any], bytes]:
             continue
         if kind == "string":
             access = items[i][1]
-            lines += [f"    s = {access}.encode('utf-8')", "    p = -o & 3",
+            # a C string, as rclpy's serialisation writes it: up to the first NUL
+            lines += [f"    s = {access}.encode('utf-8')",
+                      "    if b'\\x00' in s:", "        s = s[:s.index(b'\\x00')]",
+                      "    p = -o & 3",
                       "    parts.append(PAD[p])",
                       "    parts.append(pack('<I', len(s) + 1))", "    parts.append(s)",
                       "    parts.append(b'\\x00')", "    o += p + 5 + len(s)"]

@@ -47,6 +47,30 @@ def _args(est, x, zone, V, m, rule, p=P):
     return (V, zone, mem, kin, (drv - margin, -math.inf))
 
 
+def assert_jacobian_matches_central_differences(est, x, zone, V, m, rule, args=_args):
+    """``est.transition`` at ``x`` (base states, then the corrections, each stepped by
+    1e-4 of its unit) has the Jacobian of its central differences; returns (x', F)."""
+    n = len(x) - len(STEP0)
+    step = np.array(STEP0 + [1e-4] * n)
+    scale = np.array(SCALE0 + [1.0] * n)
+    targs = args(est, x, zone, V, m, rule)
+    xn, F = est.transition(x, *targs)
+    Fn = _fd(est, x, targs, step)
+    atol = 1e-6 * np.outer(scale, 1.0 / scale)
+    assert np.allclose(F, Fn, rtol=1e-3, atol=atol), np.max(np.abs(F - Fn) / (atol + np.abs(Fn)))
+    return xn, F
+
+
+def assert_same_transition(a, b, x, zone, V, m, rule, args=_args):
+    """The augmented estimator ``a`` at ``x`` steps its 7 base states as the plain
+    estimator ``b`` (the same model with the correction applied to its parameters) at
+    x[:7]: the state to 1e-12, the base block of F to 1e-9 (relative)."""
+    xa, Fa = a.transition(x, *args(a, x, zone, V, m, rule))
+    xb, Fb = b.transition(x[:7], *args(b, x[:7], zone, V, m, rule))
+    assert np.allclose(xa[:7], xb, rtol=0, atol=1e-12)
+    assert np.allclose(Fa[:7, :7], Fb, rtol=1e-9, atol=1e-12)
+
+
 @pytest.mark.parametrize("adapt", ADAPTS)
 @pytest.mark.parametrize("disc", ["heun", "euler"])
 @pytest.mark.parametrize("rule", ["zone_entry", "return_point"])
@@ -54,15 +78,8 @@ def _args(est, x, zone, V, m, rule, p=P):
 def test_ambient_jacobian_matches_central_differences(name, rule, disc, adapt):
     zone, V, x0, m = ZONES[name]
     est = AdaptiveEstimator(P, adapt=adapt, discretisation=disc, memory=rule)
-    names = [a for a in est.adapt]
-    x = np.array(x0 + [VALUES[a] for a in names])
-    step = np.array(STEP0 + [1e-4] * len(names))
-    scale = np.array(SCALE0 + [1.0] * len(names))
-    args = _args(est, x, zone, V, m, rule)
-    xn, F = est.transition(x, *args)
-    Fn = _fd(est, x, args, step)
-    atol = 1e-6 * np.outer(scale, 1.0 / scale)
-    assert np.allclose(F, Fn, rtol=1e-3, atol=atol), np.max(np.abs(F - Fn) / (atol + np.abs(Fn)))
+    x = np.array(x0 + [VALUES[a] for a in est.adapt])
+    xn, F = assert_jacobian_matches_central_differences(est, x, zone, V, m, rule)
     i = est.idx["T_inf"]
     # the ambient moves the coating temperature (and, through it, T1 on the Heun step)
     assert F[1, i] > 0.0 and xn[i] == x[i] and F[i, i] == 1.0
@@ -79,10 +96,7 @@ def test_ambient_offset_equals_the_estimator_at_the_shifted_ambient(dTi, zone_na
     a = AdaptiveEstimator(P, adapt=("T_inf",), memory=rule, discretisation=disc)
     b = StateEstimator(P, t_inf=25.0 + dTi, memory=rule, discretisation=disc)
     x = np.array(x0 + [dTi])
-    xa, Fa = a.transition(x, *_args(a, x, zone, V, m, rule))
-    xb, Fb = b.transition(x[:7], *_args(b, x[:7], zone, V, m, rule))
-    assert np.allclose(xa[:7], xb, rtol=0, atol=1e-12)
-    assert np.allclose(Fa[:7, :7], Fb, rtol=1e-9, atol=1e-12)
+    assert_same_transition(a, b, x, zone, V, m, rule)
 
 
 def test_wire_starts_at_the_unknown_ambient():

@@ -21,8 +21,12 @@ from sma_ekf.filter.adaptive import AdaptiveEstimator
 from sma_plant.model import Parameters
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_adaptive_ambient import STEP0, SCALE0, _args  # noqa: E402
-from test_adaptive_offset import _anchor, _fd  # noqa: E402
+from test_adaptive_ambient import (  # noqa: E402
+    _args,
+    assert_jacobian_matches_central_differences,
+    assert_same_transition,
+)
+from test_adaptive_offset import _anchor  # noqa: E402
 from test_filter import ZONE_CASES  # noqa: E402
 
 P = Parameters.thesis()
@@ -46,13 +50,7 @@ def test_thermal_scale_jacobian_matches_central_differences(name, rule, disc, ad
     zone, V, x0, m = ZONE_CASES[name]
     est = AdaptiveEstimator(P, adapt=adapt, discretisation=disc, memory=rule)
     x = np.array(x0 + [VALUES[a] for a in est.adapt])
-    step = np.array(STEP0 + [1e-4] * len(est.adapt))
-    scale = np.array(SCALE0 + [1.0] * len(est.adapt))
-    args = _targs(est, x, zone, V, m, rule)
-    xn, F = est.transition(x, *args)
-    Fn = _fd(est, x, args, step)
-    atol = 1e-6 * np.outer(scale, 1.0 / scale)
-    assert np.allclose(F, Fn, rtol=1e-3, atol=atol), np.max(np.abs(F - Fn) / (atol + np.abs(Fn)))
+    xn, F = assert_jacobian_matches_central_differences(est, x, zone, V, m, rule, _targs)
     if "c2" in est.idx:
         i = est.idx["c2"]
         # a larger heat capacity slows the coating: T2 here is rising (T1 > T2 heats it)
@@ -80,10 +78,7 @@ def test_thermal_scale_equals_the_estimator_on_the_scaled_wire(k, zone_name, rul
         ps = dataclasses.replace(P, rho_A=P.rho_A / (1.0 + k), rho_M=P.rho_M / (1.0 + k))
     b = StateEstimator(ps, memory=rule, discretisation=disc)
     x = np.array(x0 + [k])
-    xa, Fa = a.transition(x, *_targs(a, x, zone, V, m, rule))
-    xb, Fb = b.transition(x[:7], *_targs(b, x[:7], zone, V, m, rule))
-    assert np.allclose(xa[:7], xb, rtol=0, atol=1e-12)
-    assert np.allclose(Fa[:7, :7], Fb, rtol=1e-9, atol=1e-12)
+    assert_same_transition(a, b, x, zone, V, m, rule, _targs)
 
 
 def test_no_thermal_scale_is_the_exact_model():

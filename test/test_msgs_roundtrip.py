@@ -41,7 +41,10 @@ EXPECTED_FIELDS = {
        ("mismatch", "uint8"), ("dt_a_correction", "double"), ("dt_m_correction", "double"),
        ("t_inf_correction", "double")]
     + [(f"{c}_correction_std", "double") for c in ("eps_l", "rho", "dt", "dt_a", "dt_m",
-                                                     "t_inf")],
+                                                     "t_inf")]
+    # the thermal scales (session 7), appended after the stds above
+    + [("c2_correction", "double"), ("p_in_correction", "double"),
+       ("c2_correction_std", "double"), ("p_in_correction_std", "double")],
     "ControlZone": [("tick", "uint64"), ("zone", "uint8"), ("transformation_zone", "uint8"),
                     ("held", "boolean")],
     "StrainReference": [("tick", "uint64"), ("strain", "double"), ("step_index", "uint32"),

@@ -324,7 +324,7 @@ class ControllerNode(TickInputsNode, LoopNode):
             stepped = True
         voltage = self._sanitize(voltage)
 
-        cmd = self._output_message(VoltageCommand)  # every field set below
+        cmd = self.output_message(VoltageCommand)  # every field set below
         cmd.header = strain_msg.header
         cmd.tick = tick
         cmd.voltage = voltage
@@ -378,7 +378,7 @@ class ControllerNode(TickInputsNode, LoopNode):
     def _status(self, strain_msg: StrainMeasurement, tick: int, zone: int, r: float, y: float,
                 est: EstimateView, voltage: float, stepped: bool) -> ControllerStatus:
         s = self.controller.status()
-        m = self._output_message(ControllerStatus)  # every field set below
+        m = self.output_message(ControllerStatus)  # every field set below
         m.header = strain_msg.header
         m.tick = tick
         m.controller = self.controller.kind

@@ -124,10 +124,9 @@ class LastOutput:
     * :meth:`_publish_output` publishes a tick's output and keeps it (``_last_out``);
     * :meth:`_republish` re-publishes it for a duplicate of its tick (counted
       ``duplicates_republished``);
-    * :meth:`_output_message` gives the node's one message object of a type, which it
-      fills anew every tick (the node's ``output_message``,
-      :meth:`sma_plant.ros.node_util.LoopNode.output_message`). Every field must be set
-      every tick.
+    The message it fills anew every tick is the node's one object of its type,
+    :meth:`sma_plant.ros.node_util.LoopNode.output_message`: every field must be set every
+    tick.
     """
 
     _last_out: Any = None  # the last output message published by _publish_output
@@ -138,10 +137,6 @@ class LastOutput:
         self._last_out = msg
         self._out_pub = pub
         pub.publish(msg)
-
-    def _output_message(self, msg_type: Any) -> Any:
-        """The node's reused message of ``msg_type`` (class docstring)."""
-        return self.output_message(msg_type)
 
     def _republish(self, tick: int) -> bool:
         """Re-publish the last output if it is the one of ``tick``; True if it was."""

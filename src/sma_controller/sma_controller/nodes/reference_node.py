@@ -161,7 +161,7 @@ class ReferenceNode(LastOutput, LoopNode):
                 self.diag.count("tick_restarts")
                 self.diag.warn(f"strain tick went back from {last.tick} to {tick}: new run")
             value, index, active = self.reference_at(tick)
-            out = self._output_message(StrainReference)  # every field set below
+            out = self.output_message(StrainReference)  # every field set below
             out.header = msg.header
             out.tick = tick
             out.strain = value

@@ -164,7 +164,7 @@ class ZoneSelectorNode(TickInputsNode, LoopNode):
         zs = self.selector
         zone = zs.update(est.T1, est.sigma, est.xi, est.xi_s, strain_error(r, y), y,
                          reference_changed=changed, estimator_zone=est.zone, dt=dt)
-        out = self._output_message(ControlZoneMsg)  # every field set below
+        out = self.output_message(ControlZoneMsg)  # every field set below
         out.header = strain_msg.header
         out.tick = tick
         out.zone = int(zone)

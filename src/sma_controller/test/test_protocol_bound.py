@@ -28,14 +28,9 @@ def test_whitening_of_the_coloured_noise_is_exact():
 
 
 def test_the_replay_reproduces_the_closed_loop_plant():
-    t, v = pb.nominal_voltages({"duration": 125.0, "transient": 60.0})
-    from sma_controller.experiments.protocols_ekf import P0_WRONG, CaseSpec, run_case
-
-    r = dict(pb.NOMINAL_RUN, duration=125.0, transient=60.0)
-    spec = CaseSpec("x", "robustness", "square", r["sigma"], r["h"], r["sigma0f"],
-                    r["h0f"], r["delay"], r["duration"], r["transient"], 1, None,
-                    P0_WRONG[0], P0_WRONG[1])
-    a = run_case(spec, Parameters.thesis(), {})
+    a = pb.nominal_run({"duration": 125.0, "transient": 60.0})
+    _t, v = pb.applied_voltages(a)
+    r = pb.NOMINAL_RUN
     y, _t1 = pb.replay(v, Parameters.thesis(), r["sigma"], r["h"])
     assert np.max(v) > 0.5  # it heats after the 120 s rest
     assert np.array_equal(y, a["true_strain"])

@@ -39,6 +39,7 @@ the data hold the information and the estimator leaves it unused.
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 from pathlib import Path
 from typing import Any
@@ -47,16 +48,24 @@ import numpy as np
 from sma_plant.model import Actuator, Parameters
 
 from sma_controller.experiments import batch
-from sma_controller.experiments.protocols_ekf import P0_WRONG, CaseSpec, run_case
-from sma_controller.experiments.protocols_robustness import NOMINAL_RUN, SPREADS, _moved
+from sma_controller.control.zones import lowpass_alpha
+from sma_controller.experiments.protocols_ekf import P0_WRONG, run_case
+from sma_controller.experiments.protocols_robustness import (
+    NOMINAL_RUN,
+    SPREADS,
+    _moved,
+    case_spec,
+)
 
 #: prior standard deviations of the two estimated unknowns: the P5 initial ones
 PRIOR_STD = {"sigma": math.sqrt(P0_WRONG[0]), "h": math.sqrt(P0_WRONG[1])}
 #: central-difference step, as a fraction of each prior standard deviation
 STEP_FRACTION = 0.05
-#: MODEL.md 7: the plant's strain noise (variance before the low-pass, cut-off)
-NOISE_VARIANCE = 5e-8
-NOISE_CUTOFF_HZ = 10.0
+#: MODEL.md 7: the plant's strain noise (variance before the low-pass, cut-off), the
+#: defaults of :class:`sma_plant.model.Actuator`
+_ACTUATOR_DEFAULTS = inspect.signature(Actuator).parameters
+NOISE_VARIANCE = float(_ACTUATOR_DEFAULTS["noise_variance"].default)
+NOISE_CUTOFF_HZ = float(_ACTUATOR_DEFAULTS["noise_cutoff_hz"].default)
 
 
 def unknowns() -> list[str]:
@@ -70,19 +79,20 @@ def prior_std(name: str) -> float:
     return PRIOR_STD[name] if name in PRIOR_STD else float(SPREADS[name][2])
 
 
-def nominal_voltages(run: dict[str, Any] | None = None, seed: int = 1,
-                     base: Parameters | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """(t [s], applied voltage [V] per plant step) of the closed-loop run ``run``
-    (default :data:`NOMINAL_RUN`) with the strain-only estimator: the voltage the plant
-    integrates over step k is the one the loop computed at tick k - 1 (0 V at k = 0)."""
+def nominal_run(run: dict[str, Any] | None = None, seed: int = 1,
+                base: Parameters | None = None) -> dict[str, np.ndarray]:
+    """The traces of the closed-loop run ``run`` (default :data:`NOMINAL_RUN`) on the
+    wire ``base`` (thesis Table 4) with the strain-only estimator."""
     r = dict(NOMINAL_RUN, **(run or {}))
-    p = base or Parameters.thesis()
-    spec = CaseSpec("bound", "robustness", "square", r["sigma"], r["h"], r["sigma0f"],
-                    r["h0f"], r["delay"], r["duration"], r["transient"], seed, None,
-                    P0_WRONG[0], P0_WRONG[1])
-    a = run_case(spec, p, {})
-    v = np.asarray(a["voltage"], dtype=float)
-    return np.asarray(a["t"], dtype=float), np.concatenate([[0.0], v[:-1]])
+    return run_case(case_spec("bound", r, seed), base or Parameters.thesis(), {})
+
+
+def applied_voltages(traces: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(t [s], applied voltage [V] per plant step) of a run's traces: the voltage the
+    plant integrates over step k is the one the loop computed at tick k - 1 (0 V at
+    k = 0)."""
+    v = np.asarray(traces["voltage"], dtype=float)
+    return np.asarray(traces["t"], dtype=float), np.concatenate([[0.0], v[:-1]])
 
 
 def replay(voltages: np.ndarray, params: Parameters, sigma: float, h: float,
@@ -129,7 +139,7 @@ def information(s_strain: np.ndarray, dt: float = 0.005,
     """The Fisher information S^T S / var(w) of the strain sensitivities ``s_strain``
     (ticks x unknowns, per unit of prior std) under MODEL.md 7's coloured noise, whitened
     exactly (module docstring)."""
-    a = 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
+    a = lowpass_alpha(cutoff_hz, dt)
     w = (s_strain[1:] - (1.0 - a) * s_strain[:-1]) / a
     w = np.vstack([s_strain[:1] / a, w])  # y_0 = a w_0 (the low-pass starts at 0)
     return w.T @ w / noise_variance
@@ -161,7 +171,7 @@ def information_bound(duration: float | None = None, frac: float = STEP_FRACTION
     if duration is not None:
         run["duration"] = float(duration)
         run["transient"] = min(NOMINAL_RUN["transient"], 0.5 * float(duration))
-    t, v = nominal_voltages(run, seed)
+    t, v = applied_voltages(nominal_run(run, seed))
     names = unknowns()
     cases = [{"name": n, "frac": frac, "voltages": v.tolist(), "run": run} for n in names]
     done = batch.run_cases(sensitivity, cases, jobs=jobs, dask=dask, label="bound")
@@ -219,5 +229,6 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
     return res
 
 
-__all__ = ["PRIOR_STD", "STEP_FRACTION", "bound", "information", "information_bound",
-           "nominal_voltages", "prior_std", "replay", "run", "sensitivity", "unknowns"]
+__all__ = ["PRIOR_STD", "STEP_FRACTION", "applied_voltages", "bound", "information",
+           "information_bound", "nominal_run", "prior_std", "replay", "run", "sensitivity",
+           "unknowns"]

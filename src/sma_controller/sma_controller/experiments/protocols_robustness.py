@@ -290,6 +290,15 @@ def targets(m: dict[str, Any]) -> dict[str, bool]:
     return v
 
 
+def case_spec(name: str, run: dict[str, Any], seed: int) -> CaseSpec:
+    """The P5-like run of the module docstring as a CaseSpec: ``run`` holds the
+    :data:`NOMINAL_RUN` keys (a case dict does), the estimator starts with the P5
+    initial variances."""
+    return CaseSpec(name, "robustness", "square", run["sigma"], run["h"], run["sigma0f"],
+                    run["h0f"], run["delay"], run["duration"], run["transient"], seed, None,
+                    P0_WRONG[0], P0_WRONG[1])
+
+
 def run_one(case: dict[str, Any]) -> dict[str, Any]:
     """Run one case dict of :func:`grid_cases` / :func:`monte_carlo_cases` and return its
     JSON-able entry (module docstring). The estimator uses the thesis parameters; the
@@ -300,9 +309,7 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
     plant_params = Parameters.from_dict(case.get("base_plant") or {}, est_params)
     plant_params = Parameters.from_dict(case["overrides"], plant_params)
     variant = ESTIMATORS[case["estimator"]]
-    spec = CaseSpec(case["name"], "robustness", "square", case["sigma"], case["h"],
-                    case["sigma0f"], case["h0f"], case["delay"], case["duration"],
-                    case["transient"], case["seed"], None, P0_WRONG[0], P0_WRONG[1])
+    spec = case_spec(case["name"], case, case["seed"])
     sensor = (ResistanceSensor(seed=10_000 + case["seed"]) if variant["resistance"]
               else None)
     ekw = dict(variant["kwargs"])
@@ -563,6 +570,6 @@ def run_robustness(args: argparse.Namespace) -> dict[str, Any]:
 
 
 __all__ = ["ESTIMATORS", "GRID", "NOISE_CASES", "NOMINAL_RUN", "SPREADS", "TARGETS",
-           "add_arguments_robustness", "build_cases", "draw_wire", "grid_cases",
+           "add_arguments_robustness", "build_cases", "case_spec", "draw_wire", "grid_cases",
            "monte_carlo_cases", "parse_estimator_kwargs", "run_one", "run_robustness",
            "summary", "targets"]

@@ -337,11 +337,9 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
             channels[ch] = nis_statistics(col[after])
     if channels:
         entry["nis_channels"] = channels
-    for key in ("eps_L_correction", "dT_correction", "dT_A_correction", "dT_M_correction",
-                "T_inf_correction", "c2_correction", "P_in_correction"):
-        corr = a.get("est_" + key)
-        if corr is not None and np.isfinite(corr).any():
-            entry[key + "_final"] = float(corr[-1])
+    for col, corr in a.items():  # the corrections the trace recorder keeps
+        if col.startswith("est_") and col.endswith("_correction") and np.isfinite(corr).any():
+            entry[col[4:] + "_final"] = float(corr[-1])
     entry["targets"] = targets(m)
     print(f"  {case['name']} [{case['estimator']}]: sigma err mean "
           f"{m['sigma_err']['mean']:+.3f} | h err mean {m['h_err']['mean']:+.3f} std "

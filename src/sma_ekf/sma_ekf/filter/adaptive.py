@@ -606,12 +606,9 @@ class AdaptiveEstimator(StateEstimator):
                                  "innovation_variance_resistance": S_r, "mismatch": mism}
         if self.idx:
             x, P = self._kf.x, self._kf.P
-            for a, key in (("eps_L", "eps_L_correction"), ("rho", "rho_correction"),
-                           ("dT", "dT_correction"), ("dT_A", "dT_A_correction"),
-                           ("dT_M", "dT_M_correction"), ("T_inf", "T_inf_correction"),
-                           ("c2", "c2_correction"), ("P_in", "P_in_correction")):
-                i = self.idx.get(a)
-                if i is not None and i < len(x):
+            for a, i in self.idx.items():  # AdaptiveEstimate's <name>_correction[_std]
+                if i < len(x):
+                    key = f"{a}_correction"
                     extra[key] = float(x[i])
                     extra[key + "_std"] = math.sqrt(max(float(P[i, i]), 0.0))
         return extra

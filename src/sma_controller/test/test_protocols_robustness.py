@@ -86,6 +86,51 @@ def test_run_one_short_case_sees_the_eps_L_bias():
     assert not eps["targets"]["sigma_mean_abs"]
 
 
+def test_strain_calibrated_removes_the_eps_L_bias_on_unseen_data():
+    """eps_L -3 % on the short run: calibrated on [0, 16 s] (sigma, h, eps_L unknown), the
+    strain-only filter on the calibrated wire has no eps_L bias after 16 s; the filter
+    re-ran over the same data; the schedule of two windows splices the second fit's
+    trace from its window on."""
+    case = rb.grid_cases(seed=1, names=["eps_L-"], run=SHORT,
+                         estimator="strain_calibrated")[0]
+    case["calibration"] = {"window": [16.0], "unknowns": "sigma,h,eps_L", "max_iter": 10}
+    r = rb.run_one(case)
+    cal = r["calibration"]
+    assert r["statistics_from_s"] == 16.0 and cal["same_data"]
+    fit = cal["fits"][0]
+    assert fit["names"] == ["sigma", "h", "eps_L"] and fit["window_s"] == 16.0
+    assert fit["z"][2] == pytest.approx(cal["z_true"]["eps_L"], abs=0.1)
+    assert cal["z_true"]["eps_L"] == pytest.approx(-2.0)
+    assert abs(cal["before"]["sigma_err"]["mean"]) > 10.0  # the thesis-parameter filter
+    assert abs(r["sigma_err"]["mean"]) < 1.0
+    assert fit["cost"] < fit["cost_start"]
+    json.dumps(r)
+    case["calibration"] = {"window": [12.0, 16.0], "unknowns": "sigma,h,eps_L",
+                           "max_iter": 10}
+    r2 = rb.run_one(case)
+    assert r2["statistics_from_s"] == 12.0
+    assert [f["window_s"] for f in r2["calibration"]["fits"]] == [12.0, 16.0]
+    assert r2["calibration"]["fits"][1]["strategy"] == "plain"
+
+
+def test_calibration_options_are_checked():
+    ns = dict(cases="eps_L-", estimator="strain_calibrated", wires=0, duration=100.0,
+              seed=1, plant_params=None)
+    cases = rb.build_cases(argparse.Namespace(**ns, calibration_window="40,80",
+                                              calibration_strategy="staged",
+                                              calibration_unknowns="sigma,h,eps_L"))
+    assert cases[0]["calibration"] == {"window": [40.0, 80.0], "strategy": "staged",
+                                       "unknowns": "sigma,h,eps_L"}
+    assert "calibration" not in rb.build_cases(argparse.Namespace(
+        **dict(ns, estimator="strain")))[0]
+    for kw, why in (({"calibration_window": "80,40"}, "increasing"),
+                    ({"calibration_window": "140"}, "within the run"),
+                    ({"calibration_strategy": "anneal"}, "strategy"),
+                    ({"calibration_unknowns": "sigma,E"}, "unknowns")):
+        with pytest.raises(ValueError, match=why):
+            rb.build_cases(argparse.Namespace(**ns, **kw))
+
+
 def test_cli_writes_summary_tornado_and_metrics(tmp_path):
     out = tmp_path / "r"
     rc = experiment.main(["robustness", "--out", str(out), "--cases", "eps_L,nominal",

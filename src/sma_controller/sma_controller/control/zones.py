@@ -21,6 +21,8 @@ from enum import IntEnum
 from types import MappingProxyType
 from typing import Any
 
+from sma_plant.model import lowpass_alpha
+
 
 class EstimatorZone(IntEnum):
     """Estimator (transformation) zones, MODEL.md section 8; = EstimatedState.EST_ZONE_*."""
@@ -101,19 +103,6 @@ def reference_changed(previous_index: int | None, index: int) -> bool:
     on the first tick (``previous_index`` None). What :meth:`ZoneSelector.update` takes
     as ``reference_changed``, in the offline loop and in the zone selector node."""
     return previous_index is not None and index != previous_index
-
-
-def lowpass_alpha(cutoff_hz: float, dt: float) -> float:
-    """Gain of the first-order discrete low-pass ``y += alpha (x - y)``.
-
-    alpha = 1 - exp(-2 pi f_c dt): the exact (zero-order-hold, matched-pole) discretisation
-    of tau dy/dt = x - y with tau = 1/(2 pi f_c), the same form as the measurement noise
-    filter of the plant (MODEL.md section 7). A cutoff of ``inf`` gives alpha = 1 (no
-    filtering).
-    """
-    if math.isinf(cutoff_hz):
-        return 1.0
-    return 1.0 - math.exp(-2.0 * math.pi * cutoff_hz * dt)
 
 
 def _positive(name: str, value: float, allow_inf: bool = False) -> float:

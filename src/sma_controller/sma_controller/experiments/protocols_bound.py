@@ -14,10 +14,11 @@ moved one at a time (central differences of +- ``step_fraction`` of each prior s
 deviation), which gives the sensitivity of the strain (and of T1) to each unknown along
 the run. The unknowns theta are sigma and h (prior standard deviations the P5 initial
 ones, 20 MPa and 15 W/(m^2 K)) and every spread of
-:data:`~sma_controller.experiments.protocols_robustness.SPREADS` (its 1-sigma, its
-source there). The measurement noise is MODEL.md 7's: white N(0, 5e-8) through the
-first-order 10 Hz low-pass y_k = (1 - a) y_{k-1} + a w_k, which the bound whitens
-exactly (w_k = (y_k - (1 - a) y_{k-1}) / a). With S the whitened sensitivities per unit
+:data:`~sma_plant.identify.spreads.SPREADS` (its 1-sigma, its source there). The
+measurement noise is MODEL.md 7's: white N(0, 5e-8) through the first-order 10 Hz
+low-pass y_k = (1 - a) y_{k-1} + a w_k, which the bound whitens
+exactly (:func:`sma_plant.model.whiten`). The replay is the in-situ calibration's
+(:func:`sma_plant.identify.insitu.replay`). With S the whitened sensitivities per unit
 of prior standard deviation, the Bayesian information is J = S^T S / var(w) + I and the
 bound on the error covariance of any estimator of theta is J^-1 (Van Trees, with the
 Fisher information taken at the nominal wire: linearised, so a bound for errors small
@@ -39,33 +40,23 @@ the data hold the information and the estimator leaves it unused.
 from __future__ import annotations
 
 import argparse
-import inspect
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from sma_plant.model import Actuator, Parameters
+from sma_plant.identify.insitu import replay
+from sma_plant.identify.spreads import SPREADS, moved
+from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters, whiten
 
 from sma_controller.experiments import batch
-from sma_controller.control.zones import lowpass_alpha
 from sma_controller.experiments.protocols_ekf import P0_WRONG, run_case
-from sma_controller.experiments.protocols_robustness import (
-    NOMINAL_RUN,
-    SPREADS,
-    _moved,
-    case_spec,
-)
+from sma_controller.experiments.protocols_robustness import NOMINAL_RUN, case_spec
 
 #: prior standard deviations of the two estimated unknowns: the P5 initial ones
 PRIOR_STD = {"sigma": math.sqrt(P0_WRONG[0]), "h": math.sqrt(P0_WRONG[1])}
 #: central-difference step, as a fraction of each prior standard deviation
 STEP_FRACTION = 0.05
-#: MODEL.md 7: the plant's strain noise (variance before the low-pass, cut-off), the
-#: defaults of :class:`sma_plant.model.Actuator`
-_ACTUATOR_DEFAULTS = inspect.signature(Actuator).parameters
-NOISE_VARIANCE = float(_ACTUATOR_DEFAULTS["noise_variance"].default)
-NOISE_CUTOFF_HZ = float(_ACTUATOR_DEFAULTS["noise_cutoff_hz"].default)
 
 
 def unknowns() -> list[str]:
@@ -95,19 +86,6 @@ def applied_voltages(traces: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndar
     return np.asarray(traces["t"], dtype=float), np.concatenate([[0.0], v[:-1]])
 
 
-def replay(voltages: np.ndarray, params: Parameters, sigma: float, h: float,
-           dt: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
-    """(strain [fraction], T1 [degC]) of a noise-free plant ``params`` (ambient its
-    T_inf) at load ``sigma`` [MPa] and convection ``h`` driven by ``voltages`` [V]."""
-    plant = Actuator(params, sigma=sigma, h=h, noise=False, t_inf=params.T_inf)
-    n = len(voltages)
-    y, t1 = np.empty(n), np.empty(n)
-    for k in range(n):
-        s = plant.step(float(voltages[k]), dt)
-        y[k], t1[k] = s.strain, s.T1
-    return y, t1
-
-
 def _moved_run(name: str, sign: int, frac: float, base: Parameters,
                run: dict[str, Any]) -> tuple[Parameters, float, float]:
     sigma, h = float(run["sigma"]), float(run["h"])
@@ -117,7 +95,7 @@ def _moved_run(name: str, sign: int, frac: float, base: Parameters,
     if name == "h":
         return base, sigma, h + d
     keys, kind, _sd, _src = SPREADS[name]
-    return Parameters.from_dict(_moved(base, keys, kind, d), base), sigma, h
+    return Parameters.from_dict(moved(base, keys, kind, d), base), sigma, h
 
 
 def sensitivity(case: dict[str, Any]) -> dict[str, Any]:
@@ -139,9 +117,7 @@ def information(s_strain: np.ndarray, dt: float = 0.005,
     """The Fisher information S^T S / var(w) of the strain sensitivities ``s_strain``
     (ticks x unknowns, per unit of prior std) under MODEL.md 7's coloured noise, whitened
     exactly (module docstring)."""
-    a = lowpass_alpha(cutoff_hz, dt)
-    w = (s_strain[1:] - (1.0 - a) * s_strain[:-1]) / a
-    w = np.vstack([s_strain[:1] / a, w])  # y_0 = a w_0 (the low-pass starts at 0)
+    w = whiten(s_strain, cutoff_hz, dt)
     return w.T @ w / noise_variance
 
 

@@ -49,6 +49,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from sma_plant.identify.spreads import SPREADS, moved as _moved
 from sma_plant.model import Parameters
 
 from sma_controller.experiments import batch
@@ -91,41 +92,6 @@ NOISE_CASES: dict[str, dict[str, float]] = {
     "noise_5Hz": {"noise_cutoff_hz": 5.0, "noise_variance": 5e-8},
     "noise_20Hz": {"noise_cutoff_hz": 20.0, "noise_variance": 5e-8},
     "noise_var4x": {"noise_cutoff_hz": 10.0, "noise_variance": 2e-7},
-}
-
-#: Monte Carlo spreads: name -> (parameters moved together, "abs"/"rel", 1-sigma, source).
-#: Draws are normal, truncated at 2 sigma: the grid steps above are 2 sigma.
-SPREADS: dict[str, tuple[tuple[str, ...], str, float, str]] = {
-    "A_S_A_F": (("A_S", "A_F"), "abs", 0.75,
-                "identification of the transformation temperatures from strain-temperature "
-                "curves: the window moves as a whole (one offset); 2 sigma = 1.5 degC, the "
-                "issue's grid step (thesis Tables 1 vs 4: DSC and the curve fit differ by "
-                "up to 4.9 degC, i.e. an unidentified wire is far worse)"),
-    "M_S_M_F": (("M_S", "M_F"), "abs", 0.75, "as A_S/A_F, independent offset"),
-    "C_A_C_M": (("C_A", "C_M"), "rel", 0.025,
-                "Clausius-Clapeyron slopes from curves at 3-5 loads (flexinol: 50-200 MPa): "
-                "2 sigma = 5 % (Tables 1 vs 4: 5 % and 3 %)"),
-    "eps_L": (("eps_L",), "rel", 0.015,
-              "recoverable strain: the identification fits it with a per-curve strain "
-              "offset; the fit residual on the five flexinol curves is 0.10-0.15 % strain "
-              "RMS (README), i.e. 2.5-4 % of eps_L; 2 sigma = 3 %"),
-    "D_A": (("D_A",), "rel", 0.025,
-            "moduli: constant-stress curves see them only weakly (identify.py docstring); "
-            "tensile-test scatter, 2 sigma = 5 %"),
-    "D_M": (("D_M",), "rel", 0.025, "as D_A"),
-    "c2": (("c2",), "rel", 0.05,
-           "silicone specific heat: datasheets of silicone rubbers give 1.1-1.5 kJ/(kg K); "
-           "2 sigma = 10 %"),
-    "density_si": (("density_si",), "rel", 0.025,
-                   "silicone density (fillers), 2 sigma = 5 %"),
-    "L_h": (("L_h",), "rel", 0.05, "latent heat from DSC: 2 sigma = 10 %"),
-    "rho_A": (("rho_A",), "rel", 0.025,
-              "resistivity: wire-to-wire resistance per length of a datasheet (nominal "
-              "value, tolerance not given) taken as 2 sigma = 5 %"),
-    "rho_M": (("rho_M",), "rel", 0.025, "as rho_A, independent"),
-    "k_Si": (("k_si",), "rel", 0.05, "silicone conductivity, 2 sigma = 10 %"),
-    "d_wire": (("d_wire",), "rel", 0.01, "wire diameter tolerance, 2 sigma = 2 %"),
-    "T_inf": (("T_inf",), "abs", 1.5, "room temperature not measured: 2 sigma = 3 degC"),
 }
 
 #: the issue's targets (after the transient)
@@ -190,18 +156,24 @@ ESTIMATORS: dict[str, dict[str, Any]] = {
     # strain + resistance, eps_L and a common resistivity correction
     "adaptive_rho": {"adaptive": True, "kwargs": {"adapt": ("eps_L", "rho")},
                      "resistance": True},
+    # the in-situ calibration (sma_plant.identify.insitu) on the first CALIBRATION_WINDOW
+    # seconds of the run made with the strain-only filter, then the strain-only filter
+    # on the calibrated wire, started at the fitted sigma and h (run_calibrated)
+    "strain_calibrated": {"adaptive": False, "kwargs": {}, "resistance": False,
+                          "calibrate": True},
 }
+
+#: the calibration's window [s] from the start of the run (statistics after it; or a
+#: schedule of re-calibrations, run_calibrated), its strategy
+#: (sma_plant.identify.insitu.STRATEGIES), unknowns ("all": sigma, h and every spread)
+#: and iteration cap
+CALIBRATION = {"window": 140.0, "strategy": "plain", "unknowns": "all", "max_iter": 15}
 
 _PLANT_NOISE_KEYS = ("noise_cutoff_hz", "noise_variance")
 
 
 # --------------------------------------------------------------------------------------
 # Cases
-
-
-def _moved(base: Parameters, names: tuple[str, ...], kind: str, step: float) -> dict:
-    v = base.to_dict()
-    return {n: v[n] + step if kind == "abs" else v[n] * (1.0 + step) for n in names}
 
 
 def _case(name: str, group: str, overrides: dict[str, float], seed: int,
@@ -299,10 +271,96 @@ def case_spec(name: str, run: dict[str, Any], seed: int) -> CaseSpec:
                     P0_WRONG[0], P0_WRONG[1])
 
 
+def calibration_unknowns(text: str) -> list[str]:
+    """The calibration's unknowns from a comma-separated list ("all": sigma, h and every
+    spread of SPREADS)."""
+    from sma_plant.identify.insitu import DEFAULT_UNKNOWNS
+
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    if names == ["all"]:
+        return list(DEFAULT_UNKNOWNS)
+    bad = [n for n in names if n not in DEFAULT_UNKNOWNS]
+    if bad or not names:
+        raise ValueError(f"calibration unknowns: {bad or text!r} not in "
+                         f"{list(DEFAULT_UNKNOWNS)}")
+    return names
+
+
+def calibration_windows(value: Any) -> list[float]:
+    """The calibration schedule [s]: a number or a comma-separated increasing list."""
+    parts = value if isinstance(value, (list, tuple)) else str(value).split(",")
+    w = [float(x) for x in parts if str(x).strip()]
+    if not w or any(x <= 0.0 for x in w) or any(b <= a for a, b in zip(w, w[1:])):
+        raise ValueError(f"calibration windows: positive and increasing, got {value!r}")
+    return w
+
+
+def run_calibrated(case: dict[str, Any], est_params: Parameters,
+                   plant_params: Parameters, ekw: dict[str, Any],
+                   plant_kwargs: dict[str, Any]) -> tuple[dict, float, dict[str, Any]]:
+    """The ``strain_calibrated`` variant: (traces, statistics start [s], the calibration's
+    record). The run with the strain-only filter on ``est_params`` is the recorded data
+    (the fixed PID acts on the measured strain, so the applied voltages do not depend on
+    the estimator). At each time W_i of the schedule ``window`` (e.g. 140 or
+    140,280,420 [s]) the in-situ calibration is fitted to the data [0, W_i] (applied
+    voltage, measured strain; priors: sigma and h the filter's initial values and
+    variances, the spreads of SPREADS about ``est_params``; from W_2 on warm-started at
+    the previous fit), and the strain-only filter is run on the calibrated wire from
+    t = 0 over the same data, started at the fitted sigma and h with the P5 initial
+    variances (checked: ``same_data``, the voltage traces equal). The reported trace on
+    [W_i, W_i+1) is that of calibration i: at every time the filter's wire comes from
+    past data only. Statistics after max(transient, W_1)."""
+    from sma_plant.identify import insitu
+    from sma_plant.identify.spreads import offsets
+
+    from sma_controller.experiments.protocols_bound import applied_voltages
+
+    opts = dict(CALIBRATION, **(case.get("calibration") or {}))
+    spec = case_spec(case["name"], case, case["seed"])
+    a0 = run_case(spec, est_params, dict(ekw), plant_params=plant_params,
+                  plant_kwargs=plant_kwargs)
+    t, v = applied_voltages(a0)
+    windows = calibration_windows(opts["window"])
+    names = calibration_unknowns(opts["unknowns"])
+    truth = offsets(est_params, plant_params)
+    out = {k: np.array(x, copy=True) for k, x in a0.items()}
+    fits, z0, same = [], None, True
+    for i, window in enumerate(windows):
+        n = int(round(window / est_params.t_s))
+        fit = insitu.calibrate(v[:n], a0["true_strain_measured"][:n], est_params,
+                               (spec.sigma0f, math.sqrt(spec.p0_sigma)),
+                               (spec.h0f, math.sqrt(spec.p0_h)), names,
+                               strategy=str(opts["strategy"]) if i == 0 else "plain",
+                               max_iter=int(opts["max_iter"]), dt=est_params.t_s, z0=z0)
+        z0 = fit.z
+        run2 = dict(case, sigma0f=fit.sigma, h0f=fit.h)
+        a = run_case(case_spec(case["name"], run2, case["seed"]), fit.params, dict(ekw),
+                     plant_params=plant_params, plant_kwargs=plant_kwargs)
+        same = same and bool(np.array_equal(a0["voltage"], a["voltage"]))
+        use = t >= window - 1e-9
+        for k in out:
+            out[k][use] = np.asarray(a[k])[use]
+        rec = fit.to_dict()
+        rec["window_s"] = window
+        fits.append(rec)
+        print(f"  {case['name']} calibration on [0, {window:g} s] ({rec['strategy']}): "
+              f"sigma {fit.sigma:.2f} h {fit.h:.3f} cost {fit.cost:.6g} (n {fit.samples}) "
+              f"{fit.iterations} iterations, {fit.replays} replays, {fit.seconds:.0f} s",
+              flush=True)
+    start = max(spec.transient, windows[0])
+    before = case_metrics(a0, start)
+    record = {"windows_s": windows, "fits": fits, "same_data": same,
+              "z_true": {k: truth[k] for k in names if k in truth},
+              "sigma_true": float(case["sigma"]), "h_true": float(case["h"]),
+              "before": {k: before[k] for k in ("sigma_err", "h_err", "T1_err")}}
+    return out, start, record
+
+
 def run_one(case: dict[str, Any]) -> dict[str, Any]:
     """Run one case dict of :func:`grid_cases` / :func:`monte_carlo_cases` and return its
     JSON-able entry (module docstring). The estimator uses the thesis parameters; the
-    plant those with ``base_plant`` and ``overrides`` applied."""
+    plant those with ``base_plant`` and ``overrides`` applied (``strain_calibrated``:
+    the calibrated parameters, :func:`run_calibrated`)."""
     from sma_plant.model.self_sensing import ResistanceSensor
 
     est_params = Parameters.thesis()
@@ -318,18 +376,27 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
         from sma_ekf.filter.adaptive import AdaptiveEstimator
 
         ekw["estimator_class"] = AdaptiveEstimator
-    a = run_case(spec, est_params, ekw, plant_params=plant_params,
-                 plant_kwargs={k: case["plant_noise"][k] for k in _PLANT_NOISE_KEYS
-                               if k in case["plant_noise"]},
-                 resistance_sensor=sensor)
-    m = case_metrics(a, spec.transient)
+    plant_kwargs = {k: case["plant_noise"][k] for k in _PLANT_NOISE_KEYS
+                    if k in case["plant_noise"]}
+    calibration = None
+    start = spec.transient
+    if variant.get("calibrate"):
+        a, start, calibration = run_calibrated(case, est_params, plant_params, ekw,
+                                               plant_kwargs)
+    else:
+        a = run_case(spec, est_params, ekw, plant_params=plant_params,
+                     plant_kwargs=plant_kwargs, resistance_sensor=sensor)
+    m = case_metrics(a, start)
     entry = {k: case[k] for k in ("name", "group", "param", "sign", "estimator", "seed",
                                   "overrides", "plant_noise")}
+    entry["statistics_from_s"] = start
     if case.get("estimator_kwargs"):
         entry["estimator_kwargs"] = dict(case["estimator_kwargs"])
     entry["run"] = {k: case[k] for k in NOMINAL_RUN}
     entry.update(m)
-    after = a["t"] >= spec.transient - 1e-9
+    if calibration is not None:
+        entry["calibration"] = calibration
+    after = a["t"] >= start - 1e-9
     channels = {}
     for ch in ("strain", "resistance"):
         col = a.get("est_nis_" + ch)
@@ -479,6 +546,17 @@ def add_arguments_robustness(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--estimator-kwargs", default=None, metavar="JSON",
                    help="a JSON object of estimator keyword arguments merged into every "
                         "variant's (e.g. '{\"underweighting\": 0}'), recorded per case")
+    g.add_argument("--calibration-window", default=str(CALIBRATION["window"]),
+                   help="strain_calibrated: the calibration's window from the start [s], "
+                        "or an increasing comma-separated schedule of re-calibrations "
+                        "(statistics after the first; default "
+                        f"{CALIBRATION['window']:g})")
+    g.add_argument("--calibration-strategy", default=CALIBRATION["strategy"],
+                   help="strain_calibrated: plain, staged or multistart (default "
+                        f"{CALIBRATION['strategy']})")
+    g.add_argument("--calibration-unknowns", default=CALIBRATION["unknowns"],
+                   help="strain_calibrated: comma-separated unknowns (sigma, h, names of "
+                        "SPREADS) or all (default)")
     add_plant_params_argument(g)
     batch.add_batch_arguments(parser)
 
@@ -517,6 +595,23 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
     if extra:
         for c in cases:
             c["estimator_kwargs"] = dict(extra)
+    cal = {"window": calibration_windows(getattr(args, "calibration_window",
+                                                 CALIBRATION["window"])),
+           "strategy": str(getattr(args, "calibration_strategy", CALIBRATION["strategy"])),
+           "unknowns": str(getattr(args, "calibration_unknowns", CALIBRATION["unknowns"]))}
+    if any(ESTIMATORS[c["estimator"]].get("calibrate") for c in cases):
+        from sma_plant.identify.insitu import STRATEGIES
+
+        if cal["strategy"] not in STRATEGIES:
+            raise ValueError(f"--calibration-strategy: one of {STRATEGIES}, got "
+                             f"{cal['strategy']!r}")
+        calibration_unknowns(cal["unknowns"])
+        if cal["window"][-1] > run["duration"]:
+            raise ValueError(f"--calibration-window: within the run ({run['duration']:g} "
+                             f"s), got {cal['window']}")
+        for c in cases:
+            if ESTIMATORS[c["estimator"]].get("calibrate"):
+                c["calibration"] = dict(cal)
     return cases
 
 
@@ -567,7 +662,8 @@ def run_robustness(args: argparse.Namespace) -> dict[str, Any]:
                   "monte_carlo_wire_noise": f"1000 * {args.seed} + wire index"}}
 
 
-__all__ = ["ESTIMATORS", "GRID", "NOISE_CASES", "NOMINAL_RUN", "SPREADS", "TARGETS",
-           "add_arguments_robustness", "build_cases", "case_spec", "draw_wire", "grid_cases",
-           "monte_carlo_cases", "parse_estimator_kwargs", "run_one", "run_robustness",
-           "summary", "targets"]
+__all__ = ["CALIBRATION", "ESTIMATORS", "GRID", "NOISE_CASES", "NOMINAL_RUN", "SPREADS",
+           "TARGETS", "add_arguments_robustness", "build_cases", "calibration_unknowns",
+           "calibration_windows", "case_spec", "draw_wire", "grid_cases",
+           "monte_carlo_cases", "parse_estimator_kwargs", "run_calibrated", "run_one",
+           "run_robustness", "summary", "targets"]

@@ -9,7 +9,9 @@ This module is the single place where the physics is written (``MODEL.md`` secti
 * :func:`fractions`: the continuous kinetics of every zone with their exact derivatives,
 * :class:`LawMemory`, :func:`forward_fractions`: the return-point memory (MODEL.md 6),
 * :func:`thermal_rates`: the two-node thermal model with exact latent heat (eqs. 5.29-5.35),
-* :class:`Actuator`: the simulated plant that integrates all of the above at 200 Hz.
+* :class:`Actuator`: the simulated plant that integrates all of the above at 200 Hz,
+* :func:`lowpass_alpha`, :func:`whiten`: its measurement noise model (MODEL.md 7) and the
+  exact whitening of a residual under it.
 
 The estimator (``sma_ekf.filter``) calls these functions; it does not copy them.
 
@@ -79,6 +81,10 @@ from sma_plant.model.actuator import (
     ActuatorState,
     EnergyLedger,
     Actuator,
+    NOISE_VARIANCE,
+    NOISE_CUTOFF_HZ,
+    lowpass_alpha,
+    whiten,
 )
 
 __all__ = [
@@ -120,4 +126,8 @@ __all__ = [
     "ActuatorState",
     "EnergyLedger",
     "Actuator",
+    "NOISE_VARIANCE",
+    "NOISE_CUTOFF_HZ",
+    "lowpass_alpha",
+    "whiten",
 ]

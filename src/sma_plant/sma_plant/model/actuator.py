@@ -66,6 +66,41 @@ class EnergyLedger:
     latent: float = 0.0  # latent heat released by forming martensite, m1 L_h int dxi
 
 
+#: MODEL.md 7: the strain noise's variance before the low-pass [strain^2] and the
+#: low-pass cut-off [Hz] (the :class:`Actuator` defaults)
+NOISE_VARIANCE = 5e-8
+NOISE_CUTOFF_HZ = 10.0
+
+
+def lowpass_alpha(cutoff_hz: float, dt: float) -> float:
+    """Gain of the first-order discrete low-pass ``y += alpha (x - y)``.
+
+    alpha = 1 - exp(-2 pi f_c dt): the exact (zero-order-hold, matched-pole) discretisation
+    of tau dy/dt = x - y with tau = 1/(2 pi f_c), the measurement noise filter of the
+    plant (MODEL.md section 7; the controller's filters use the same form). A cutoff of
+    ``inf`` gives alpha = 1 (no filtering).
+    """
+    if math.isinf(cutoff_hz):
+        return 1.0
+    return 1.0 - math.exp(-2.0 * _PI * cutoff_hz * dt)
+
+
+def whiten(x, cutoff_hz: float = NOISE_CUTOFF_HZ, dt: float = 0.005):
+    """The white noise w behind MODEL.md 7's coloured noise y (the low-pass inverted
+    exactly): w_k = (y_k - (1 - a) y_{k-1}) / a, w_0 = y_0 / a (the low-pass starts at
+    0), a = :func:`lowpass_alpha`. ``x``: a numpy array of samples along axis 0 (ticks;
+    further axes, e.g. sensitivities per unknown, are whitened alike). A residual of
+    the measured strain, whitened, is N(0, :data:`NOISE_VARIANCE`) white."""
+    import numpy as np
+
+    x = np.asarray(x, dtype=float)
+    a = lowpass_alpha(cutoff_hz, dt)
+    w = np.empty_like(x)
+    w[:1] = x[:1] / a
+    w[1:] = (x[1:] - (1.0 - a) * x[:-1]) / a
+    return w
+
+
 @dataclass
 class _Noise:
     """White Gaussian noise through a first-order low-pass (MODEL.md section 7)."""
@@ -84,7 +119,7 @@ class _Noise:
         discretisation of tau dy/dt = w - y with tau = 1/(2 pi f_c), input held over dt)."""
         if self.variance <= 0.0:
             return 0.0
-        alpha = 1.0 - math.exp(-2.0 * _PI * self.cutoff_hz * dt)
+        alpha = lowpass_alpha(self.cutoff_hz, dt)
         w = self.rng.gauss(0.0, math.sqrt(self.variance))
         self.value += alpha * (w - self.value)
         return self.value
@@ -136,7 +171,8 @@ class Actuator:
     def __init__(self, params: Parameters | None = None, sigma: float = 200.0,
                  h: float = 15.0, coated: bool = True, t_inf: float | None = 25.0,
                  noise: bool = True, noise_seed: int | None = None,
-                 noise_variance: float = 5e-8, noise_cutoff_hz: float = 10.0,
+                 noise_variance: float = NOISE_VARIANCE,
+                 noise_cutoff_hz: float = NOISE_CUTOFF_HZ,
                  internal_dt: float = 0.005, load_substep: float = 0.5,
                  memory: str = DEFAULT_MEMORY) -> None:
         self.params = params or Parameters.thesis()

@@ -1,0 +1,381 @@
+"""In-situ calibration of a wire from its own run (issue 14; no rclpy): a batch
+maximum-a-posteriori fit of the load sigma, the convection h and the wire's parameter
+spreads to a recorded window of (applied voltage, measured strain). (Part of the
+``sma_plant.identify`` package.)
+
+The identification from curves (:mod:`sma_plant.identify.fitting`) leaves every parameter
+known only to the spreads of :data:`~sma_plant.identify.spreads.SPREADS`; the estimator
+(``sma_ekf.filter``) on such a wire keeps the error of the parameters it does not
+estimate (an eps_L error becomes a sigma error of D_M d_eps_L). Here the wire's own
+closed-loop run is the data:
+
+* the model of the data is the plant itself, noise free, driven by the recorded applied
+  voltages (:func:`replay`; in closed loop the voltages are known functions of past
+  measurements, so the likelihood of the strain given the voltages is the plant's);
+* the residual is MODEL.md 7's coloured noise, whitened exactly
+  (:func:`sma_plant.model.whiten`): chi^2 = sum w_k^2 / var(w) over the window;
+* the unknowns theta (:attr:`Problem.names`) are sigma and h with Gaussian priors (mean
+  and standard deviation given, e.g. the estimator's initial values and variances) and
+  any subset of SPREADS with their 1-sigma as priors, all in normalised coordinates z
+  (prior N(0, 1)); the MAP cost is chi^2 + |z|^2;
+* the fit is Levenberg-Marquardt (Marquardt's diagonal scaling) on the Gauss-Newton
+  normal equations with the sensitivities by central differences of the replay (step
+  ``step`` of each prior standard deviation), bounds on z (|z| <= ``z_bound``, h >=
+  ``h_min``) by projection with the components pressing on an active bound frozen;
+* the posterior standard deviations are the Laplace ones, (S^T S / var + I)^-1 at the
+  optimum.
+
+The cost surface is not convex (the hysteresis makes the strain only piecewise smooth,
+and sigma, eps_L, the transformation temperatures and the thermal parameters trade off
+along valleys): :func:`calibrate` takes a ``strategy`` against them (module-level
+:data:`STRATEGIES`): ``plain`` (one start at the prior mean), ``staged`` (sigma and h
+first, the rest at their prior means, then everything from there), ``multistart``
+(``starts`` draws from the prior, truncated at 2 sigma, plus the prior mean, a few
+iterations each, the best continued to convergence).
+
+Cost: one replay is one plant step per sample (about 10 us each on an unloaded core:
+0.3 s for 140 s of data); an iteration with m unknowns costs 2 m replays for the
+sensitivities plus one per trial step (``mapper``: e.g. a process pool's ``map`` to run
+the sensitivities in parallel). The model is not vectorised over parameter sets: it is
+one scalar implementation (zones, memory, step splitting) that the plant, the estimator
+and this fit share.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sma_plant.identify.spreads import SPREADS, wire
+from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Actuator, Parameters, whiten
+
+#: the strategies of :func:`calibrate`
+STRATEGIES = ("plain", "staged", "multistart")
+#: the unknowns by default: sigma, h and every spread
+DEFAULT_UNKNOWNS: tuple[str, ...] = ("sigma", "h", *SPREADS)
+
+
+def replay(voltages: np.ndarray, params: Parameters, sigma: float, h: float,
+           dt: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+    """(strain [fraction], T1 [degC]) of a noise-free plant ``params`` (ambient its
+    T_inf) at load ``sigma`` [MPa] and convection ``h`` driven by ``voltages`` [V]
+    (``voltages[k]`` held over plant step k)."""
+    plant = Actuator(params, sigma=sigma, h=h, noise=False, t_inf=params.T_inf)
+    n = len(voltages)
+    y, t1 = np.empty(n), np.empty(n)
+    for k in range(n):
+        s = plant.step(float(voltages[k]), dt)
+        y[k], t1[k] = s.strain, s.T1
+    return y, t1
+
+
+class Problem:
+    """The MAP problem of the module docstring on one window of data.
+
+    ``voltages`` [V] (applied over each plant step) and ``strain`` (measured, fraction)
+    of the same length; ``base``: the wire the spreads are relative to (the
+    identification's); ``sigma_prior``, ``h_prior``: (mean, standard deviation) [MPa],
+    [W/(m^2 K)]; ``names``: the unknowns ("sigma", "h" and names of SPREADS; those not
+    listed stay at ``base``, sigma and h at their prior means)."""
+
+    def __init__(self, voltages: Sequence[float], strain: Sequence[float],
+                 base: Parameters, sigma_prior: tuple[float, float],
+                 h_prior: tuple[float, float], names: Iterable[str] = DEFAULT_UNKNOWNS,
+                 dt: float = 0.005, noise_variance: float = NOISE_VARIANCE,
+                 cutoff_hz: float = NOISE_CUTOFF_HZ, z_bound: float = 4.0,
+                 h_min: float = 0.5) -> None:
+        self.voltages = np.asarray(voltages, dtype=float)
+        self.strain = np.asarray(strain, dtype=float)
+        if self.voltages.shape != self.strain.shape or self.voltages.ndim != 1:
+            raise ValueError("voltages and strain: 1-d arrays of the same length, got "
+                             f"{self.voltages.shape} and {self.strain.shape}")
+        self.names = list(names)
+        unknown = [n for n in self.names if n not in ("sigma", "h") and n not in SPREADS]
+        if unknown:
+            raise ValueError(f"unknowns: {unknown} are neither sigma, h nor in SPREADS")
+        self.base = base
+        self.sigma_prior = (float(sigma_prior[0]), float(sigma_prior[1]))
+        self.h_prior = (float(h_prior[0]), float(h_prior[1]))
+        self.dt = float(dt)
+        self.noise_variance = float(noise_variance)
+        self.cutoff_hz = float(cutoff_hz)
+        m = len(self.names)
+        self.lower = np.full(m, -float(z_bound))
+        self.upper = np.full(m, float(z_bound))
+        if "h" in self.names:
+            i = self.names.index("h")
+            self.lower[i] = max(self.lower[i], (h_min - self.h_prior[0]) / self.h_prior[1])
+        self._scale = 1.0 / math.sqrt(self.noise_variance)
+        self.replays = 0
+
+    # ---- coordinates ------------------------------------------------------------
+    def point(self, z: Sequence[float]) -> tuple[Parameters, float, float]:
+        """(wire, sigma [MPa], h [W/(m^2 K)]) of the normalised unknowns ``z``."""
+        zz = dict(zip(self.names, np.asarray(z, dtype=float)))
+        sigma = self.sigma_prior[0] + zz.pop("sigma", 0.0) * self.sigma_prior[1]
+        h = self.h_prior[0] + zz.pop("h", 0.0) * self.h_prior[1]
+        return wire(self.base, zz), float(sigma), float(h)
+
+    def z_of(self, params: Parameters | None = None, sigma: float | None = None,
+             h: float | None = None) -> np.ndarray:
+        """The normalised coordinates of a wire / load / h (e.g. the truth)."""
+        from sma_plant.identify.spreads import offsets
+
+        off = offsets(self.base, params) if params is not None else {}
+        z = []
+        for n in self.names:
+            if n == "sigma":
+                z.append(0.0 if sigma is None else
+                         (sigma - self.sigma_prior[0]) / self.sigma_prior[1])
+            elif n == "h":
+                z.append(0.0 if h is None else (h - self.h_prior[0]) / self.h_prior[1])
+            else:
+                z.append(off.get(n, 0.0))
+        return np.asarray(z)
+
+    # ---- model and cost ---------------------------------------------------------
+    def simulate(self, z: Sequence[float]) -> np.ndarray:
+        """The noise-free strain of ``z`` over the window."""
+        p, sigma, h = self.point(z)
+        self.replays += 1
+        return replay(self.voltages, p, sigma, h, self.dt)[0]
+
+    def residual(self, y: np.ndarray) -> np.ndarray:
+        """The whitened, normalised data residual of a simulated strain ``y`` (N(0, 1)
+        white at the truth)."""
+        return whiten(self.strain - y, self.cutoff_hz, self.dt) * self._scale
+
+    def cost_of(self, z: np.ndarray, y: np.ndarray) -> float:
+        """chi^2 + |z|^2 of ``z`` with its simulated strain ``y``."""
+        r = self.residual(y)
+        return float(r @ r + np.asarray(z) @ np.asarray(z))
+
+    def cost(self, z: Sequence[float]) -> float:
+        """The MAP cost chi^2 + |z|^2 (inf where the replay fails)."""
+        z = np.asarray(z, dtype=float)
+        try:
+            return self.cost_of(z, self.simulate(z))
+        except (ValueError, ArithmeticError):
+            return math.inf
+
+    def sensitivities(self, z: Sequence[float], step: float = 0.05,
+                      mapper: Callable = map) -> np.ndarray:
+        """The whitened, normalised sensitivities S (samples x unknowns) of the strain
+        at ``z`` by central differences of +- ``step`` (prior standard deviations)."""
+        z = np.asarray(z, dtype=float)
+        pts = []
+        for j in range(len(self.names)):
+            for sign in (1.0, -1.0):
+                zz = z.copy()
+                zz[j] += sign * step
+                pts.append(zz)
+        ys = list(mapper(self.simulate, pts))
+        self.replays += len(pts) if mapper is not map else 0
+        d = np.column_stack([(ys[2 * j] - ys[2 * j + 1]) / (2.0 * step)
+                             for j in range(len(self.names))])
+        return whiten(d, self.cutoff_hz, self.dt) * self._scale
+
+
+@dataclass
+class Fit:
+    """The result of :func:`levenberg_marquardt` / :func:`calibrate`.
+
+    ``z``: the normalised unknowns at the optimum (``names``); ``params``, ``sigma``,
+    ``h``: the calibrated wire, load [MPa] and convection; ``std``: Laplace posterior
+    standard deviations per unknown (their units; "rel" spreads as a fraction);
+    ``z_std``: the same in prior standard deviations; ``cost`` (chi^2 + |z|^2),
+    ``chi2`` (data part), ``samples``, ``cost_start``; ``iterations``, ``replays``,
+    ``seconds``; ``history``: per accepted iteration (cost, lambda); ``strategy`` and
+    per start its final cost (``starts``)."""
+
+    names: list[str]
+    z: np.ndarray
+    params: Parameters
+    sigma: float
+    h: float
+    cost: float
+    chi2: float
+    samples: int
+    cost_start: float
+    iterations: int = 0
+    replays: int = 0
+    seconds: float = 0.0
+    std: dict[str, float] = field(default_factory=dict)
+    z_std: dict[str, float] = field(default_factory=dict)
+    history: list[tuple[float, float]] = field(default_factory=list)
+    strategy: str = "plain"
+    starts: list[float] = field(default_factory=list)
+    converged: bool = False
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-able summary (the wire as the overrides of the fitted spreads)."""
+        return {"names": list(self.names), "z": [float(v) for v in self.z],
+                "sigma": self.sigma, "h": self.h, "cost": self.cost, "chi2": self.chi2,
+                "samples": self.samples, "cost_start": self.cost_start,
+                "iterations": self.iterations, "replays": self.replays,
+                "seconds": self.seconds, "std": dict(self.std), "z_std": dict(self.z_std),
+                "strategy": self.strategy, "starts": list(self.starts),
+                "converged": self.converged}
+
+
+def _prior_std(problem: Problem, name: str) -> float:
+    if name == "sigma":
+        return problem.sigma_prior[1]
+    if name == "h":
+        return problem.h_prior[1]
+    return float(SPREADS[name][2])
+
+
+def levenberg_marquardt(problem: Problem, z0: Sequence[float] | None = None,
+                        max_iter: int = 20, step: float = 0.05, lam: float = 1e-2,
+                        rtol: float = 1e-4, free: Sequence[bool] | None = None,
+                        mapper: Callable = map,
+                        log: Callable[[str], None] | None = None) -> Fit:
+    """Minimise ``problem``'s MAP cost from ``z0`` (default the prior mean) by the
+    Levenberg-Marquardt iteration of the module docstring; ``free``: a mask of the
+    unknowns that move (the others stay at ``z0``). Stops when an accepted step lowers
+    the cost by less than ``rtol`` (relative; converged), after ``max_iter``
+    sensitivity evaluations, or when no step is accepted (lambda > 1e8)."""
+    t0 = time.perf_counter()
+    r0 = problem.replays
+    m = len(problem.names)
+    z = np.zeros(m) if z0 is None else np.clip(np.asarray(z0, float), problem.lower,
+                                               problem.upper)
+    mask = np.ones(m, bool) if free is None else np.asarray(free, bool)
+    y = problem.simulate(z)
+    cost = problem.cost_of(z, y)
+    cost_start = cost
+    hist: list[tuple[float, float]] = []
+    it = 0
+    converged = False
+    S = None
+    while it < max_iter:
+        it += 1
+        S = problem.sensitivities(z, step, mapper)
+        r = problem.residual(y)
+        A = S.T @ S
+        g = S.T @ r - z  # half the negative gradient of the cost
+        # components pressing on an active bound (or not free) do not move
+        act = (~mask) | ((z <= problem.lower) & (g < 0)) | ((z >= problem.upper) & (g > 0))
+        idx = np.flatnonzero(~act)
+        if idx.size == 0:
+            converged = True
+            break
+        Af = A[np.ix_(idx, idx)] + np.eye(idx.size)
+        gf = g[idx]
+        accepted = False
+        while lam <= 1e8:
+            dz = np.zeros(m)
+            dz[idx] = np.linalg.solve(Af + lam * np.diag(np.diag(Af)), gf)
+            zn = np.clip(z + dz, problem.lower, problem.upper)
+            try:
+                yn = problem.simulate(zn)
+                cn = problem.cost_of(zn, yn)
+            except (ValueError, ArithmeticError):
+                cn = math.inf
+            if cn < cost:
+                accepted = True
+                break
+            lam *= 10.0
+        if not accepted:
+            break
+        rel = (cost - cn) / max(cost, 1e-300)
+        z, y, cost = zn, yn, cn
+        lam = max(lam / 10.0, 1e-4)
+        hist.append((cost, lam))
+        if log is not None:
+            p, s, h = problem.point(z)
+            log(f"  iter {it}: cost {cost:.6g} lambda {lam:g} sigma {s:.3f} h {h:.3f} | "
+                + " ".join(f"{n}={v:+.2f}" for n, v in zip(problem.names, z)))
+        if rel < rtol:
+            converged = True
+            break
+    # Laplace posterior at the optimum (last sensitivities: at z or one step before)
+    if S is None:
+        S = problem.sensitivities(z, step, mapper)
+    r = problem.residual(y)
+    try:
+        C = np.linalg.inv(S.T @ S + np.eye(m))
+        zstd = np.sqrt(np.maximum(np.diag(C), 0.0))
+    except np.linalg.LinAlgError:
+        zstd = np.full(m, math.nan)
+    p, s, h = problem.point(z)
+    return Fit(names=list(problem.names), z=z, params=p, sigma=s, h=h, cost=cost,
+               chi2=float(r @ r), samples=int(r.size), cost_start=cost_start,
+               iterations=it, replays=problem.replays - r0,
+               seconds=time.perf_counter() - t0,
+               std={n: float(zs * _prior_std(problem, n))
+                    for n, zs in zip(problem.names, zstd)},
+               z_std={n: float(v) for n, v in zip(problem.names, zstd)},
+               history=hist, converged=converged)
+
+
+def calibrate(voltages: Sequence[float], strain: Sequence[float], base: Parameters,
+              sigma_prior: tuple[float, float], h_prior: tuple[float, float],
+              names: Iterable[str] = DEFAULT_UNKNOWNS, strategy: str = "staged",
+              starts: int = 3, start_iter: int = 3, max_iter: int = 20,
+              seed: int = 0, step: float = 0.05, mapper: Callable = map,
+              log: Callable[[str], None] | None = None,
+              z0: Sequence[float] | None = None, **problem_kw: Any) -> Fit:
+    """The in-situ calibration of the module docstring on one window of (applied
+    voltage [V], measured strain) samples, with ``strategy`` (:data:`STRATEGIES`):
+    ``plain`` (from ``z0``, default the prior mean: e.g. a previous calibration's ``z``
+    to extend its window), ``staged`` or ``multistart`` (``starts`` prior draws of seed
+    ``seed`` plus the prior mean, ``start_iter`` iterations each, the best continued to
+    ``max_iter``). ``problem_kw``: more :class:`Problem` arguments (dt, noise model,
+    bounds)."""
+    if strategy not in STRATEGIES:
+        raise ValueError(f"strategy: one of {STRATEGIES}, got {strategy!r}")
+    t0 = time.perf_counter()
+    prob = Problem(voltages, strain, base, sigma_prior, h_prior, names, **problem_kw)
+    m = len(prob.names)
+    kw = {"step": step, "mapper": mapper, "log": log}
+    start_costs: list[float] = []
+    if strategy == "plain":
+        fit = levenberg_marquardt(prob, z0, max_iter, **kw)
+    elif strategy == "staged":
+        first = np.array([n in ("sigma", "h") for n in prob.names])
+        if log is not None:
+            log(" stage 1: sigma, h")
+        f1 = levenberg_marquardt(prob, None, max_iter, free=first, **kw)
+        start_costs.append(f1.cost)
+        if log is not None:
+            log(" stage 2: every unknown")
+        fit = levenberg_marquardt(prob, f1.z, max_iter, **kw)
+        fit.cost_start = f1.cost_start
+        fit.iterations += f1.iterations
+    else:
+        rng = np.random.default_rng(seed)
+        zs = [np.zeros(m)]
+        for _ in range(int(starts)):
+            z = np.clip(rng.standard_normal(m), -2.0, 2.0)
+            for j, n in enumerate(prob.names):
+                if n in ("sigma", "h"):
+                    z[j] = 0.0  # the load and h start where the estimator starts
+            zs.append(z)
+        fits = []
+        for i, z in enumerate(zs):
+            if log is not None:
+                log(f" start {i}")
+            fits.append(levenberg_marquardt(prob, z, start_iter, **kw))
+            start_costs.append(fits[-1].cost)
+        best = min(fits, key=lambda f: f.cost)
+        if log is not None:
+            log(" best start continued")
+        fit = levenberg_marquardt(prob, best.z, max_iter, **kw)
+        fit.cost_start = fits[0].cost_start
+        fit.iterations += sum(f.iterations for f in fits)
+    fit.strategy = strategy
+    fit.starts = start_costs
+    fit.replays = prob.replays
+    fit.seconds = time.perf_counter() - t0
+    return fit
+
+
+__all__ = ["DEFAULT_UNKNOWNS", "Fit", "Problem", "STRATEGIES", "calibrate",
+           "levenberg_marquardt", "replay"]

@@ -67,7 +67,7 @@ def test_fit_recovers_a_moved_transformation_window() -> None:
     assert c_true == pytest.approx(float(z_true @ z_true), rel=1e-9)
     assert prob.cost(np.zeros(3)) > 100.0 * c_true
     assert fit.cost_start == pytest.approx(prob.cost(np.zeros(3)))
-    assert fit.cost <= c_true * 1.01
+    assert fit.cost <= c_true + 0.5  # the stopping rule: a chi^2 gain below 0.5
     assert fit.chi2 < 1.0
     assert fit.iterations >= 2 and fit.replays > 6 and fit.seconds > 0.0
     assert all(math.isfinite(fit.std[n]) and fit.std[n] > 0.0 for n in fit.names)

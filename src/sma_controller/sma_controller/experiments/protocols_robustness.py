@@ -348,6 +348,15 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
               f"{fit.iterations} iterations, {fit.replays} replays, {fit.seconds:.0f} s",
               flush=True)
     start = max(spec.transient, windows[0])
+    ends = [*windows[1:], math.inf]
+    for rec, w0, w1 in zip(fits, windows, ends):  # each calibration's own segment
+        seg = (t >= max(start, w0) - 1e-9) & (t < w1 - 1e-9)
+        rec["segment_s"] = [max(start, w0), min(w1, float(t[-1]) + est_params.t_s)]
+        for q in ("sigma", "h", "T1"):
+            e = (out["est_" + q] - out["true_" + q])[seg]
+            rec["segment_" + q + "_err"] = ({"mean": float(np.mean(e)), "std": float(np.std(e)),
+                                             "max_abs": float(np.max(np.abs(e)))}
+                                            if e.size else None)
     before = case_metrics(a0, start)
     record = {"windows_s": windows, "fits": fits, "same_data": same,
               "z_true": {k: truth[k] for k in names if k in truth},

@@ -233,13 +233,15 @@ def _prior_std(problem: Problem, name: str) -> float:
 
 def levenberg_marquardt(problem: Problem, z0: Sequence[float] | None = None,
                         max_iter: int = 20, step: float = 0.05, lam: float = 1e-2,
-                        rtol: float = 1e-4, free: Sequence[bool] | None = None,
+                        atol: float = 0.5, free: Sequence[bool] | None = None,
                         mapper: Callable = map,
                         log: Callable[[str], None] | None = None) -> Fit:
     """Minimise ``problem``'s MAP cost from ``z0`` (default the prior mean) by the
     Levenberg-Marquardt iteration of the module docstring; ``free``: a mask of the
     unknowns that move (the others stay at ``z0``). Stops when an accepted step lowers
-    the cost by less than ``rtol`` (relative; converged), after ``max_iter``
+    the cost by less than ``atol`` (converged: the cost is a chi^2, so a decrease below
+    about 1 is statistically nothing; a relative tolerance would stop far from the
+    optimum on long windows, 1e-4 of 56000 samples is 5.6), after ``max_iter``
     sensitivity evaluations, or when no step is accepted (lambda > 1e8)."""
     t0 = time.perf_counter()
     r0 = problem.replays
@@ -284,7 +286,7 @@ def levenberg_marquardt(problem: Problem, z0: Sequence[float] | None = None,
             lam *= 10.0
         if not accepted:
             break
-        rel = (cost - cn) / max(cost, 1e-300)
+        gain = cost - cn
         z, y, cost = zn, yn, cn
         lam = max(lam / 10.0, 1e-4)
         hist.append((cost, lam))
@@ -292,7 +294,7 @@ def levenberg_marquardt(problem: Problem, z0: Sequence[float] | None = None,
             p, s, h = problem.point(z)
             log(f"  iter {it}: cost {cost:.6g} lambda {lam:g} sigma {s:.3f} h {h:.3f} | "
                 + " ".join(f"{n}={v:+.2f}" for n, v in zip(problem.names, z)))
-        if rel < rtol:
+        if gain < atol:
             converged = True
             break
     # Laplace posterior at the optimum (last sensitivities: at z or one step before)

@@ -110,7 +110,7 @@ def test_strain_calibrated_removes_the_eps_L_bias_on_unseen_data():
     r2 = rb.run_one(case)
     assert r2["statistics_from_s"] == 12.0
     assert [f["window_s"] for f in r2["calibration"]["fits"]] == [12.0, 16.0]
-    assert r2["calibration"]["fits"][1]["strategy"] == "plain"
+    assert [f["strategy"] for f in r2["calibration"]["fits"]] == ["plain", "plain"]
 
 
 def test_calibration_options_are_checked():

@@ -95,6 +95,11 @@ def test_bounds_and_strategies() -> None:
     fit = insitu.levenberg_marquardt(prob, None, max_iter=8)
     assert fit.z[2] == pytest.approx(0.5)  # held on its bound, the others still fitted
     assert fit.h >= 0.5
+    # on the h floor the sensitivities stay inside the bounds (h > 0 in every replay)
+    wide = insitu.Problem(v, y, BASE, SIGMA_PRIOR, H_PRIOR, ["sigma", "h"])
+    z_floor = np.array([0.0, wide.lower[1]])
+    assert wide.point(z_floor)[2] == pytest.approx(0.5)
+    assert np.all(np.isfinite(wide.sensitivities(z_floor)))
     with pytest.raises(ValueError, match="strategy"):
         insitu.calibrate(v, y, BASE, SIGMA_PRIOR, H_PRIOR, strategy="annealing")
     with pytest.raises(ValueError, match="SPREADS"):

@@ -304,12 +304,13 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
     the estimator). At each time W_i of the schedule ``window`` (e.g. 140 or
     140,280,420 [s]) the in-situ calibration is fitted to the data [0, W_i] (applied
     voltage, measured strain; priors: sigma and h the filter's initial values and
-    variances, the spreads of SPREADS about ``est_params``; from W_2 on warm-started at
-    the previous fit), and the strain-only filter is run on the calibrated wire from
-    t = 0 over the same data, started at the fitted sigma and h with the P5 initial
-    variances (checked: ``same_data``, the voltage traces equal). The reported trace on
-    [W_i, W_i+1) is that of calibration i: at every time the filter's wire comes from
-    past data only. Statistics after max(transient, W_1)."""
+    variances, the spreads of SPREADS about ``est_params``; each with ``strategy``, the
+    ``plain`` one from W_2 on warm-started at the previous fit), and the strain-only
+    filter is run on the calibrated wire from t = 0 over the same data, started at the
+    fitted sigma and h with the P5 initial variances (checked: ``same_data``, the
+    voltage traces equal). The reported trace on [W_i, W_i+1) is that of calibration
+    i: at every time the filter's wire comes from past data only. Statistics after
+    max(transient, W_1); each fit's record has its own segment's statistics."""
     from sma_plant.identify import insitu
     from sma_plant.identify.spreads import offsets
 
@@ -325,12 +326,12 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
     truth = offsets(est_params, plant_params)
     out = {k: np.array(x, copy=True) for k, x in a0.items()}
     fits, z0, same = [], None, True
-    for i, window in enumerate(windows):
+    for window in windows:
         n = int(round(window / est_params.t_s))
         fit = insitu.calibrate(v[:n], a0["true_strain_measured"][:n], est_params,
                                (spec.sigma0f, math.sqrt(spec.p0_sigma)),
                                (spec.h0f, math.sqrt(spec.p0_h)), names,
-                               strategy=str(opts["strategy"]) if i == 0 else "plain",
+                               strategy=str(opts["strategy"]),
                                max_iter=int(opts["max_iter"]), dt=est_params.t_s, z0=z0)
         z0 = fit.z
         run2 = dict(case, sigma0f=fit.sigma, h0f=fit.h)

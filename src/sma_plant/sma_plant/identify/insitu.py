@@ -166,17 +166,24 @@ class Problem:
     def sensitivities(self, z: Sequence[float], step: float = 0.05,
                       mapper: Callable = map) -> np.ndarray:
         """The whitened, normalised sensitivities S (samples x unknowns) of the strain
-        at ``z`` by central differences of +- ``step`` (prior standard deviations)."""
+        at ``z`` by central differences of +- ``step`` (prior standard deviations; the
+        pair shifted inside the bounds where ``z`` lies within ``step`` of one)."""
         z = np.asarray(z, dtype=float)
-        pts = []
+        pts, widths = [], []
         for j in range(len(self.names)):
-            for sign in (1.0, -1.0):
+            lo, hi = z[j] - step, z[j] + step
+            if lo < self.lower[j]:
+                lo, hi = self.lower[j], self.lower[j] + 2.0 * step
+            elif hi > self.upper[j]:
+                lo, hi = self.upper[j] - 2.0 * step, self.upper[j]
+            for v in (hi, lo):
                 zz = z.copy()
-                zz[j] += sign * step
+                zz[j] = v
                 pts.append(zz)
+            widths.append(hi - lo)
         ys = list(mapper(self.simulate, pts))
         self.replays += len(pts) if mapper is not map else 0
-        d = np.column_stack([(ys[2 * j] - ys[2 * j + 1]) / (2.0 * step)
+        d = np.column_stack([(ys[2 * j] - ys[2 * j + 1]) / widths[j]
                              for j in range(len(self.names))])
         return whiten(d, self.cutoff_hz, self.dt) * self._scale
 

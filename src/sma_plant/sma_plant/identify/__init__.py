@@ -79,6 +79,11 @@ The package's modules (import from the package; the modules import each other by
   shape guess, the least-squares fit and its result.
 * ``sma_plant.identify.cli``: ``python -m sma_plant.identify``: outputs, overlay plot
   and the CLI.
+* ``sma_plant.identify.spreads``: what an identification leaves open: the parameter
+  spreads (issue 14) and the wires they span.
+* ``sma_plant.identify.insitu``: the in-situ calibration of a wire from its own
+  closed-loop run (MAP fit of sigma, h and the spreads to applied voltage and measured
+  strain; issue 14).
 """
 
 from sma_plant.identify.curves import (

@@ -259,3 +259,11 @@ class TraceRecorder:
     def arrays(self) -> dict[str, np.ndarray]:
         """All traces as numpy arrays (a new dict each call)."""
         return {k: np.asarray(v) for k, v in self._cols.items()}
+
+
+def applied_voltages(traces: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(t [s], applied voltage [V] per plant step) of a run's traces: the voltage the
+    plant integrates over step k is the one the loop computed at tick k - 1 (0 V at
+    k = 0)."""
+    v = np.asarray(traces["voltage"], dtype=float)
+    return np.asarray(traces["t"], dtype=float), np.concatenate([[0.0], v[:-1]])

@@ -50,6 +50,7 @@ from sma_plant.identify.spreads import SPREADS, moved
 from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters, whiten
 
 from sma_controller.experiments import batch
+from sma_controller.experiments.loop import applied_voltages
 from sma_controller.experiments.protocols_ekf import P0_WRONG, run_case
 from sma_controller.experiments.protocols_robustness import NOMINAL_RUN, case_spec
 
@@ -76,14 +77,6 @@ def nominal_run(run: dict[str, Any] | None = None, seed: int = 1,
     wire ``base`` (thesis Table 4) with the strain-only estimator."""
     r = dict(NOMINAL_RUN, **(run or {}))
     return run_case(case_spec("bound", r, seed), base or Parameters.thesis(), {})
-
-
-def applied_voltages(traces: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(t [s], applied voltage [V] per plant step) of a run's traces: the voltage the
-    plant integrates over step k is the one the loop computed at tick k - 1 (0 V at
-    k = 0)."""
-    v = np.asarray(traces["voltage"], dtype=float)
-    return np.asarray(traces["t"], dtype=float), np.concatenate([[0.0], v[:-1]])
 
 
 def _moved_run(name: str, sign: int, frac: float, base: Parameters,

@@ -314,7 +314,7 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
     from sma_plant.identify import insitu
     from sma_plant.identify.spreads import offsets
 
-    from sma_controller.experiments.protocols_bound import applied_voltages
+    from sma_controller.experiments.loop import applied_voltages
 
     opts = dict(CALIBRATION, **(case.get("calibration") or {}))
     spec = case_spec(case["name"], case, case["seed"])

@@ -27,6 +27,7 @@ from sma_plant.model import (
     fractions,
     heat_flows,
     law_drivers,
+    lowpass_alpha,
     resistance_partials,
     rest_fractions,
     rest_strain,
@@ -241,7 +242,7 @@ class StateEstimator:
             if fc <= 0.0:
                 raise ValueError("noise_cutoff_hz: must be > 0 (or None for white noise)")
             self.noise_cutoff_hz = fc
-            alpha = 1.0 - math.exp(-2.0 * math.pi * fc * self.dt)
+            alpha = lowpass_alpha(fc, self.dt)
             self.noise_pole = 1.0 - alpha
             self.noise_q = alpha * alpha * nv
             self.noise_stationary = alpha / (2.0 - alpha) * nv

@@ -591,3 +591,115 @@ def test_variable_pid_tracks_a_square_on_the_plant():
             errors[k] = r - s.strain
     assert {Z.D, Z.A, Z.H, Z.B} <= seen
     assert all(abs(e) < 1e-3 for e in errors.values())  # within 0.1 % strain
+
+
+# ---- the hold's measured trim (issue 15) ----------------------------------------------------
+TRIM = VariablePidGains(hold_ki_trim=3000.0)
+
+
+def test_measured_trim_integrates_the_measured_error_the_estimate_does_not_see():
+    # the estimate says r (e = 0), the measurement 3e-4 too long throughout (its low-pass of
+    # measured - estimated error is then exact); entered after a cooling at 64 degC
+    pid = VariablePid(P, TRIM)
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=-3e-4)
+    for k in range(1, 101):
+        v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
+        # the move has not reached r: dead zone hold_trim_reach 6e-5, the target rises at
+        # 3000 * 2.4e-4 degC/s; the proportional part and the creep action read e = 0
+        assert v == pytest.approx(_hold_voltage(64.5 + 3000.0 * 2.4e-4 * DT * k), rel=1e-9)
+    # anti-windup: at the ceiling (a cold estimate asks for more than V_SAT) it stays (the
+    # first tick there still integrates: the saturation is the previous tick's, and so on
+    # the tick after)
+    for _ in range(50):
+        assert pid.update(Z.H, 0.0, est(T1=20.0, T2=20.0), measured_error=-3e-4) == 1.0
+    v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
+    assert v == pytest.approx(_hold_voltage(64.5 + 3000.0 * 2.4e-4 * DT * 101), rel=1e-9)
+    # bounded by hold_trim_max (15 degC)
+    for _ in range(20000):
+        v = pid.update(Z.H, 0.0, est(T1=80.0, T2=70.0), measured_error=-3e-4)
+    assert v == pytest.approx(_hold_voltage(64.5 + 15.0, T1=80.0, T2=70.0), rel=1e-9)
+    # a new hold starts from 0
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=-3e-4)
+    v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
+    assert v == pytest.approx(_hold_voltage(64.5 + 3000.0 * 2.4e-4 * DT), rel=1e-9)
+    # off by default: the same inputs leave the target at 64.5
+    d = VariablePid(P)
+    d.update(Z.B, 0.0, est(T1=64.0), measured_error=-3e-4)
+    for _ in range(100):
+        v = d.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
+    assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
+
+
+def test_measured_trim_dead_zone_widens_once_the_move_has_reached_r():
+    pid = VariablePid(P, TRIM)
+    # a move that reached r: the measurement crossed it (both errors within 6e-5)
+    pid.update(Z.B, 5e-4, est(T1=64.0), measured_error=5e-4)
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=0.0)
+    pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0)
+    # then 2.5e-4 too long by the measurement: inside hold_trim_deadband (3e-4), no trim
+    for _ in range(2000):
+        v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-2.5e-4)
+    assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
+    # beyond it the trim acts again
+    for _ in range(400):
+        v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-6e-4)
+    assert v > _hold_voltage(64.5 + 0.5)
+    # a new move (the controller left its hold) starts with the narrow dead zone again
+    pid.update(Z.D, -1e-3, est(T1=64.0), measured_error=-1e-3)
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=-2.5e-4)
+    for _ in range(400):
+        v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-2.5e-4)
+    assert v > _hold_voltage(64.5 + 0.2)
+
+
+def test_measured_trim_goes_on_cooling_a_move_the_estimate_ends_early():
+    # an elongation: the estimate leads it by 3e-4 throughout (the filters of measured -
+    # estimated error are then exact); it says 1e-4 past r while the measurement says 2e-4
+    # short, and the zone selector enters h (its noisy measured error crossed 0)
+    for gains, expect_cooling in ((TRIM, True), (VariablePidGains(), False)):
+        pid = VariablePid(P, gains)
+        pid.update(Z.B, 5e-4, est(T1=64.0), measured_error=8e-4)
+        pid.update(Z.B, -1e-4, est(T1=64.0), measured_error=2e-4)
+        v = pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0), measured_error=2e-4)
+        assert (v == 0.0) is expect_cooling
+        assert pid.status().mode == ("approach" if expect_cooling else "hold")
+        # the approach ends when the bias-corrected error has reached r
+        v = pid.update(Z.H, -2.5e-4, est(T1=64.0, T2=55.0), measured_error=5e-5)
+        assert v > 0.0 and pid.status().mode == "hold"
+
+
+def test_measured_trim_validation():
+    for name in ("hold_ki_trim", "hold_trim_deadband", "hold_trim_reach", "hold_trim_max"):
+        with pytest.raises(ValueError, match=name):
+            VariablePidGains(**{name: -1.0})
+    with pytest.raises(ValueError, match="hold_trim_cutoff_hz"):
+        VariablePidGains(hold_trim_cutoff_hz=0.0)
+    with pytest.raises(ValueError, match="hold_trim_reach"):
+        VariablePidGains(hold_trim_reach=4e-4, hold_trim_deadband=3e-4)
+
+
+def _biased_hold_run(gains, t1_bias, duration=30.0):
+    """A contraction 5.55 -> 2 % on the plant (h = 35, noise seed 3), the zone a -> h switch
+    where the true strain reaches r, the estimate the true state with T1 and T2
+    ``t1_bias`` degC high: the true error [fraction] at the end."""
+    act = Actuator(P, sigma=200.0, h=35.0, noise=True, noise_seed=3)
+    pid = VariablePid(P, gains)
+    r, s, zone = 0.02, act.state, Z.A
+    for _ in range(int(duration / DT)):
+        e_ = est(T1=s.T1 + t1_bias, T2=s.T2 + t1_bias, sigma=s.sigma, h=s.h, xi=s.xi,
+                 strain=s.strain)
+        if zone == Z.A and s.strain <= r:
+            zone = Z.H
+        s = act.step(pid.update(zone, r - e_.strain, e_, measured_error=r - s.strain_measured),
+                     DT)
+    return r - s.strain
+
+
+def test_measured_trim_brings_a_biased_hold_back_into_the_band_on_the_plant():
+    # the hold works in estimated temperatures: with T1 read 12 degC high the target that
+    # keeps the phase is 12 degC too cold, the return elongation runs on and the
+    # proportional action and the creep action (at most 10 degC) leave the wire out of the
+    # 1e-3 settling band; the trim, on the measured error, brings it back within its
+    # dead zone (3e-4, the move reached r)
+    assert _biased_hold_run(VariablePidGains(), 12.0) < -1e-3
+    assert abs(_biased_hold_run(TRIM, 12.0)) < 4.5e-4

@@ -224,15 +224,22 @@ TRANSITION_RATIO_MAX = 1.2
 
 #: ``--tuning``: "limits" the library defaults of the variable PID and the zone selector,
 #: "recovery" the limits with the hold's too-short integral and the zone selector's
-#: ``leave_hold_beyond`` and ``hold_after_free_heating`` on (:data:`RECOVERY`), "p6" the P6
+#: ``leave_hold_beyond`` and ``hold_after_free_heating`` on (:data:`RECOVERY`), "trim" the
+#: limits with the hold's measured trim and ``hold_after_free_heating`` (:data:`TRIM`), "p6" the P6
 #: tuning of issue 5 (module docstring), "thesis" thesis 9.1 / MODEL.md 9
 #: (:func:`tuning_kwargs`)
-TUNINGS = ("limits", "recovery", "p6", "thesis")
+TUNINGS = ("limits", "recovery", "trim", "p6", "thesis")
 #: the "recovery" tuning's changes to the limits (issue 15, for estimates that go wrong on
 #: a perturbed wire; measured on the control benchmark, README: not better overall, hence
 #: not the default): VariablePidGains fields, ZoneSelector arguments
 RECOVERY = {"gains": {"hold_short_deadband": 5e-5, "hold_ki_short": 5000.0},
             "zone_selector": {"leave_hold_beyond": 1e-3, "hold_after_free_heating": True}}
+#: the "trim" tuning's changes to the limits (issue 15: the hold's measured trim,
+#: ``VariablePidGains.hold_ki_trim``, with the zone selector's ``hold_after_free_heating``;
+#: measured on the control benchmark, README): VariablePidGains fields, ZoneSelector
+#: arguments
+TRIM = {"gains": {"hold_ki_trim": 3000.0},
+        "zone_selector": {"hold_after_free_heating": True}}
 #: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
 #: control benchmark against the physical limits (issue 15,
 #: ``sma_controller.experiments.protocols_control_bench``); "p6" is the tuning of issue 5 (this
@@ -250,6 +257,10 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
         return {"gains": VariablePidGains().replace(**RECOVERY["gains"]),
                 "options": VariablePidOptions(),
                 "zone_selector": dict(RECOVERY["zone_selector"])}
+    if name == "trim":
+        return {"gains": VariablePidGains().replace(**TRIM["gains"]),
+                "options": VariablePidOptions(),
+                "zone_selector": dict(TRIM["zone_selector"])}
     if name == "p6":
         return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),
                 "zone_selector": {"heat_when_too_long": False, "leave_hold_beyond": 0.0,

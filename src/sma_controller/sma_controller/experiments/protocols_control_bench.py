@@ -79,7 +79,9 @@ CONTROLLERS = ("variable", "fixed", "ideal")
 #: "recovery": the variable PID with ``--tuning recovery`` (protocols_control.RECOVERY)
 #: "adaptive": the variable PID (default tuning) reading the estimator with the
 #: transformation-temperature corrections :data:`ADAPTIVE_CORRECTIONS` (issue 14; strain only)
-ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery", "adaptive")
+#: "trim": the variable PID with ``--tuning trim`` (protocols_control.TRIM)
+ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery", "trim",
+                   "adaptive")
 ADAPTIVE_CORRECTIONS = ("dT_A", "dT_M")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
          "seeds": (1,), "controllers": ("variable", "fixed", "ideal", "thesis")}
@@ -171,7 +173,7 @@ def case_key(case: dict[str, Any]) -> str:
 def _kind_and_tuning(controller: str) -> tuple[str, str]:
     if controller == "thesis":
         return "variable", "thesis"
-    if controller in ("p6", "recovery"):
+    if controller in ("p6", "recovery", "trim"):
         return "variable", controller
     if controller == "adaptive":
         return "variable", pc.DEFAULT_TUNING
@@ -180,8 +182,9 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
 
 def tuning_fingerprint(controller: str) -> str | None:
     """A short hash of the variable PID's gains, options and zone selector arguments of
-    ``controller`` ("variable", "thesis", "p6", "recovery"; None for the others): a cached result
-    made with other values (the library defaults changed since) is not reused."""
+    ``controller`` ("variable", "thesis", "p6", "recovery", "trim"; None for the others): a
+    cached result made with other values (the library defaults changed since) is not
+    reused."""
     kind, tuning = _kind_and_tuning(controller)
     if kind != "variable":
         return None
@@ -423,6 +426,7 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
                      r["case"]["reference"]) for r in results})
     colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green",
               "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown",
+              "trim": "tab:olive",
               "adaptive": "tab:cyan"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)

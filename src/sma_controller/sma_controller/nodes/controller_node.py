@@ -154,6 +154,16 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
                     "integral's"),
     "hold_kc_delay": ("s", "zone h: time after the start of a hold from which its creep "
                       "is measured"),
+    "hold_ki_trim": ("degC/s", "zone h: measured trim, the target moves at this rate per "
+                     "unit of the bias-corrected (measured) strain error beyond its dead "
+                     "zone (issue 15; 0: off, the default; trim tuning: 3000)"),
+    "hold_trim_deadband": ("strain fraction", "zone h: measured trim dead zone half-width "
+                           "once the move has reached r"),
+    "hold_trim_reach": ("strain fraction", "zone h: measured trim dead zone half-width "
+                        "until the move has reached r (<= hold_trim_deadband)"),
+    "hold_trim_max": ("degC", "zone h: bound of the measured trim's target shift"),
+    "hold_trim_cutoff_hz": ("Hz", "zone h: the measured trim reads the estimated error plus "
+                            "the low-pass at this cut-off of measured - estimated error"),
     "integral_min": ("V", "lower clamp of the integral term"),
     "integral_max": ("V", "upper clamp of the integral term"),
     "t_max": ("degC", "T_MAX: the estimated T1 must not exceed it"),

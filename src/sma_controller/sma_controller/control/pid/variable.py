@@ -105,6 +105,33 @@ class VariablePidGains:
     rho+5_epsL-5 h = 35 seed 2). A proportional action alone leaves an offset (the
     estimated T1 is biased by 2-3 degC there, and the hysteresis needs the wire colder
     than where it stopped).
+    ``hold_ki_trim`` k_T [degC per unit strain and s], ``hold_trim_deadband`` d_T and
+    ``hold_trim_reach`` d_R [fraction], ``hold_trim_max`` [degC], ``hold_trim_cutoff_hz``
+    f_T [Hz] (issue 15, defaults 0 (off), 3e-4, 6e-5, 15 and 0.5): the **measured trim**
+    of the hold, a slow integral action on the measured strain error that makes the true
+    strain converge to r whatever the bias of the estimate. The hold works in estimated
+    temperatures and strains; on a wire whose parameters differ from the model's the
+    estimated T1 can be biased by 3-14 degC, and a proportional action on the strain
+    error then leaves a steady error (the target it asks for is the estimated, not the
+    true, temperature the wire needs) or, inside its dead zone, a stop 1-2e-4 short of r.
+    The trim reads the bias-corrected error e_T = e + LP(e_m - e): the estimated error
+    plus the first-order low-pass at f_T (:func:`sma_controller.control.zones.
+    lowpass_alpha`) of the difference between the measured and the estimated error, i.e.
+    the measured error with the estimate carrying the fast part of the motion (the noise
+    of MODEL.md 7, std 8.8e-5 at 10 Hz, is cut to ~1.9e-5 at 0.5 Hz; the bias is
+    followed with a time constant of 0.32 s). In the hold proper the target falls by
+    I_T, dI_T/dt = k_T dz(e_T), dz with the dead zone of half-width d_R until the move
+    has *reached* r (since the controller left its last hold for another zone, a new
+    move, e_T has come to within d_R of r or past it, and so has the measured guard's
+    filtered error within d_R + ``measured_guard``) and d_T after that, so that the trim
+    completes a move that stopped short of the 1e-4 reach tolerance but does not pay to
+    correct the small stops past r of a move that reached it (the thermal lag of the
+    return; reheating to the austenite start costs more than the error is worth), only
+    errors approaching the 1e-3 settling band. Anti-windup: |I_T| <= ``hold_trim_max``,
+    and I_T does not move further in a direction the hold cannot follow (target raise at
+    the ceiling or at T_MAX - band, target fall at 0 V). I_T starts from 0 at every
+    hold. Needs the measured error (``VariablePid.update(..., measured_error=...)``);
+    without it e_T = e.
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
     ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
@@ -168,6 +195,11 @@ class VariablePidGains:
     hold_kc_deadband: float = 5e-5
     hold_kc_max: float = 10.0
     hold_kc_delay: float = 2.0
+    hold_ki_trim: float = 0.0
+    hold_trim_deadband: float = 3e-4
+    hold_trim_reach: float = 6e-5
+    hold_trim_max: float = 15.0
+    hold_trim_cutoff_hz: float = 0.5
     integral_min: float = 0.0
     integral_max: float = 1.0
     t_max: float = 110.0
@@ -193,9 +225,16 @@ class VariablePidGains:
             _positive(name, getattr(self, name))
         for name in ("hold_kt", "hold_margin", "hold_cooling_margin", "hold_ke",
                      "hold_deadband", "hold_short_deadband", "hold_ki_short", "hold_kc",
-                     "hold_kc_deadband", "hold_kc_max", "hold_kc_delay", "t_max_band"):
+                     "hold_kc_deadband", "hold_kc_max", "hold_kc_delay", "hold_ki_trim",
+                     "hold_trim_deadband", "hold_trim_reach", "hold_trim_max", "t_max_band"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
+        if not self.hold_trim_cutoff_hz > 0.0:
+            raise ValueError(f"hold_trim_cutoff_hz: must be > 0 [Hz], got "
+                             f"{self.hold_trim_cutoff_hz}")
+        if not self.hold_trim_reach <= self.hold_trim_deadband:
+            raise ValueError(f"hold_trim_reach: must be <= hold_trim_deadband, got "
+                             f"{self.hold_trim_reach} > {self.hold_trim_deadband}")
         if not 0.0 < self.eps_max < 0.2:
             raise ValueError(f"eps_max: a strain fraction in (0, 0.2) (0.06 = 6 %), "
                              f"got {self.eps_max}")
@@ -510,6 +549,11 @@ class VariablePid:
         self._hold_age = 0.0  # zone h: time since the start of the hold [s]
         self._hold_i = 0.0  # zone h: the too-short integral's target shift [degC]
         self._tick_dt = self.dt
+        self._db: float | None = None  # measured trim: LP of measured - estimated error
+        self._e_trim: float | None = None  # measured trim: the bias-corrected error e_T
+        self._trim_i = 0.0  # measured trim: its target fall I_T [degC]
+        self._trim_sat = 0  # measured trim: +1 hold at its ceiling, -1 at 0 W, else 0
+        self._reset_move()
 
     def handover(self, integral_term: float) -> None:
         """Take over from another controller (a run-time switch, see
@@ -527,6 +571,9 @@ class VariablePid:
         self._hold_e0 = None
         self._hold_age = 0.0
         self._hold_i = 0.0
+        self._trim_i = 0.0
+        self._trim_sat = 0
+        self._reset_move()
 
     def set_options(self, options: VariablePidOptions) -> None:
         """Replace the options (at run time: the next tick uses them). The integrator and
@@ -651,6 +698,7 @@ class VariablePid:
             dt = self.dt
         self._tick_dt = dt
         self._update_guard(error, dt)
+        self._update_trim(error, dt)
         try:
             T1, T2 = estimate.T1, estimate.T2
             vals = (error, dt, T1, T2, estimate.sigma, estimate.h, estimate.xi,
@@ -722,6 +770,7 @@ class VariablePid:
             self._carry = "return" if self._h_phase in ("cool", "return") else "none"
         elif not carry:
             self._carry = "none"
+        self._track_move(zone_e == ControlZone.H or carry)
         self._last_zone = zone_e
         i_term = core.integrator.value
         self._status = PidStatus(
@@ -750,7 +799,7 @@ class VariablePid:
             self._h_phase = "hold"
             if o.approach:
                 if self._last_zone in (ControlZone.B, ControlZone.C):
-                    if self._cool_error(e) > tol:
+                    if self._cool_error(e) > tol or self._trim_short():
                         self._h_phase = "cool"
                 elif self._heat_error(e) < o.contraction_overshoot - tol:
                     self._h_phase = "heat"
@@ -765,7 +814,7 @@ class VariablePid:
                 return v_max
             self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
         if self._h_phase in ("cool", "return"):
-            if self._cool_error(e) > tol:
+            if self._cool_error(e) > tol or self._trim_short():
                 return self._p_only(0.0, 0.0, v_max)
             self._h_phase = "hold"
             self._start_hold(est)  # held where the elongation reached r
@@ -775,7 +824,7 @@ class VariablePid:
         """``return_across_zones`` in b or c (VariablePidOptions): 0 V until e <=
         approach_tolerance, then the hold of zone h at the temperature reached."""
         if self._carry == "return":
-            if self._cool_error(e) > self.options.approach_tolerance:
+            if self._cool_error(e) > self.options.approach_tolerance or self._trim_short():
                 return self._p_only(0.0, 0.0, v_max)
             self._carry = "held"
             self._start_hold(est)
@@ -790,6 +839,55 @@ class VariablePid:
         self._hold_e0 = None
         self._hold_age = 0.0
         self._hold_i = 0.0
+        self._trim_i = 0.0
+        self._trim_sat = 0
+
+    def _reset_move(self) -> None:
+        """A new move (the controller left its hold, or a reset): the measured trim's
+        dead zone is ``hold_trim_reach`` until the move has reached r."""
+        self._reached = False
+        self._move_sign = 0  # sign of e_T at the start of the move (0: not yet known)
+        self._was_held = False  # the previous tick was a hold (zone h or a carried hold)
+
+    def _update_trim(self, error: Any, dt: Any) -> None:
+        """The measured trim's bias-corrected error e_T = e + LP(e_m - e)
+        (``hold_trim_cutoff_hz``); e_T = e without a measured error (the filter restarts at
+        the next one)."""
+        if not _is_number(error) or not _is_number(dt) or not dt > 0.0:
+            self._e_trim = None
+            return
+        em = self._em
+        if em is None:
+            self._db = None
+            self._e_trim = float(error)
+            return
+        d = em - float(error)
+        if self._db is None:
+            self._db = d
+        else:
+            self._db += lowpass_alpha(self._gains.hold_trim_cutoff_hz, dt) * (d - self._db)
+        self._e_trim = float(error) + self._db
+
+    def _track_move(self, held: bool) -> None:
+        """End of a tick: a new move when the controller leaves its hold. The move has
+        reached r once both the bias-corrected error e_T and the guard's filtered measured
+        error say that the wire has come to within ``hold_trim_reach`` of r or past it
+        (the latter with the ``measured_guard`` margin): e_T alone lags a fast move of a
+        wrong estimate (it low-passes the estimate's bias), the faster filtered error
+        alone is noisier."""
+        if self._was_held and not held:
+            self._reset_move()
+        self._was_held = held
+        et = self._e_trim
+        if self._reached or et is None:
+            return
+        if self._move_sign == 0:
+            self._move_sign = (et > 0.0) - (et < 0.0)
+        d = self._gains.hold_trim_reach
+        s = self._move_sign if self._move_sign != 0 else 1
+        em = self._em_filtered
+        if s * et <= d and (em is None or s * em <= d + self.options.measured_guard):
+            self._reached = True
 
     def _update_guard(self, error: Any, dt: Any) -> None:
         """The measured error the guard and the clamp read (``measured_cutoff_hz``): the
@@ -814,6 +912,14 @@ class VariablePid:
         if em is None or g <= 0.0:
             return e
         return min(max(e, em - g), em + g)
+
+    def _trim_short(self) -> bool:
+        """With the measured trim (``hold_ki_trim`` > 0): the move has not reached r yet
+        and the bias-corrected error says the wire is still too short by more than
+        ``hold_trim_reach``; an approach at 0 V then goes on (VariablePidGains)."""
+        g = self._gains
+        return (g.hold_ki_trim > 0.0 and not self._reached and self._e_trim is not None
+                and self._e_trim > g.hold_trim_reach)
 
     def _heat_error(self, e: float) -> float:
         """The error that ends an approach at the ceiling: e, or the measured error less
@@ -856,6 +962,8 @@ class VariablePid:
             shift = min(g.hold_kc * max(0.0, self._hold_c - g.hold_kc_deadband),
                         g.hold_kc_max)
             target = min(target + shift, g.t_max - g.t_max_band)
+        if g.hold_ki_trim > 0.0 and self._e_trim is not None:
+            target = self._trim_target(target)
         r_t1 = p.R_t1
         feed = (target - est.T2) / r_t1 if r_t1 > 0.0 else 0.0
         power = max(0.0, feed + g.hold_kt * (target - est.T1))
@@ -866,7 +974,27 @@ class VariablePid:
         c = self._core
         c.p_term, c.d_term, c.unclamped = v, 0.0, v
         c.prev_error = None
+        self._trim_sat = 1 if v >= v_max else -1 if power <= 0.0 else 0
         return _clamp(v, 0.0, v_max)
+
+    def _trim_target(self, target: float) -> float:
+        """The measured trim (``hold_ki_trim``, VariablePidGains): ``target`` [degC]
+        lowered by the integral I_T of the dead-zoned bias-corrected error, with its
+        anti-windup."""
+        g = self._gains
+        et = float(self._e_trim)
+        d = g.hold_trim_deadband if self._reached else g.hold_trim_reach
+        dz = et - d if et > d else et + d if et < -d else 0.0
+        top = g.t_max - g.t_max_band
+        # no further raise when the hold is at its ceiling or T_MAX - band, no further
+        # fall when it gives 0 W
+        if dz < 0.0 and (self._trim_sat > 0 or target - self._trim_i >= top):
+            dz = 0.0
+        if dz > 0.0 and self._trim_sat < 0:
+            dz = 0.0
+        self._trim_i = _clamp(self._trim_i + g.hold_ki_trim * dz * self._tick_dt,
+                              -g.hold_trim_max, g.hold_trim_max)
+        return min(target - self._trim_i, top)
 
     def _fail(self, z: int) -> float:
         i_term = self._core.integrator.value

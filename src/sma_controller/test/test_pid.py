@@ -703,3 +703,20 @@ def test_measured_trim_brings_a_biased_hold_back_into_the_band_on_the_plant():
     # dead zone (3e-4, the move reached r)
     assert _biased_hold_run(VariablePidGains(), 12.0) < -1e-3
     assert abs(_biased_hold_run(TRIM, 12.0)) < 4.5e-4
+
+
+def test_return_after_free_heating_skips_the_contraction_overshoot_after_d():
+    # d heated to the measured reference (the zone selector's hold_after_free_heating);
+    # the wire 1e-4 past r: the default aims on at r - 6e-4 at the ceiling, the option
+    # lets it return at 0 V; entered from a, both keep the heat phase
+    for options, v_d, v_a in ((VariablePidOptions(), 1.0, 1.0),
+                              (VariablePidOptions(return_after_free_heating=True), 0.0, 1.0)):
+        pid = VariablePid(P, options=options)
+        pid.update(Z.D, -1e-3, est(T1=80.0))
+        assert pid.update(Z.H, 1e-4, est(T1=80.0, T2=60.0)) == v_d
+        assert pid.status().mode == "approach"
+        pid = VariablePid(P, options=options)
+        pid.update(Z.A, -1e-3, est(T1=80.0))
+        assert pid.update(Z.H, 1e-4, est(T1=80.0, T2=60.0)) == v_a
+    with pytest.raises(ValueError, match="return_after_free_heating"):
+        VariablePidOptions(return_after_free_heating=1)

@@ -235,10 +235,12 @@ TUNINGS = ("limits", "recovery", "trim", "p6", "thesis")
 RECOVERY = {"gains": {"hold_short_deadband": 5e-5, "hold_ki_short": 5000.0},
             "zone_selector": {"leave_hold_beyond": 1e-3, "hold_after_free_heating": True}}
 #: the "trim" tuning's changes to the limits (issue 15: the hold's measured trim,
-#: ``VariablePidGains.hold_ki_trim``, with the zone selector's ``hold_after_free_heating``;
+#: ``VariablePidGains.hold_ki_trim``, with the zone selector's ``hold_after_free_heating``
+#: and ``VariablePidOptions.return_after_free_heating``;
 #: measured on the control benchmark, README): VariablePidGains fields, ZoneSelector
 #: arguments
 TRIM = {"gains": {"hold_ki_trim": 3000.0},
+        "options": {"return_after_free_heating": True},
         "zone_selector": {"hold_after_free_heating": True}}
 #: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
 #: control benchmark against the physical limits (issue 15,
@@ -259,7 +261,7 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
                 "zone_selector": dict(RECOVERY["zone_selector"])}
     if name == "trim":
         return {"gains": VariablePidGains().replace(**TRIM["gains"]),
-                "options": VariablePidOptions(),
+                "options": VariablePidOptions(**TRIM["options"]),
                 "zone_selector": dict(TRIM["zone_selector"])}
     if name == "p6":
         return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),

@@ -198,6 +198,10 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "measured_cutoff_hz": ("Hz", "the measured guard and clamp read the estimated error "
                                  "plus the low-pass at this cut-off of measured - estimated "
                                  "(issue 15: 2)", 1e-3, 1e6, None),
+    "return_after_free_heating": ("", "with approach: a hold entered from d starts with the "
+                                  "return at 0 V, not the contraction overshoot at the "
+                                  "ceiling (issue 15; default false; trim tuning: true)",
+                                  None, None, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

@@ -389,6 +389,17 @@ class VariablePidOptions:
     long" and heated on: overshoot 2.0e-3, settled 27 s after twice the bang-bang time.
     With the clamp the hold sees the wire too short by at least e_m - G and lets it
     cool back. Needs the measured error, as ``measured_guard``.
+
+    ``return_after_free_heating`` (issue 15, default off; on in the "trim" tuning of
+    ``sma_controller.experiments.protocols_control``): with ``approach``, a hold entered
+    from d (the zone selector's ``hold_after_free_heating``: d went on at full voltage to
+    the measured reference) starts with the return at 0 V (or the hold, when the wire is
+    not past r) instead of the contraction overshoot's phase at the ceiling. d heats at
+    V_SAT because the estimate sees no transformation (on a wire whose temperatures
+    differ from the model's); the contraction then runs at its full rate, and going on at
+    the ceiling to r - ``contraction_overshoot`` by the guard's filtered measured error
+    (80 ms behind it) overshot by 1.7e-3 (control-bench, rho+5_epsL-5, 200 MPa, h = 5,
+    random seed 3, the last step).
     """
 
     error_source: str = "estimate"
@@ -399,6 +410,7 @@ class VariablePidOptions:
     measured_guard: float = 1.5e-4
     measured_clamp: float = 4e-4
     measured_cutoff_hz: float = 2.0
+    return_after_free_heating: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
@@ -409,6 +421,9 @@ class VariablePidOptions:
                              f"got {self.error_source!r}")
         if not isinstance(self.approach, bool):
             raise ValueError(f"approach: must be a bool, got {self.approach!r}")
+        if not isinstance(self.return_after_free_heating, bool):
+            raise ValueError(f"return_after_free_heating: must be a bool, got "
+                             f"{self.return_after_free_heating!r}")
         for name in ("approach_tolerance", "contraction_overshoot", "measured_guard",
                      "measured_clamp"):
             v = _finite(name, getattr(self, name))
@@ -801,6 +816,9 @@ class VariablePid:
                 if self._last_zone in (ControlZone.B, ControlZone.C):
                     if self._cool_error(e) > tol or self._trim_short():
                         self._h_phase = "cool"
+                elif (o.return_after_free_heating and self._last_zone == ControlZone.D
+                      and o.contraction_overshoot > 0.0):
+                    self._h_phase = "return"
                 elif self._heat_error(e) < o.contraction_overshoot - tol:
                     self._h_phase = "heat"
                 elif o.contraction_overshoot > 0.0:

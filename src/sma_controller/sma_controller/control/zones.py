@@ -197,7 +197,7 @@ class ZoneSelector:
        direction"): also from B or C when e <= 0 after e was > 0 during this stay (the
        elongation reached the reference). Extension (``hold_after_free_heating``, issue
        15; off by default as in MODEL.md, the thesis and the P6 tuning, on in the
-       "recovery" tuning): also from D when
+       "recovery" and "trim" tunings): also from D when
        0 <= e <= b and the transformation zone is not b or c (see 8);
     5. f: xi <= xi_tolerance and e < -b (fully austenitic, the wire cannot contract any
        more); g: xi >= 1 - xi_tolerance and e > b (fully martensitic, cannot elongate any

@@ -495,7 +495,10 @@ class VariablePid:
       P law on the strain error with that intent (M_S - 2 = 45 degC is near the T_aust of
       the b start at 200 MPa, 44.3 degC) but gives no voltage while e >= 0, so it cannot
       keep T1 above the b start by itself; the temperature loop states the intent
-      directly and is valid at any stress. :class:`VariablePidOptions` (on by default,
+      directly and is valid at any stress. With ``hold_ki_trim`` > 0 (the measured trim,
+      :class:`VariablePidGains`) an integral of the bias-corrected measured error also
+      moves T*, so that the true strain converges to r when the estimate is biased.
+      :class:`VariablePidOptions` (on by default,
       the P6 tuning; off with ``VariablePidOptions.thesis()``) make h first finish the
       move that led there (``approach``) and zone a aim past the reference
       (``contraction_overshoot``);

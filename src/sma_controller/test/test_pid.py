@@ -640,7 +640,15 @@ def test_measured_trim_dead_zone_widens_once_the_move_has_reached_r():
     for _ in range(2000):
         v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-2.5e-4)
     assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
-    # beyond it the trim acts again
+    # the too-short side keeps the narrow dead zone (cooling costs nothing): 1e-4 short
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=0.0)
+    pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0)
+    for _ in range(2000):
+        v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=1e-4)
+    assert v < _hold_voltage(64.5 - 0.5)
+    # beyond hold_trim_deadband on the too-long side the trim acts again
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=0.0)
+    pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0)
     for _ in range(400):
         v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-6e-4)
     assert v > _hold_voltage(64.5 + 0.5)

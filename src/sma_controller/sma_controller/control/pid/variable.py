@@ -120,18 +120,23 @@ class VariablePidGains:
     the measured error with the estimate carrying the fast part of the motion (the noise
     of MODEL.md 7, std 8.8e-5 at 10 Hz, is cut to ~1.9e-5 at 0.5 Hz; the bias is
     followed with a time constant of 0.32 s). In the hold proper the target falls by
-    I_T, dI_T/dt = k_T dz(e_T), dz with the dead zone of half-width d_R until the move
+    I_T, dI_T/dt = k_T dz(e_T), dz with a dead zone of half-width d_R on the too-short
+    side (e_T > 0: cooling costs nothing) and, on the too-long side, d_R until the move
     has *reached* r (since the controller left its last hold for another zone, a new
     move, e_T has come to within d_R of r or past it, and so has the measured guard's
-    filtered error within d_R + ``measured_guard``) and d_T after that, so that the trim
-    completes a move that stopped short of the 1e-4 reach tolerance but does not pay to
-    correct the small stops past r of a move that reached it (the thermal lag of the
-    return; reheating to the austenite start costs more than the error is worth), only
-    errors approaching the 1e-3 settling band. Anti-windup: |I_T| <= ``hold_trim_max``,
-    and I_T does not move further in a direction the hold cannot follow (target raise at
-    the ceiling or at T_MAX - band, target fall at 0 V). I_T starts from 0 at every
-    hold. Needs the measured error (``VariablePid.update(..., measured_error=...)``);
-    without it e_T = e.
+    filtered error within d_R + ``measured_guard``) and d_T after that: the trim
+    completes a contraction that stopped short of the 1e-4 reach tolerance but does not
+    pay to correct the small stops past r of a move that reached it (the thermal lag of
+    the return; reheating to the austenite start costs more than the error is worth),
+    only errors approaching the 1e-3 settling band. An approach at 0 V of zone h (and
+    the carried return of ``return_across_zones``) goes on while e_T > d_R: on warm2 and
+    rho+5_epsL-5 the estimate leads a fast elongation by ~2e-4 and the approach ended
+    on it 1.1-1.4e-4 short of r. The creep action (``hold_kc``) counts the elongation
+    from no farther than d_R on the too-short side (the elongation to r is the trim's).
+    Anti-windup: |I_T| <= ``hold_trim_max``, and I_T does not move further in a direction
+    the hold cannot follow (target raise at the ceiling or at T_MAX - band, target fall
+    at 0 V). I_T starts from 0 at every hold. Needs the measured error
+    (``VariablePid.update(..., measured_error=...)``); without it e_T = e.
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
     ceiling falls linearly from V_SAT at ``t_max - t_max_band`` to 0 at ``t_max``.
@@ -865,7 +870,7 @@ class VariablePid:
 
     def _reset_move(self) -> None:
         """A new move (the controller left its hold, or a reset): the measured trim's
-        dead zone is ``hold_trim_reach`` until the move has reached r."""
+        too-long dead zone is ``hold_trim_reach`` until the move has reached r."""
         self._reached = False
         self._move_sign = 0  # sign of e_T at the start of the move (0: not yet known)
         self._was_held = False  # the previous tick was a hold (zone h or a carried hold)
@@ -935,11 +940,11 @@ class VariablePid:
         return min(max(e, em - g), em + g)
 
     def _trim_short(self) -> bool:
-        """With the measured trim (``hold_ki_trim`` > 0): the move has not reached r yet
-        and the bias-corrected error says the wire is still too short by more than
-        ``hold_trim_reach``; an approach at 0 V then goes on (VariablePidGains)."""
+        """With the measured trim (``hold_ki_trim`` > 0): the bias-corrected error says
+        the wire is still too short by more than ``hold_trim_reach``; an approach at 0 V
+        then goes on (VariablePidGains)."""
         g = self._gains
-        return (g.hold_ki_trim > 0.0 and not self._reached and self._e_trim is not None
+        return (g.hold_ki_trim > 0.0 and self._e_trim is not None
                 and self._e_trim > g.hold_trim_reach)
 
     def _heat_error(self, e: float) -> float:
@@ -978,7 +983,11 @@ class VariablePid:
             # the elongation since (e falls as the wire elongates), its largest value;
             # with the too-short integral, from no farther than hold_short_deadband on
             # the too-short side, where the elongation is its correction, not creep
-            e0 = min(self._hold_e0, g.hold_short_deadband) if short else self._hold_e0
+            e0 = self._hold_e0
+            if short:
+                e0 = min(e0, g.hold_short_deadband)
+            if g.hold_ki_trim > 0.0:  # and the measured trim's too-short side
+                e0 = min(e0, g.hold_trim_reach)
             self._hold_c = max(self._hold_c, e0 - e)
             shift = min(g.hold_kc * max(0.0, self._hold_c - g.hold_kc_deadband),
                         g.hold_kc_max)
@@ -1004,7 +1013,7 @@ class VariablePid:
         anti-windup."""
         g = self._gains
         et = float(self._e_trim)
-        d = g.hold_trim_deadband if self._reached else g.hold_trim_reach
+        d = g.hold_trim_deadband if self._reached and et < 0.0 else g.hold_trim_reach
         dz = et - d if et > d else et + d if et < -d else 0.0
         top = g.t_max - g.t_max_band
         # no further raise when the hold is at its ceiling or T_MAX - band, no further

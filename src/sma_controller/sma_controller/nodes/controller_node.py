@@ -57,9 +57,11 @@ bumpless, see :mod:`sma_controller.control.pid`):
   (estimate | measured), ``variable.approach`` (bool), ``variable.approach_tolerance``
   and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01],
   ``variable.return_across_zones`` (bool), ``variable.measured_guard`` and
-  ``variable.measured_clamp`` [strain fraction]. The defaults are the library's, i.e. the
-  "limits" tuning (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of
-  issue
+  ``variable.measured_clamp`` [strain fraction], ``variable.measured_cutoff_hz`` [Hz],
+  ``variable.return_after_free_heating`` (bool; the "trim" tuning's, with
+  ``variable.hold_ki_trim`` and the zone selector's ``hold_after_free_heating``). The
+  defaults are the library's, i.e. the "limits" tuning
+  (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of issue
   5 is the same with ``variable.contraction_overshoot: 8.0e-4``,
   ``variable.return_across_zones: false``, ``variable.measured_guard: 0.0``,
   ``variable.measured_clamp: 0.0``); thesis

@@ -33,9 +33,9 @@ Parameters: the ZoneSelector's (``derivative_cutoff_hz``, ``hold_s``, ``xi_toler
 kept; the defaults are the ZoneSelector's, i.e. the P6 tuning ``hold_after_cooling:
 true``, ``error_deadband: 5e-4`` and issue 15's ``heat_when_too_long: true``, with
 ``leave_hold_beyond: 0.0`` and ``hold_after_free_heating: false`` (issue 15's "recovery"
-tuning sets 1e-3 and true): set the first three to false, 0.0 and false
-(:data:`sma_controller.control.zones.THESIS_ZONE_SELECTOR`) for the MODEL.md section 9 table
-exactly), ``sample_time`` (the selector's dt; ``model.t_s`` is not used) and the
+tuning sets 1e-3 and true, its "trim" tuning 0.0 and true): set the first three to false,
+0.0 and false (:data:`sma_controller.control.zones.THESIS_ZONE_SELECTOR`) for the MODEL.md
+section 9 table exactly), ``sample_time`` (the selector's dt; ``model.t_s`` is not used) and the
 model parameters ``model.*`` (the selector reads A_S, A_F, M_S, M_F, C_A, C_M,
 sigma_S_cr, sigma_F_cr; they should equal the estimator's). There is no ``clock``
 parameter: the behaviour is the same in both clocks.

@@ -235,7 +235,8 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
                                         "contraction_overshoot": 8e-4,
                                         "return_across_zones": False,
                                         "measured_guard": 0.0, "measured_clamp": 0.0,
-                                        "measured_cutoff_hz": 2.0}}
+                                        "measured_cutoff_hz": 2.0,
+                                        "return_after_free_heating": False}}
     assert pc.tuning()["name"] == "limits"
     assert pc.tuning()["variable_options"]["return_across_zones"] is True
     assert pc.tuning()["variable_options"]["contraction_overshoot"] == 6e-4
@@ -254,6 +255,13 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     assert kw["gains"] == VariablePidGains().replace(hold_short_deadband=5e-5,
                                                      hold_ki_short=5000.0)
     assert kw["options"] == VariablePidOptions()
+    trec = pc.tuning("trim")  # issue 15's measured trim (not the default)
+    assert trec["zone_selector"]["hold_after_free_heating"] is True
+    assert trec["zone_selector"]["leave_hold_beyond"] == 0.0
+    assert trec["variable_gains_changed"]["hold_ki_trim"] == 3000.0
+    assert trec["variable_options"]["return_after_free_heating"] is True
+    assert VariablePidGains().hold_ki_trim == 0.0
+    assert VariablePidOptions().return_after_free_heating is False
     assert rec["variable_gains_changed"] == {}
     assert rec["variable_options"]["error_source"] == "measured"
 

@@ -59,7 +59,8 @@
       hold_ki_trim:         0.0       # [degC/s] zone h: measured trim, target moves at this rate per unit bias-corrected strain error beyond its dead zone (issue 15; trim tuning: 3000)
       hold_trim_deadband:   0.0003    # [strain fraction] zone h: measured trim dead zone half-width once the move has reached r
       hold_trim_reach:      0.00006   # [strain fraction] zone h: measured trim dead zone half-width until the move has reached r
-      hold_trim_max:        15.0      # [degC] zone h: bound of the measured trim's target shift
+      hold_trim_max:        15.0      # [degC] zone h: bound of the measured trim's target rise
+      hold_trim_max_cool:   3.0       # [degC] zone h: bound of the measured trim's target fall
       hold_trim_cutoff_hz:  0.5       # [Hz] zone h: measured trim reads e + low-pass(measured - estimated error)
       integral_min:         0.0       # [V] lower clamp of the integral term
       integral_max:         1.0       # [V] upper clamp of the integral term

@@ -646,6 +646,11 @@ def test_measured_trim_dead_zone_widens_once_the_move_has_reached_r():
     for _ in range(2000):
         v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=1e-4)
     assert v < _hold_voltage(64.5 - 0.5)
+    # the fall is bounded by hold_trim_max_cool (3 degC; a cooler wire, so that the hold
+    # keeps a positive power and the anti-windup at 0 W does not act)
+    for _ in range(40000):
+        v = pid.update(Z.H, 0.0, est(T1=61.0, T2=40.0), measured_error=1e-4)
+    assert v == pytest.approx(_hold_voltage(64.5 - 3.0, T1=61.0, T2=40.0), rel=1e-9)
     # beyond hold_trim_deadband on the too-long side the trim acts again
     pid.update(Z.B, 0.0, est(T1=64.0), measured_error=0.0)
     pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0)
@@ -677,7 +682,8 @@ def test_measured_trim_goes_on_cooling_a_move_the_estimate_ends_early():
 
 
 def test_measured_trim_validation():
-    for name in ("hold_ki_trim", "hold_trim_deadband", "hold_trim_reach", "hold_trim_max"):
+    for name in ("hold_ki_trim", "hold_trim_deadband", "hold_trim_reach", "hold_trim_max",
+                 "hold_trim_max_cool"):
         with pytest.raises(ValueError, match=name):
             VariablePidGains(**{name: -1.0})
     with pytest.raises(ValueError, match="hold_trim_cutoff_hz"):

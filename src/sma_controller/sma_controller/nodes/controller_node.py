@@ -163,7 +163,8 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
                            "once the move has reached r"),
     "hold_trim_reach": ("strain fraction", "zone h: measured trim dead zone half-width "
                         "until the move has reached r (<= hold_trim_deadband)"),
-    "hold_trim_max": ("degC", "zone h: bound of the measured trim's target shift"),
+    "hold_trim_max": ("degC", "zone h: bound of the measured trim's target rise"),
+    "hold_trim_max_cool": ("degC", "zone h: bound of the measured trim's target fall"),
     "hold_trim_cutoff_hz": ("Hz", "zone h: the measured trim reads the estimated error plus "
                             "the low-pass at this cut-off of measured - estimated error"),
     "integral_min": ("V", "lower clamp of the integral term"),

@@ -106,8 +106,9 @@ class VariablePidGains:
     estimated T1 is biased by 2-3 degC there, and the hysteresis needs the wire colder
     than where it stopped).
     ``hold_ki_trim`` k_T [degC per unit strain and s], ``hold_trim_deadband`` d_T and
-    ``hold_trim_reach`` d_R [fraction], ``hold_trim_max`` [degC], ``hold_trim_cutoff_hz``
-    f_T [Hz] (issue 15, defaults 0 (off), 3e-4, 6e-5, 15 and 0.5): the **measured trim**
+    ``hold_trim_reach`` d_R [fraction], ``hold_trim_max`` and ``hold_trim_max_cool``
+    [degC], ``hold_trim_cutoff_hz`` f_T [Hz] (issue 15, defaults 0 (off), 3e-4, 6e-5, 15,
+    3 and 0.5): the **measured trim**
     of the hold, a slow integral action on the measured strain error that makes the true
     strain converge to r whatever the bias of the estimate. The hold works in estimated
     temperatures and strains; on a wire whose parameters differ from the model's the
@@ -133,9 +134,14 @@ class VariablePidGains:
     rho+5_epsL-5 the estimate leads a fast elongation by ~2e-4 and the approach ended
     on it 1.1-1.4e-4 short of r. The creep action (``hold_kc``) counts the elongation
     from no farther than d_R on the too-short side (the elongation to r is the trim's).
-    Anti-windup: |I_T| <= ``hold_trim_max``, and I_T does not move further in a direction
-    the hold cannot follow (target raise at the ceiling or at T_MAX - band, target fall
-    at 0 V). I_T starts from 0 at every hold. Needs the measured error
+    Anti-windup: the target rises by at most ``hold_trim_max`` and falls by at most
+    ``hold_trim_max_cool`` (the hold after a move sits less than a degree above the
+    temperature where the wire elongates; a wire that has not elongated after a 3 degC
+    fall is one whose estimated T1 drifts with the target: the trim integrated 9.5 degC
+    of such a fall on rho+5_epsL-5, h = 5, tuning seed 11, without elongating it, and the
+    next steps cost 1.2-1.8x the ideal's energy), and I_T does not move further in a
+    direction the hold cannot follow (target raise at the ceiling or at T_MAX - band,
+    target fall at 0 V). I_T starts from 0 at every hold. Needs the measured error
     (``VariablePid.update(..., measured_error=...)``); without it e_T = e.
     Integral term clamp ``integral_min`` .. ``integral_max`` [V] (module docstring).
     ``t_max`` [degC]: the estimated T1 must not exceed it; in every zone the voltage
@@ -204,6 +210,7 @@ class VariablePidGains:
     hold_trim_deadband: float = 3e-4
     hold_trim_reach: float = 6e-5
     hold_trim_max: float = 15.0
+    hold_trim_max_cool: float = 3.0
     hold_trim_cutoff_hz: float = 0.5
     integral_min: float = 0.0
     integral_max: float = 1.0
@@ -231,7 +238,8 @@ class VariablePidGains:
         for name in ("hold_kt", "hold_margin", "hold_cooling_margin", "hold_ke",
                      "hold_deadband", "hold_short_deadband", "hold_ki_short", "hold_kc",
                      "hold_kc_deadband", "hold_kc_max", "hold_kc_delay", "hold_ki_trim",
-                     "hold_trim_deadband", "hold_trim_reach", "hold_trim_max", "t_max_band"):
+                     "hold_trim_deadband", "hold_trim_reach", "hold_trim_max", "hold_trim_max_cool",
+                     "t_max_band"):
             if getattr(self, name) < 0.0:
                 raise ValueError(f"{name}: must be >= 0, got {getattr(self, name)}")
         if not self.hold_trim_cutoff_hz > 0.0:
@@ -1023,7 +1031,7 @@ class VariablePid:
         if dz > 0.0 and self._trim_sat < 0:
             dz = 0.0
         self._trim_i = _clamp(self._trim_i + g.hold_ki_trim * dz * self._tick_dt,
-                              -g.hold_trim_max, g.hold_trim_max)
+                              -g.hold_trim_max, g.hold_trim_max_cool)
         return min(target - self._trim_i, top)
 
     def _fail(self, z: int) -> float:

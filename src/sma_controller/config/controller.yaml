@@ -56,6 +56,12 @@
       hold_kc_deadband:     0.00005   # [strain fraction] zone h: dead zone half-width of the creep
       hold_kc_max:          10.0      # [degC] zone h: bound of the creep target shift and of the too-short integral's
       hold_kc_delay:        2.0       # [s] zone h: time after the start of a hold from which its creep is measured
+      hold_ki_trim:         0.0       # [degC/s] zone h: measured trim, target moves at this rate per unit bias-corrected strain error beyond its dead zone (issue 15; trim tuning: 3000)
+      hold_trim_deadband:   0.0003    # [strain fraction] zone h: measured trim dead zone half-width once the move has reached r
+      hold_trim_reach:      0.00006   # [strain fraction] zone h: measured trim dead zone half-width until the move has reached r
+      hold_trim_max:        15.0      # [degC] zone h: bound of the measured trim's target rise
+      hold_trim_max_cool:   3.0       # [degC] zone h: bound of the measured trim's target fall
+      hold_trim_cutoff_hz:  0.5       # [Hz] zone h: measured trim reads e + low-pass(measured - estimated error)
       integral_min:         0.0       # [V] lower clamp of the integral term
       integral_max:         1.0       # [V] upper clamp of the integral term
       t_max:                110.0     # [degC] T_MAX: the estimated T1 must not exceed it
@@ -70,5 +76,6 @@
       measured_guard:       1.5e-04   # [strain fraction] approaches also end on the measured error +- this (issue 15; P6: 0)
       measured_clamp:       4.0e-04   # [strain fraction] the error acted on stays within this of the measured error (issue 15; P6: 0)
       measured_cutoff_hz:   2.0       # [Hz] guard and clamp read e + low-pass(measured - estimated error) (issue 15)
+      return_after_free_heating: false  # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; trim tuning: true)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

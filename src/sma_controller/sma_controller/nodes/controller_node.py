@@ -57,9 +57,11 @@ bumpless, see :mod:`sma_controller.control.pid`):
   (estimate | measured), ``variable.approach`` (bool), ``variable.approach_tolerance``
   and ``variable.contraction_overshoot`` [strain fraction, 0 <= x < 0.01],
   ``variable.return_across_zones`` (bool), ``variable.measured_guard`` and
-  ``variable.measured_clamp`` [strain fraction]. The defaults are the library's, i.e. the
-  "limits" tuning (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of
-  issue
+  ``variable.measured_clamp`` [strain fraction], ``variable.measured_cutoff_hz`` [Hz],
+  ``variable.return_after_free_heating`` (bool; the "trim" tuning's, with
+  ``variable.hold_ki_trim`` and the zone selector's ``hold_after_free_heating``). The
+  defaults are the library's, i.e. the "limits" tuning
+  (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of issue
   5 is the same with ``variable.contraction_overshoot: 8.0e-4``,
   ``variable.return_across_zones: false``, ``variable.measured_guard: 0.0``,
   ``variable.measured_clamp: 0.0``); thesis
@@ -154,6 +156,17 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
                     "integral's"),
     "hold_kc_delay": ("s", "zone h: time after the start of a hold from which its creep "
                       "is measured"),
+    "hold_ki_trim": ("degC/s", "zone h: measured trim, the target moves at this rate per "
+                     "unit of the bias-corrected (measured) strain error beyond its dead "
+                     "zone (issue 15; 0: off, the default; trim tuning: 3000)"),
+    "hold_trim_deadband": ("strain fraction", "zone h: measured trim dead zone half-width "
+                           "once the move has reached r"),
+    "hold_trim_reach": ("strain fraction", "zone h: measured trim dead zone half-width "
+                        "until the move has reached r (<= hold_trim_deadband)"),
+    "hold_trim_max": ("degC", "zone h: bound of the measured trim's target rise"),
+    "hold_trim_max_cool": ("degC", "zone h: bound of the measured trim's target fall"),
+    "hold_trim_cutoff_hz": ("Hz", "zone h: the measured trim reads the estimated error plus "
+                            "the low-pass at this cut-off of measured - estimated error"),
     "integral_min": ("V", "lower clamp of the integral term"),
     "integral_max": ("V", "upper clamp of the integral term"),
     "t_max": ("degC", "T_MAX: the estimated T1 must not exceed it"),
@@ -188,6 +201,10 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "measured_cutoff_hz": ("Hz", "the measured guard and clamp read the estimated error "
                                  "plus the low-pass at this cut-off of measured - estimated "
                                  "(issue 15: 2)", 1e-3, 1e6, None),
+    "return_after_free_heating": ("", "with approach: a hold entered from d starts with the "
+                                  "return at 0 V, not the contraction overshoot at the "
+                                  "ceiling (issue 15; default false; trim tuning: true)",
+                                  None, None, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

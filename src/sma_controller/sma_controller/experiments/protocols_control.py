@@ -255,14 +255,11 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     if name == "limits":
         return {"gains": VariablePidGains(), "options": VariablePidOptions(),
                 "zone_selector": {}}
-    if name == "recovery":
-        return {"gains": VariablePidGains().replace(**RECOVERY["gains"]),
-                "options": VariablePidOptions(),
-                "zone_selector": dict(RECOVERY["zone_selector"])}
-    if name == "trim":
-        return {"gains": VariablePidGains().replace(**TRIM["gains"]),
-                "options": VariablePidOptions(**TRIM["options"]),
-                "zone_selector": dict(TRIM["zone_selector"])}
+    changes = {"recovery": RECOVERY, "trim": TRIM}.get(name)
+    if changes is not None:  # the limits with the tuning's changes
+        return {"gains": VariablePidGains().replace(**changes["gains"]),
+                "options": VariablePidOptions(**changes.get("options", {})),
+                "zone_selector": dict(changes["zone_selector"])}
     if name == "p6":
         return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),
                 "zone_selector": {"heat_when_too_long": False, "leave_hold_beyond": 0.0,

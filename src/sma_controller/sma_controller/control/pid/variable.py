@@ -25,6 +25,18 @@ from sma_controller.control.pid.common import (
     _positive,
 )
 
+
+def _bias_corrected(lp: float | None, error: float, measured: float, cutoff_hz: float,
+                    dt: float) -> tuple[float, float]:
+    """One tick of an estimated strain error corrected by the measured one: (the new
+    low-pass state, ``error`` + LP(``measured`` - ``error``)), the first-order low-pass
+    (:func:`sma_plant.model.lowpass_alpha` at ``cutoff_hz`` [Hz], step ``dt`` [s])
+    starting at the first difference (``lp`` None). The measured guard and clamp
+    (``measured_cutoff_hz``) and the measured trim (``hold_trim_cutoff_hz``) read it."""
+    d = measured - error
+    lp = d if lp is None else lp + lowpass_alpha(cutoff_hz, dt) * (d - lp)
+    return lp, error + lp
+
 # --------------------------------------------------------------------------------------
 # Variable PID (thesis 9.1)
 
@@ -598,12 +610,7 @@ class VariablePid:
         self._h_entry_T1 = math.inf
         self._h_phase = "hold"
         self._carry = "none"
-        self._hold_c = 0.0
-        self._hold_e0 = None
-        self._hold_age = 0.0
-        self._hold_i = 0.0
-        self._trim_i = 0.0
-        self._trim_sat = 0
+        self._clear_hold()
         self._reset_move()
 
     def set_options(self, options: VariablePidOptions) -> None:
@@ -869,6 +876,11 @@ class VariablePid:
         shift (``hold_kc``) starts from 0 and its creep is measured from the error at
         ``hold_kc_delay`` after its start."""
         self._h_entry_T1 = float(est.T1)
+        self._clear_hold()
+
+    def _clear_hold(self) -> None:
+        """The state of one hold back to its start: the creep, its reference error and
+        age, the too-short integral and the measured trim's integral and saturation."""
         self._hold_c = 0.0
         self._hold_e0 = None
         self._hold_age = 0.0
@@ -895,12 +907,8 @@ class VariablePid:
             self._db = None
             self._e_trim = float(error)
             return
-        d = em - float(error)
-        if self._db is None:
-            self._db = d
-        else:
-            self._db += lowpass_alpha(self._gains.hold_trim_cutoff_hz, dt) * (d - self._db)
-        self._e_trim = float(error) + self._db
+        self._db, self._e_trim = _bias_corrected(self._db, float(error), em,
+                                                 self._gains.hold_trim_cutoff_hz, dt)
 
     def _track_move(self, held: bool) -> None:
         """End of a tick: a new move when the controller leaves its hold. The move has
@@ -931,13 +939,8 @@ class VariablePid:
         if em is None or not _is_number(error) or not _is_number(dt) or not dt > 0.0:
             self._dm = self._em_filtered = None
             return
-        d = em - float(error)
-        if self._dm is None:
-            self._dm = d
-        else:
-            self._dm += lowpass_alpha(self.options.measured_cutoff_hz, dt) * (
-                d - self._dm)
-        self._em_filtered = float(error) + self._dm
+        self._dm, self._em_filtered = _bias_corrected(self._dm, float(error), em,
+                                                      self.options.measured_cutoff_hz, dt)
 
     def _clamped_error(self, e: float) -> float:
         """``measured_clamp`` (VariablePidOptions): ``e`` within G of the measured error of

@@ -36,6 +36,7 @@ from typing import Any
 
 from rclpy.clock import Clock, ClockType
 from sma_msgs.msg import ControlZone, EstimatedState, StrainMeasurement, VoltageCommand
+from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE
 from sma_plant.ros.node_util import (
     EXECUTOR_SPEC,
     QOS_DEPTH_SPEC,
@@ -108,10 +109,10 @@ EKF_SPECS = [
               "MODEL.md 1 units squared", read_only=True, validator=_cov_check("p0")),
     ParamSpec("r", 0.0, "white measurement noise variance (0 = default)", "strain^2",
               0.0, 1.0, read_only=True),
-    ParamSpec("noise_variance", 5e-8, "variance of the white strain noise before the "
-              "low-pass (MODEL.md 7)", "strain^2", 0.0, 1e-4, read_only=True),
-    ParamSpec("noise_cutoff_hz", 10.0, "cut-off of the noise low-pass (0: treat the noise "
-              "as white)", "Hz", 0.0, 1000.0, read_only=True),
+    ParamSpec("noise_variance", NOISE_VARIANCE, "variance of the white strain noise before "
+              "the low-pass (MODEL.md 7)", "strain^2", 0.0, 1e-4, read_only=True),
+    ParamSpec("noise_cutoff_hz", NOISE_CUTOFF_HZ, "cut-off of the noise low-pass (0: treat "
+              "the noise as white)", "Hz", 0.0, 1000.0, read_only=True),
     ParamSpec("discretisation", "heun", "prediction scheme", choices=("heun", "euler"),
               read_only=True),
     ParamSpec("underweighting", DEFAULT_UNDERWEIGHTING, "beta of the measurement "

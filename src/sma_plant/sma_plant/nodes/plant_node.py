@@ -33,7 +33,7 @@ from rosgraph_msgs.msg import Clock
 from sma_msgs.msg import ActuatorState as ActuatorStateMsg
 from sma_msgs.msg import StrainMeasurement, VoltageCommand
 
-from sma_plant.model import Actuator, ActuatorState
+from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Actuator, ActuatorState
 from sma_plant.model.self_sensing import CURRENT_NOISE_STD, VOLTAGE_NOISE_STD, ResistanceSensor
 from sma_plant.ros.node_util import (
     EXECUTOR_SPEC,
@@ -96,10 +96,10 @@ PLANT_SPECS = [
               "empty = constant 'h')", "s, W/(m^2 K)"),
     ParamSpec("coated", True, "silicone coating present (false: naked wire)", read_only=True),
     ParamSpec("t_inf", 25.0, "ambient temperature", "degC", -50.0, 100.0),
-    ParamSpec("noise_variance", 5e-8, "variance of the white strain noise before the "
-              "10 Hz low-pass (0 disables)", "strain^2", 0.0, 1e-4, read_only=True),
-    ParamSpec("noise_cutoff_hz", 10.0, "cut-off of the noise low-pass", "Hz", 0.1, 1000.0,
-              read_only=True),
+    ParamSpec("noise_variance", NOISE_VARIANCE, "variance of the white strain noise before "
+              "the 10 Hz low-pass (0 disables)", "strain^2", 0.0, 1e-4, read_only=True),
+    ParamSpec("noise_cutoff_hz", NOISE_CUTOFF_HZ, "cut-off of the noise low-pass", "Hz", 0.1,
+              1000.0, read_only=True),
     ParamSpec("noise_seed", 1, "seed of the strain noise (-1: random)", "", -1, 2 ** 31 - 1,
               read_only=True),
     ParamSpec("resistance_voltage_std", VOLTAGE_NOISE_STD, "self-sensing: std of the "

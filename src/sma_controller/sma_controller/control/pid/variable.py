@@ -128,8 +128,8 @@ class VariablePidGains:
     error then leaves a steady error (the target it asks for is the estimated, not the
     true, temperature the wire needs) or, inside its dead zone, a stop 1-2e-4 short of r.
     The trim reads the bias-corrected error e_T = e + LP(e_m - e): the estimated error
-    plus the first-order low-pass at f_T (:func:`sma_controller.control.zones.
-    lowpass_alpha`) of the difference between the measured and the estimated error, i.e.
+    plus the first-order low-pass at f_T (:func:`sma_plant.model.lowpass_alpha`) of the
+    difference between the measured and the estimated error, i.e.
     the measured error with the estimate carrying the fast part of the motion (the noise
     of MODEL.md 7, std 8.8e-5 at 10 Hz, is cut to ~1.9e-5 at 0.5 Hz; the bias is
     followed with a time constant of 0.32 s). In the hold proper the target falls by
@@ -391,7 +391,7 @@ class VariablePidOptions:
     ``measured_cutoff_hz`` f_m [Hz] (issue 15, default 2; ``inf``: the raw
     measured error): the guard and the clamp below read e + LP(e_m - e), the estimated
     error plus the
-    first-order low-pass (:func:`sma_controller.control.zones.lowpass_alpha`) of the
+    first-order low-pass (:func:`sma_plant.model.lowpass_alpha`) of the
     difference between the measured and the estimated error. The difference is the
     estimate's bias plus the measurement noise; the estimate carries the move itself,
     so the filter adds no lag on the ramp of a transition, only on the bias (80 ms),

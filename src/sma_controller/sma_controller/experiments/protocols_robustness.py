@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 from sma_plant.identify.spreads import SPREADS, moved as _moved
-from sma_plant.model import Parameters
+from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters
 
 from sma_controller.experiments import batch
 from sma_controller.experiments.protocols_ekf import (
@@ -88,10 +88,10 @@ GRID: dict[str, tuple[tuple[str, ...], str, float]] = {
 #: through a 10 Hz first-order low-pass; the estimator keeps that model). White noise is a
 #: cut-off so high that the low-pass passes every sample unchanged (alpha = 1).
 NOISE_CASES: dict[str, dict[str, float]] = {
-    "noise_white": {"noise_cutoff_hz": 1e9, "noise_variance": 5e-8},
-    "noise_5Hz": {"noise_cutoff_hz": 5.0, "noise_variance": 5e-8},
-    "noise_20Hz": {"noise_cutoff_hz": 20.0, "noise_variance": 5e-8},
-    "noise_var4x": {"noise_cutoff_hz": 10.0, "noise_variance": 2e-7},
+    "noise_white": {"noise_cutoff_hz": 1e9, "noise_variance": NOISE_VARIANCE},
+    "noise_5Hz": {"noise_cutoff_hz": 5.0, "noise_variance": NOISE_VARIANCE},
+    "noise_20Hz": {"noise_cutoff_hz": 20.0, "noise_variance": NOISE_VARIANCE},
+    "noise_var4x": {"noise_cutoff_hz": NOISE_CUTOFF_HZ, "noise_variance": 4.0 * NOISE_VARIANCE},
 }
 
 #: the issue's targets (after the transient)

@@ -52,6 +52,8 @@ from pathlib import Path
 from collections.abc import Callable
 from typing import Any
 
+from sma_plant.model import NOISE_VARIANCE
+
 from sma_controller.graph.bringup import (
     EXIT_USAGE,
     Bringup,
@@ -340,7 +342,7 @@ def start_emulator(sc: Scenario, overrides: dict[str, dict[str, Any]], seconds: 
            "--sigma", str(float(plant.get("sigma", 200.0))),
            "--h", str(float(plant.get("h", 15.0))),
            "--seed", str(int(plant.get("noise_seed", 1))),
-           "--noise-variance", str(float(plant.get("noise_variance", 5e-8)))]
+           "--noise-variance", str(float(plant.get("noise_variance", NOISE_VARIANCE)))]
     if plant.get("coated") is False:
         cmd.append("--naked")
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -55,7 +55,7 @@ import time
 import tty
 from dataclasses import dataclass, field
 
-from sma_plant.model import Actuator, Parameters
+from sma_plant.model import NOISE_VARIANCE, Actuator, Parameters
 from sma_plant.board.protocol import (
     DEFAULT_HEARTBEAT_MS,
     FLAG_OVERRUN,
@@ -107,7 +107,7 @@ class BoardEmulator:
 
     def __init__(self, sigma: float = 200.0, h: float = 15.0, seed: int | None = 1,
                  params: Parameters | None = None, coated: bool = True,
-                 t_inf: float = 25.0, noise_variance: float = 5e-8,
+                 t_inf: float = 25.0, noise_variance: float = NOISE_VARIANCE,
                  sample_time: float = 0.005, heartbeat_ms: int = DEFAULT_HEARTBEAT_MS,
                  v_max: float | None = None, link: str | None = None,
                  fault_seed: int = 12345) -> None:
@@ -519,7 +519,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sigma", type=float, default=200.0, help="dead load [MPa]")
     ap.add_argument("--h", type=float, default=15.0, help="convection [W/(m^2 K)]")
     ap.add_argument("--seed", type=int, default=1, help="strain noise seed (-1: random)")
-    ap.add_argument("--noise-variance", type=float, default=5e-8, help="[strain^2]")
+    ap.add_argument("--noise-variance", type=float, default=NOISE_VARIANCE,
+                    help="[strain^2] (MODEL.md 7)")
     ap.add_argument("--naked", action="store_true", help="wire without coating")
     ap.add_argument("--t-inf", type=float, default=25.0, help="ambient [degC]")
     ap.add_argument("--parameter-set", choices=("thesis", "dsc"), default="thesis")

@@ -54,7 +54,7 @@ import threading
 from dataclasses import dataclass
 
 from sma_plant.board import firmware_build
-from sma_plant.model import Actuator, Parameters
+from sma_plant.model import NOISE_VARIANCE, Actuator, Parameters
 
 SAMPLE_TIME = 0.005  # s, the harness's step
 SENSOR_V0 = 0.7  # V at strain 0 (not the firmware's default 0.5 V: calibrate with $C)
@@ -114,7 +114,7 @@ class Bridge:
     """The harness process and the model loop (module docstring)."""
 
     def __init__(self, supply: float = 2.0, sigma: float = 200.0, h: float = 15.0,
-                 seed: int | None = 1, noise_variance: float = 5e-8,
+                 seed: int | None = 1, noise_variance: float = NOISE_VARIANCE,
                  params: Parameters | None = None, link: str | None = None,
                  tap: str | None = None, pace: bool = True,
                  rt_priority: int = 0) -> None:
@@ -284,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sigma", type=float, default=200.0, help="dead load [MPa]")
     ap.add_argument("--h", type=float, default=15.0, help="convection [W/(m^2 K)]")
     ap.add_argument("--seed", type=int, default=1, help="strain noise seed (-1: random)")
-    ap.add_argument("--noise-variance", type=float, default=5e-8, help="[strain^2]")
+    ap.add_argument("--noise-variance", type=float, default=NOISE_VARIANCE,
+                    help="[strain^2] (MODEL.md 7)")
     ap.add_argument("--tap", default=None, metavar="FILE",
                     help="write every line the MCU sends to FILE")
     ap.add_argument("--rt-priority", type=int, default=50, metavar="N",

@@ -62,9 +62,113 @@ def test_at_rest_sigma_is_known_only_as_well_as_eps_L():
 
 def test_runner_writes_the_bounds(tmp_path):
     assert "bound" in experiment.PROTOCOLS and "bound" in experiment.DESCRIPTIONS
-    args = ["bound", "--duration", "10", "--out", str(tmp_path), "--jobs", "1"]
+    args = ["bound", "--duration", "10", "--out", str(tmp_path), "--jobs", "1",
+            "--draws", "50"]
     assert experiment.main(args) == 0
     doc = json.loads((tmp_path / "metrics.json").read_text())
     m = doc["metrics"]
     assert m["unknowns"][:2] == ["sigma", "h"] and set(m["bounds"]) >= {"all", "known_wire"}
-    assert (tmp_path / "summary.md").read_text().count("| only_") == len(pb.SPREADS)
+    text = (tmp_path / "summary.md").read_text()
+    assert text.count("| only_") == len(pb.SPREADS)
+    ideal = m["ideal_filter"]
+    # 10 s: the window starts at 5 s, before the calibration schedules' first fit
+    assert ideal["draws"] == 50 and set(ideal["cases"]) == {"nominal", "mc", *(
+        f"{g}{s}" for g in pb.GRID for s in "+-")}
+    assert all(0.0 <= v <= 1.0 for c in ideal["cases"].values() for v in c["share_met"].values())
+    # every case at once is met on no more draws than the hardest case alone
+    assert ideal["share_every_grid_case_met"] <= min(
+        c["share_met"]["all"] for k, c in ideal["cases"].items() if k != "mc")
+    assert text.count("| eps_L") == 2 and text.count("| mc |") == 1  # the ideal filter's rows
+
+
+def test_ideal_filter_errors_are_the_batch_posterior_of_each_prefix():
+    # a linear toy: y = S z + w (white), prior N(z - d, I). The cumulative form
+    # A_b (n_b - d) is the batch posterior mean minus the truth on every prefix
+    rng = np.random.default_rng(5)
+    p, ticks, block, var = 3, 60, 7, 0.3
+    S = rng.normal(size=(ticks, p))
+    w = rng.normal(scale=math.sqrt(var), size=ticks)
+    z, d = rng.normal(size=p), rng.normal(size=p)
+    starts = range(0, ticks, block)
+    dJ = np.stack([S[i:i + block].T @ S[i:i + block] / var for i in starts])
+    dn = np.stack([(S[i:i + block].T @ w[i:i + block] / var)[:, None] for i in starts])
+    seen = []
+    for b, A, noise in pb.ideal_filter_errors(dJ, dn, np.arange(len(dJ))):
+        k = min((b + 1) * block, ticks)
+        Sk, yk = S[:k], S[:k] @ z + w[:k]
+        m = np.linalg.solve(np.eye(p) + Sk.T @ Sk / var, (z - d) + Sk.T @ yk / var)
+        assert (noise[:, 0] - A @ d) == pytest.approx(m - z, abs=1e-10)
+        seen.append(b)
+    assert seen == list(range(len(dJ)))
+
+
+def test_sampled_information_noise_has_the_block_information_as_covariance():
+    rng = np.random.default_rng(6)
+    M = rng.normal(size=(4, 4))
+    dJ = np.stack([M @ M.T, np.diag([1.0, 0.0, 2.0, 0.5])])  # the second one singular
+    n = pb.sample_noise(dJ, 40000, np.random.default_rng(7))
+    for b in range(2):
+        assert np.cov(n[b]) == pytest.approx(dJ[b], abs=0.05 * np.max(dJ[b]))
+    assert np.all(n[1][1] == 0.0)
+
+
+def _synthetic_sensitivities(ticks: int, informative: bool):
+    names = pb.unknowns()
+    s_y = np.zeros((ticks, len(names)))
+    if informative:  # sigma and h seen far better than their targets, the spreads not
+        s_y[:, 0] = 1e-2
+        s_y[:, 1] = 1e-2 * np.sin(np.arange(ticks) / 50.0)
+    s_t1 = np.zeros((ticks, len(names)))
+    s_t1[:, names.index("eps_L")] = 0.3  # [K per prior std]
+    return names, s_y, s_t1
+
+
+def test_ideal_filter_without_information_keeps_its_prior_offsets():
+    # no information: every error is minus the truth's offset from the prior mean, on
+    # every draw: sigma 190 for 200 (-10 MPa), h 10 for 15 (-5), eps_L's row 2 sigma
+    run = dict(pb.NOMINAL_RUN, duration=40.0, transient=10.0)
+    t = np.arange(8000) * 0.005
+    names, s_y, s_t1 = _synthetic_sensitivities(len(t), informative=False)
+    res = pb.ideal_filter(s_y, s_t1, t, names, run, draws=20, seed=1)["cases"]
+    for case in ("nominal", "eps_L+", "mc"):
+        assert res[case]["sigma_mean_abs"]["median"] == pytest.approx(10.0, rel=1e-12)
+        assert res[case]["h_max_abs"]["median"] == pytest.approx(5.0, rel=1e-12)
+        assert res[case]["share_met"]["sigma_mean_abs"] == 0.0
+        assert res[case]["share_met"]["all"] == 0.0
+    assert pb.ideal_filter(s_y, s_t1, t, names, run, draws=3)["share_every_grid_case_met"] == 0.0
+    assert res["nominal"]["T1_max_abs"]["median"] == 0.0
+    assert res["eps_L+"]["T1_max_abs"]["median"] == pytest.approx(0.6, rel=1e-12)
+    assert res["eps_L-"]["T1_max_abs"]["p90"] == pytest.approx(0.6, rel=1e-12)
+    # the Monte Carlo's eps_L is drawn within 2 sigma: its T1 error below 0.6 K
+    assert 0.0 < res["mc"]["T1_max_abs"]["p90"] <= 0.6
+
+
+def test_ideal_filter_with_information_meets_the_sigma_and_h_targets():
+    run = dict(pb.NOMINAL_RUN, duration=40.0, transient=10.0)
+    t = np.arange(8000) * 0.005
+    names, s_y, s_t1 = _synthetic_sensitivities(len(t), informative=True)
+    res = pb.ideal_filter(s_y, s_t1, t, names, run, draws=200, seed=2)["cases"]
+    for case in ("nominal", "eps_L-", "mc"):
+        sm = res[case]["share_met"]
+        assert sm["sigma_mean_abs"] == 1.0 and sm["h_max_abs"] == 1.0
+        assert res[case]["sigma_mean_abs"]["p90"] < 0.1
+    with pytest.raises(ValueError, match="draws"):
+        pb.ideal_filter(s_y, s_t1, t, names, run, draws=0)
+
+
+def test_a_calibration_frozen_at_its_window_is_no_better_than_the_filter():
+    # informative sensitivities that keep growing: the frozen fit's errors are the
+    # filter's at the window's end, and on the nominal wire the running filter meets
+    # the sigma target on at least as many draws
+    t = np.arange(int(300.0 / 0.005)) * 0.005
+    names, s_y, s_t1 = _synthetic_sensitivities(len(t), informative=False)
+    s_y[:, 0] = 2e-6  # sigma seen weakly: its error shrinks over the window
+    s_y[:, 1] = 1e-4
+    run = dict(pb.NOMINAL_RUN, duration=300.0)
+    res = pb.ideal_filter(s_y, s_t1, t, names, run, draws=400, seed=3)["cases"]
+    assert {"nominal_cal140", "mc_cal140", "nominal_cal140_280"} <= set(res)
+    run_f, once, twice = (res[k]["sigma_mean_abs"]["median"]
+                          for k in ("nominal", "nominal_cal140", "nominal_cal140_280"))
+    assert run_f < twice < once
+    assert (res["nominal"]["share_met"]["sigma_mean_abs"]
+            >= res["nominal_cal140"]["share_met"]["sigma_mean_abs"])

@@ -75,10 +75,13 @@ def test_runner_writes_the_bounds(tmp_path):
     assert ideal["draws"] == 50 and set(ideal["cases"]) == {"nominal", "mc", *(
         f"{g}{s}" for g in pb.GRID for s in "+-")}
     assert all(0.0 <= v <= 1.0 for c in ideal["cases"].values() for v in c["share_met"].values())
+    assert set(ideal["mc_with_known"]) == set(pb.SPREADS)
+    assert "| T_inf |" in text
     # every case at once is met on no more draws than the hardest case alone
     assert ideal["share_every_grid_case_met"] <= min(
         c["share_met"]["all"] for k, c in ideal["cases"].items() if k != "mc")
-    assert text.count("| eps_L") == 2 and text.count("| mc |") == 1  # the ideal filter's rows
+    # the ideal filter's two grid rows and its known-spread row
+    assert text.count("| eps_L") == 3 and text.count("| mc |") == 1
 
 
 def test_ideal_filter_errors_are_the_batch_posterior_of_each_prefix():
@@ -123,12 +126,17 @@ def _synthetic_sensitivities(ticks: int, informative: bool):
     return names, s_y, s_t1
 
 
+def _synthetic_run(informative: bool):
+    """A 40 s run (statistics after 10 s) with :func:`_synthetic_sensitivities`."""
+    t = np.arange(8000) * 0.005
+    return (dict(pb.NOMINAL_RUN, duration=40.0, transient=10.0), t,
+            *_synthetic_sensitivities(len(t), informative))
+
+
 def test_ideal_filter_without_information_keeps_its_prior_offsets():
     # no information: every error is minus the truth's offset from the prior mean, on
     # every draw: sigma 190 for 200 (-10 MPa), h 10 for 15 (-5), eps_L's row 2 sigma
-    run = dict(pb.NOMINAL_RUN, duration=40.0, transient=10.0)
-    t = np.arange(8000) * 0.005
-    names, s_y, s_t1 = _synthetic_sensitivities(len(t), informative=False)
+    run, t, names, s_y, s_t1 = _synthetic_run(informative=False)
     res = pb.ideal_filter(s_y, s_t1, t, names, run, draws=20, seed=1)["cases"]
     for case in ("nominal", "eps_L+", "mc"):
         assert res[case]["sigma_mean_abs"]["median"] == pytest.approx(10.0, rel=1e-12)
@@ -144,9 +152,7 @@ def test_ideal_filter_without_information_keeps_its_prior_offsets():
 
 
 def test_ideal_filter_with_information_meets_the_sigma_and_h_targets():
-    run = dict(pb.NOMINAL_RUN, duration=40.0, transient=10.0)
-    t = np.arange(8000) * 0.005
-    names, s_y, s_t1 = _synthetic_sensitivities(len(t), informative=True)
+    run, t, names, s_y, s_t1 = _synthetic_run(informative=True)
     res = pb.ideal_filter(s_y, s_t1, t, names, run, draws=200, seed=2)["cases"]
     for case in ("nominal", "eps_L-", "mc"):
         sm = res[case]["share_met"]
@@ -172,3 +178,16 @@ def test_a_calibration_frozen_at_its_window_is_no_better_than_the_filter():
     assert run_f < twice < once
     assert (res["nominal"]["share_met"]["sigma_mean_abs"]
             >= res["nominal_cal140"]["share_met"]["sigma_mean_abs"])
+
+
+def test_a_spread_the_ideal_filter_knows_no_longer_costs():
+    # eps_L unknown and unseen: its offset shows in T1 (0.3 K per prior std); known,
+    # the Monte Carlo's T1 error is zero
+    run, t, names, s_y, s_t1 = _synthetic_run(informative=True)
+    cols = [j for j, n in enumerate(names) if n != "eps_L"]
+    unknown = pb.ideal_filter(s_y, s_t1, t, names, run, draws=50, grid=False)["cases"]
+    known = pb.ideal_filter(s_y[:, cols], s_t1[:, cols], t, [names[j] for j in cols], run,
+                            draws=50, grid=False)["cases"]
+    assert set(known) == {"nominal", "mc"}
+    assert unknown["mc"]["T1_max_abs"]["median"] > 0.05
+    assert known["mc"]["T1_max_abs"]["median"] == 0.0

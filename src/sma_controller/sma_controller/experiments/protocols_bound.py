@@ -56,23 +56,23 @@ posterior is taken at each block's end, for every tick of that block: at most 0.
 data ahead of a real filter, optimistic). Drawn ``draws`` times (seed ``seed``) the
 statistics of e_t give, per case, the share of noise draws on which this filter meets
 each target (and, the draws being common to the nominal and grid cases as the
-benchmark's one noise seed is, the share on which every one of them meets every
-target). Cases: the nominal wire (d: the P5 start 190 MPa / h 10 against the true
-200 / 15, spreads 0), each row of the robustness grid (d of that spread at the grid's
-step, its 2 sigma), and the Monte Carlo (every spread drawn per draw as the benchmark's
-wires are, normal truncated at 2 sigma); and, for the nominal wire and the Monte Carlo,
-the in-situ calibration's schedules (:data:`CALIBRATION_SCHEDULES`) as this filter's
-estimate at each window's end held until the next (``nominal_cal140``: one fit on
-[0, 140 s] kept to 600 s; a fit that uses the data as well as the bound allows and then
-keeps its wire, as ``--estimator strain_calibrated`` does). T1's error is the
+benchmark's one noise seed is, the share on which every one of them meets every target).
+``mc_with_known``: the Monte Carlo with one spread known to the filter (what measuring
+or identifying it is worth). Cases: the nominal wire (d: the P5 start 190 MPa / h 10
+against the true 200 / 15, spreads 0), each row of the robustness grid (d of that spread
+at the grid's step, its 2 sigma), and the Monte Carlo (every spread drawn per draw as
+the benchmark's wires are, normal truncated at 2 sigma); and, for the nominal wire and
+the Monte Carlo, the in-situ calibration's schedules (:data:`CALIBRATION_SCHEDULES`) as
+this filter's estimate at each window's end held until the next (``nominal_cal140``: one
+fit on [0, 140 s] kept to 600 s; a fit that uses the data as well as the bound allows
+and then keeps its wire, as ``--estimator strain_calibrated`` does). T1's error is the
 sensitivity of T1 times e_t (the plant's T1 is a function of theta given the voltages;
-no process noise). It is
-the linearisation at the nominal wire (the grid's 2-sigma rows are far from it for the
-hysteresis) and a Gaussian prior where the Monte Carlo draws truncated ones, so a
-yardstick, not a theorem; the noise cases of the grid are not in it (the filter there
-would know the noise model). If this filter misses a target on a share of the draws,
-so does, to that approximation, every filter that does not know the wire better than
-its spreads.
+no process noise). It is the linearisation at the nominal wire (the grid's 2-sigma rows
+are far from it for the hysteresis) and a Gaussian prior where the Monte Carlo draws
+truncated ones, so a yardstick, not a theorem; the noise cases of the grid are not in it
+(the filter there would know the noise model). If this filter misses a target on a share
+of the draws, so does, to that approximation, every filter that does not know the wire
+better than its spreads.
 """
 
 from __future__ import annotations
@@ -265,15 +265,17 @@ class _Stats:
                 **{k: q(v) for k, v in self.statistics().items()}}
 
 
-def truth_offsets(names: list[str], run: dict[str, Any]) -> dict[str, np.ndarray]:
+def truth_offsets(names: list[str], run: dict[str, Any],
+                  grid: bool = True) -> dict[str, np.ndarray]:
     """The truth's offsets d from the ideal filter's prior mean (normalised units) for
-    the nominal wire and each grid row (module docstring): sigma and h from the run's
-    start (sigma0f, h0f) to its truth, a grid row's spread at the grid's step."""
+    the nominal wire and (``grid``) each grid row (module docstring): sigma and h from
+    the run's start (sigma0f, h0f) to its truth, a grid row's spread at the grid's
+    step."""
     d0 = np.zeros(len(names))
     d0[names.index("sigma")] = (run["sigma"] - run["sigma0f"]) / PRIOR_STD["sigma"]
     d0[names.index("h")] = (run["h"] - run["h0f"]) / PRIOR_STD["h"]
     out = {"nominal": d0}
-    for g, (_params, kind, step) in GRID.items():
+    for g, (_params, kind, step) in GRID.items() if grid else ():
         if SPREADS[g][1] != kind:
             raise ValueError(f"grid {g}: kind {kind} but its spread's is {SPREADS[g][1]}")
         for sign in (1, -1):
@@ -285,19 +287,21 @@ def truth_offsets(names: list[str], run: dict[str, Any]) -> dict[str, np.ndarray
 
 def ideal_filter(s_strain: np.ndarray, s_t1: np.ndarray, t: np.ndarray,
                  names: list[str], run: dict[str, Any], draws: int = IDEAL_DRAWS,
-                 seed: int = 1, block: int = IDEAL_BLOCK,
-                 dt: float = 0.005) -> dict[str, Any]:
+                 seed: int = 1, block: int = IDEAL_BLOCK, dt: float = 0.005,
+                 grid: bool = True) -> dict[str, Any]:
     """The ideal filter's statistics on the benchmark's cases (module docstring), from
     the strain and T1 sensitivities (ticks x unknowns, per unit of prior std) of the run
     ``run`` at times ``t`` [s]: per case the share of the ``draws`` on which it meets
     each target of the robustness benchmark, and the median and 90 % quantile of each
-    statistic."""
+    statistic. ``names``: the unknowns of the columns (a spread left out is known to
+    the filter: its wire value is the truth's); ``grid`` False: the nominal wire and the
+    Monte Carlo only."""
     if draws < 1 or block < 1:
         raise ValueError(f"ideal filter: draws and block >= 1, got {draws}, {block}")
     rng = np.random.default_rng(seed)
     dJ = block_information(s_strain, block, dt)
     dn = sample_noise(dJ, draws, rng)
-    offsets = truth_offsets(names, run)
+    offsets = truth_offsets(names, run, grid)
     # the Monte Carlo wires: every spread normal, truncated at 2 sigma (draw_wire's rule)
     D = np.repeat(offsets["nominal"][:, None], draws, axis=1)
     for j, n in enumerate(names):
@@ -313,7 +317,7 @@ def ideal_filter(s_strain: np.ndarray, s_t1: np.ndarray, t: np.ndarray,
     stats = {k: _Stats(draws) for k in [*offsets, "mc"]}
     # the calibration schedules: the estimate fitted at each window's end, then frozen
     schedules = {k: w for k, w in CALIBRATION_SCHEDULES.items()
-                 if w[0] <= run["transient"] + 1e-9}
+                 if grid and w[0] <= run["transient"] + 1e-9}
     frozen: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
     for k in schedules:
         stats[f"nominal_{k}"] = _Stats(draws)
@@ -378,8 +382,16 @@ def information_bound(duration: float | None = None, frac: float = STEP_FRACTION
     sens = {n: {"strain_max_abs": float(np.max(np.abs(s_y[:, j]))),
                 "T1_max_abs": float(np.max(np.abs(s_t1[:, j])))}
             for j, n in enumerate(names)}
-    ideal = (ideal_filter(s_y, s_t1, np.asarray(t), names, run, draws, seed)
-             if draws else None)
+    ideal = None
+    if draws:
+        ideal = ideal_filter(s_y, s_t1, np.asarray(t), names, run, draws, seed)
+        # what a measurement of one spread is worth: the Monte Carlo with it known
+        ideal["mc_with_known"] = {}
+        for n in spreads:
+            cols = [j for j, k in enumerate(names) if k != n]
+            r = ideal_filter(s_y[:, cols], s_t1[:, cols], np.asarray(t),
+                             [names[j] for j in cols], run, draws, seed, grid=False)
+            ideal["mc_with_known"][n] = r["cases"]["mc"]["share_met"]
     return {"run": run, "seed": seed, "step_fraction": frac, "unknowns": names,
             "prior_std": {n: prior_std(n) for n in names}, "bounds": bounds,
             "sensitivity_per_prior_std": sens, "ideal_filter": ideal}
@@ -412,6 +424,16 @@ def summary_markdown(res: dict[str, Any]) -> str:
         lines += ["", "Every target on the nominal wire and every grid row at once (one noise "
                   f"draw for all, as one seed of the benchmark): "
                   f"{ideal['share_every_grid_case_met']:.3f} of the draws"]
+        known = ideal.get("mc_with_known") or {}
+        if known:
+            lines += ["", "The Monte Carlo with one spread known to the ideal filter (measured "
+                      "or identified exactly): share of the wires meeting each target", "",
+                      "| known | sigma mean | T1 max | every h target | all |",
+                      "|---|---|---|---|---|"]
+            for n, sm in known.items():
+                h = min(sm["h_std"], sm["h_mean_abs"], sm["h_max_abs"])
+                lines.append(f"| {n} | {sm['sigma_mean_abs']:.3f} | {sm['T1_max_abs']:.3f} | "
+                             f"{h:.3f} | **{sm['all']:.3f}** |")
     return "\n".join(lines) + "\n"
 
 

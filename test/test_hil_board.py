@@ -118,8 +118,25 @@ def board(tmp_path_factory):
     d = tmp_path_factory.mktemp("hil")
     b = Board(d / "board", d / "tap.txt")
     b.log_dir = d
+    _calibrate(b)
     yield b
     b.stop()
+
+
+def _calibrate(board: Board) -> None:
+    """Store this bridge's sensor calibration in the board's EEPROM (each test may run
+    alone: the driver does not send one, and the firmware's default points are not this
+    sensor's). Sends no voltage: the board stays at 0 V, its watchdog flag set."""
+    host = Host(board.path)
+    try:
+        host.pump(0.3)
+        for i, (key, value) in enumerate(calibration()):
+            host.send(Config(100 + i, key, value))
+        items = host.pump(2.0, until=lambda it: sum(isinstance(x, Ack) for x in it) >= 2)
+        acked = {(x.key, x.value) for x in items if isinstance(x, Ack)}
+        assert acked == set(calibration()), f"calibration not acknowledged: {items[-5:]}"
+    finally:
+        host.close()
 
 
 def _samples(items) -> list[Sample]:

@@ -359,6 +359,10 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
                                              "max_abs": float(np.max(np.abs(e)))}
                                             if e.size else None)
     before = case_metrics(a0, start)
+    print(f"  {case['name']} [strain, the data run, thesis wire]: sigma err mean "
+          f"{before['sigma_err']['mean']:+.3f} | h err mean {before['h_err']['mean']:+.3f} "
+          f"std {before['h_err']['std']:.3f} max {before['h_err']['max_abs']:.3f} | T1 max "
+          f"{before['T1_err']['max_abs']:.3f}", flush=True)
     record = {"windows_s": windows, "fits": fits, "same_data": same,
               "z_true": {k: truth[k] for k in names if k in truth},
               "sigma_true": float(case["sigma"]), "h_true": float(case["h"]),

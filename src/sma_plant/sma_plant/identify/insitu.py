@@ -386,5 +386,133 @@ def calibrate(voltages: Sequence[float], strain: Sequence[float], base: Paramete
     return fit
 
 
-__all__ = ["DEFAULT_UNKNOWNS", "Fit", "Problem", "STRATEGIES", "calibrate",
-           "levenberg_marquardt", "replay"]
+# --------------------------------------------------------------------------------------
+# Recorded data: the window a calibration is fitted to
+
+
+class CalibrationDataError(ValueError):
+    """Recorded samples that cannot be calibrated on; the message says why."""
+
+
+@dataclass
+class WindowData:
+    """The samples of one calibration window (:func:`window_data`): ``voltages`` [V]
+    (``voltages[i]`` held over the plant step that gave ``strain[i]``), ``strain``
+    (measured, fraction), the window's ``first_tick`` and ``samples``; ``filled``: the
+    gaps filled, (first missing tick, length) each."""
+
+    voltages: np.ndarray
+    strain: np.ndarray
+    first_tick: int
+    samples: int
+    filled: list[tuple[int, int]] = field(default_factory=list)
+
+
+def _gaps(ticks: np.ndarray) -> list[tuple[int, int]]:
+    """(first missing tick, length) of every gap in sorted unique ``ticks``."""
+    d = np.diff(ticks)
+    return [(int(ticks[i]) + 1, int(d[i]) - 1) for i in np.flatnonzero(d > 1)]
+
+
+def window_data(ticks: Sequence[int], voltages: Sequence[float], strain: Sequence[float],
+                window: float, dt: float = 0.005, *,
+                commands: dict[int, float] | None = None, fill_gaps: int = 0,
+                min_window: float = 60.0, rest: float = 1.0) -> WindowData:
+    """The window [first tick, first tick + ``window``) of recorded samples (tick index,
+    applied voltage over the step that ended at that tick [V], measured strain), checked
+    for :func:`calibrate`; :class:`CalibrationDataError` with the reason otherwise.
+
+    The replay starts the wire at rest at the ambient and needs the voltage of every
+    step, so the checks are:
+
+    * ``window`` [s] at least ``min_window`` (a shorter window holds less than one
+      heating and cooling of the coated wire: h and the thermal spreads are then the
+      priors') and within the recorded span;
+    * the first ``rest`` seconds at 0 V (the replay's initial state is the rest state:
+      a recording that starts while the wire is heated cannot be replayed; 0 disables
+      the check) and some heating in the window (at 0 V the strain sees only
+      sigma / D_M + eps_L);
+    * every sample in the window finite;
+    * no tick missing (a sample lost by the recorder or, in real time, a late tick):
+      refused, unless each gap is at most ``fill_gaps`` ticks long: then the voltage
+      of a missing tick k is the command that answered tick k - 1 (``commands``: tick ->
+      voltage [V], e.g. the recorded voltage_cmd; the plant holds it over [k - 1, k))
+      or, without it, the previous sample's voltage held, and its strain is linearly
+      interpolated between its neighbours (a few samples of a 5 ms tick: far below the
+      window's information; recorded in ``filled``).
+
+    Duplicated ticks (a lockstep re-send) keep their first sample; the samples need not
+    be sorted."""
+    t = np.asarray(ticks, dtype=np.int64)
+    v = np.asarray(voltages, dtype=float)
+    y = np.asarray(strain, dtype=float)
+    if not (t.shape == v.shape == y.shape) or t.ndim != 1:
+        raise CalibrationDataError(f"ticks, voltages and strain: 1-d arrays of one length, "
+                                   f"got {t.shape}, {v.shape}, {y.shape}")
+    if t.size == 0:
+        raise CalibrationDataError("no samples")
+    window = float(window)
+    if not math.isfinite(window) or window < float(min_window):
+        raise CalibrationDataError(
+            f"window {window:g} s is too short: at least {min_window:g} s (a shorter "
+            "window holds less than one heating and cooling of the coated wire)")
+    order = np.argsort(t, kind="stable")
+    t, v, y = t[order], v[order], y[order]
+    t, first_idx = np.unique(t, return_index=True)  # first of duplicates (stable sort)
+    v, y = v[first_idx], y[first_idx]
+    n = int(round(window / dt))
+    t0 = int(t[0])
+    span = int(t[-1]) - t0 + 1
+    if span < n:
+        raise CalibrationDataError(
+            f"window {window:g} s is longer than the recording: {span * dt:g} s of samples "
+            f"from tick {t0}")
+    # the window's gaps (a trailing one too: the next recorded tick lies beyond it)
+    gaps = [(k, min(length, t0 + n - k)) for k, length in _gaps(t) if k < t0 + n]
+    after = int(np.searchsorted(t, t0 + n))  # the first sample past the window
+    inside = slice(0, after)
+    bad = ~(np.isfinite(v[inside]) & np.isfinite(y[inside]))
+    if bad.any():
+        raise CalibrationDataError(
+            f"{int(bad.sum())} non-finite sample(s) in the window (first at tick "
+            f"{int(t[np.argmax(bad)])}): the replay needs a finite voltage and strain "
+            "at every tick")
+    too_long = [g for g in gaps if g[1] > int(fill_gaps)]
+    if too_long:
+        missing = sum(g[1] for g in gaps)
+        raise CalibrationDataError(
+            f"{missing} tick(s) missing in the window, {len(gaps)} gap(s) (first at tick "
+            f"{too_long[0][0]}, {too_long[0][1]} long): the replay needs the voltage of "
+            f"every tick (fill gaps of at most N ticks with fill_gaps=N / --fill-gaps N)")
+    full = np.arange(t0, t0 + n)
+    if gaps:
+        nb = slice(0, min(after + 1, t.size))  # with the next sample, to interpolate to
+        yf = np.interp(full, t[nb], y[nb])
+        vf = np.full(n, np.nan)
+        vf[t[inside] - t0] = v[inside]
+        cmds = commands or {}
+        for k0, length in gaps:
+            for k in range(k0, k0 + length):
+                vf[k - t0] = float(cmds.get(k - 1, vf[k - t0 - 1]))
+        if not (np.isfinite(vf).all() and np.isfinite(yf).all()):
+            raise CalibrationDataError("a filled sample is not finite (its command or the "
+                                       "sample after the window)")
+        v, y = vf, yf
+    else:
+        v, y = v[inside], y[inside]
+    n_rest = int(round(float(rest) / dt))
+    if n_rest > 0 and np.any(v[:n_rest] != 0.0):
+        k = t0 + int(np.argmax(v[:n_rest] != 0.0))
+        raise CalibrationDataError(
+            f"the recording does not start at rest: voltage {v[k - t0]:g} V at tick {k}, "
+            f"within the first {rest:g} s (the replay starts the wire at rest at the "
+            "ambient; record from the plant's first tick, before any heating)")
+    if not np.any(v > 0.0):
+        raise CalibrationDataError(
+            "no heating in the window (0 V throughout: the strain sees only sigma / D_M "
+            "+ eps_L)")
+    return WindowData(v, y, t0, n, gaps)
+
+
+__all__ = ["CalibrationDataError", "DEFAULT_UNKNOWNS", "Fit", "Problem", "STRATEGIES",
+           "WindowData", "calibrate", "levenberg_marquardt", "replay", "window_data"]

@@ -135,7 +135,11 @@ def test_calibrate_from_a_bag_moves_the_wire_to_the_truth(tmp_path, noisy_run, c
     assert p.A_F == pytest.approx(BASE.A_F + z["A_S_A_F"] * step, abs=1e-9)
     assert abs(p.A_S - TRUTH.A_S) < 0.15 * abs(BASE.A_S - TRUTH.A_S)
     assert p.M_S == BASE.M_S and p.eps_L == BASE.eps_L  # not among the unknowns
-    assert "sigma0:=" in capsys.readouterr().out
+    printed = capsys.readouterr().out
+    node = rec["ekf_node_parameters"]
+    assert node["t_inf"] == BASE.T_inf  # T_inf is not among the unknowns here
+    assert node["sigma0"] == pytest.approx(rec["fit"]["sigma"], abs=1e-3)
+    assert f"-p sigma0:={node['sigma0']:g}" in printed and "-p t_inf:=25" in printed
 
 
 def _refused(capsys, argv) -> str:

@@ -34,8 +34,11 @@ Outputs: ``--out`` (the calibrated wire, :meth:`sma_plant.model.Parameters.to_ya
 ``model.<field>`` under ``/**``: the file ``sma_plant.identify`` writes) and beside it
 ``<out>.json`` (the fit: fitted sigma and h, z, Laplace standard deviations, cost,
 iterations; the data: bag, topic, ticks, gaps filled, priors). The fitted sigma and h
-are printed as ``-p sigma0:=... -p h0:=...`` for ekf_node (they are the run's, not the
-wire's: not in the parameter file).
+and the wire's ambient are printed as ``-p sigma0:=... -p h0:=... -p t_inf:=...`` for
+ekf_node (``ekf_node_parameters`` in the JSON): sigma and h are the run's, not the wire's,
+and ekf_node's ambient is its ``t_inf`` parameter, not ``model.T_inf`` (the offline
+runner gives the filter ``t_inf = T_inf`` of its wire); they are not in the parameter
+file, which every node of the graph may load (the plant has a ``t_inf`` of its own).
 
 Why here and not in ``sma_plant.identify``: the identification is a science package
 (no ROS package, no graph tooling: test_layout); reading a bag needs the sma_msgs
@@ -252,7 +255,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fit.params.to_yaml(out)
-    record = {"bag": str(data.path), "topic": data.topic, "first_tick": win.first_tick,
+    # the run's load and convection and the ambient: ekf_node takes them as parameters of
+    # its own (sigma0, h0, t_inf; its ambient is t_inf, not model.T_inf)
+    node = {"sigma0": round(fit.sigma, 4), "h0": round(fit.h, 4),
+            "t_inf": round(fit.params.T_inf, 4)}
+    record = {"ekf_node_parameters": node, "bag": str(data.path), "topic": data.topic,
+              "first_tick": win.first_tick,
               "samples": win.samples, "window_s": win.samples * dt, "dt": dt,
               "gaps_filled": [list(g) for g in win.filled], "base": base_from,
               "sigma_prior": list(sigma_prior), "h_prior": list(h_prior),
@@ -268,8 +276,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         if n not in ("sigma", "h"):
             print(f"  {n:>9s}: z {z:+.3f} +- {fit.z_std[n]:.3f}")
     print(f"calibrate: wrote {out} and {json_path}; the estimator on this wire: ros2 run "
-          f"sma_ekf ekf_node --ros-args --params-file {out} -p sigma0:={fit.sigma:.4g} "
-          f"-p h0:={fit.h:.4g}")
+          f"sma_ekf ekf_node --ros-args --params-file {out} "
+          + " ".join(f"-p {k}:={v:g}" for k, v in node.items()))
     return 0
 
 

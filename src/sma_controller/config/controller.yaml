@@ -77,5 +77,6 @@
       measured_clamp:       4.0e-04   # [strain fraction] the error acted on stays within this of the measured error (issue 15; P6: 0)
       measured_cutoff_hz:   2.0       # [Hz] guard and clamp read e + low-pass(measured - estimated error) (issue 15)
       return_after_free_heating: false  # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; trim tuning: true)
+      heat_pending_contraction: false  # a contraction not yet at r is heated at the ceiling in b, c, e and h (issue 15; trim_contract tuning: true)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

@@ -225,10 +225,12 @@ TRANSITION_RATIO_MAX = 1.2
 #: ``--tuning``: "limits" the library defaults of the variable PID and the zone selector,
 #: "recovery" the limits with the hold's too-short integral and the zone selector's
 #: ``leave_hold_beyond`` and ``hold_after_free_heating`` on (:data:`RECOVERY`), "trim" the
-#: limits with the hold's measured trim and ``hold_after_free_heating`` (:data:`TRIM`), "p6" the P6
-#: tuning of issue 5 (module docstring), "thesis" thesis 9.1 / MODEL.md 9
-#: (:func:`tuning_kwargs`)
-TUNINGS = ("limits", "recovery", "trim", "p6", "thesis")
+#: limits with the hold's measured trim and ``hold_after_free_heating`` (:data:`TRIM`),
+#: "trim_only" the trim without the zone selector's ``hold_after_free_heating``
+#: (:data:`TRIM_ONLY`), "trim_contract" that with the variable PID's
+#: ``heat_pending_contraction`` (:data:`TRIM_CONTRACT`), "p6" the P6 tuning of issue 5
+#: (module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
+TUNINGS = ("limits", "recovery", "trim", "trim_only", "trim_contract", "p6", "thesis")
 #: the "recovery" tuning's changes to the limits (issue 15, for estimates that go wrong on
 #: a perturbed wire; measured on the control benchmark, README: not better overall, hence
 #: not the default): VariablePidGains fields, ZoneSelector arguments
@@ -242,6 +244,19 @@ RECOVERY = {"gains": {"hold_short_deadband": 5e-5, "hold_ki_short": 5000.0},
 TRIM = {"gains": {"hold_ki_trim": 3000.0},
         "options": {"return_after_free_heating": True},
         "zone_selector": {"hold_after_free_heating": True}}
+#: the "trim_only" tuning's changes to the limits (issue 15): :data:`TRIM` without the zone
+#: selector's ``hold_after_free_heating`` (which kept d at V_SAT on an elongation that had
+#: run past r, README "Tried and not made the default: the measured trim"); d becomes e
+#: inside the zone selector's deadband, as in the limits
+TRIM_ONLY = {"gains": dict(TRIM["gains"]), "options": dict(TRIM["options"]),
+             "zone_selector": {}}
+#: the "trim_contract" tuning's changes to the limits (issue 15): :data:`TRIM_ONLY` with
+#: ``VariablePidOptions.heat_pending_contraction`` (a contraction that has not reached r
+#: is heated at the ceiling in b, c, e and h: the small contractions inside the zone
+#: selector's deadband and the contractions that d hands to e at -5e-4)
+TRIM_CONTRACT = {"gains": dict(TRIM["gains"]),
+                 "options": {**TRIM["options"], "heat_pending_contraction": True},
+                 "zone_selector": {}}
 #: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
 #: control benchmark against the physical limits (issue 15,
 #: ``sma_controller.experiments.protocols_control_bench``); "p6" is the tuning of issue 5 (this
@@ -255,7 +270,8 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     if name == "limits":
         return {"gains": VariablePidGains(), "options": VariablePidOptions(),
                 "zone_selector": {}}
-    changes = {"recovery": RECOVERY, "trim": TRIM}.get(name)
+    changes = {"recovery": RECOVERY, "trim": TRIM, "trim_only": TRIM_ONLY,
+               "trim_contract": TRIM_CONTRACT}.get(name)
     if changes is not None:  # the limits with the tuning's changes
         return {"gains": VariablePidGains().replace(**changes["gains"]),
                 "options": VariablePidOptions(**changes.get("options", {})),

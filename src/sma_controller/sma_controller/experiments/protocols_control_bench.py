@@ -80,8 +80,11 @@ CONTROLLERS = ("variable", "fixed", "ideal")
 #: "adaptive": the variable PID (default tuning) reading the estimator with the
 #: transformation-temperature corrections :data:`ADAPTIVE_CORRECTIONS` (issue 14; strain only)
 #: "trim": the variable PID with ``--tuning trim`` (protocols_control.TRIM)
+#: "trim_only": the variable PID with ``--tuning trim_only`` (protocols_control.TRIM_ONLY)
+#: "trim_contract": the variable PID with ``--tuning trim_contract``
+#: (protocols_control.TRIM_CONTRACT)
 ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery", "trim",
-                   "adaptive")
+                   "trim_only", "trim_contract", "adaptive")
 ADAPTIVE_CORRECTIONS = ("dT_A", "dT_M")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
          "seeds": (1,), "controllers": ("variable", "fixed", "ideal", "thesis")}
@@ -173,7 +176,7 @@ def case_key(case: dict[str, Any]) -> str:
 def _kind_and_tuning(controller: str) -> tuple[str, str]:
     if controller == "thesis":
         return "variable", "thesis"
-    if controller in ("p6", "recovery", "trim"):
+    if controller in ("p6", "recovery", "trim", "trim_only", "trim_contract"):
         return "variable", controller
     if controller == "adaptive":
         return "variable", pc.DEFAULT_TUNING
@@ -182,7 +185,8 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
 
 def tuning_fingerprint(controller: str) -> str | None:
     """A short hash of the variable PID's gains, options and zone selector arguments of
-    ``controller`` ("variable", "thesis", "p6", "recovery", "trim"; None for the others): a
+    ``controller`` ("variable", "thesis", "p6", "recovery", "trim", "trim_only",
+    "trim_contract"; None for the others): a
     cached result made with other values (the library defaults changed since) is not
     reused."""
     kind, tuning = _kind_and_tuning(controller)
@@ -426,7 +430,8 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
                      r["case"]["reference"]) for r in results})
     colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green",
               "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown",
-              "trim": "tab:olive",
+              "trim": "tab:olive", "trim_only": "tab:pink",
+              "trim_contract": "tab:gray",
               "adaptive": "tab:cyan"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)

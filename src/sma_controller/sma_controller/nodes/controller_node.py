@@ -59,7 +59,8 @@ bumpless, see :mod:`sma_controller.control.pid`):
   ``variable.return_across_zones`` (bool), ``variable.measured_guard`` and
   ``variable.measured_clamp`` [strain fraction], ``variable.measured_cutoff_hz`` [Hz],
   ``variable.return_after_free_heating`` (bool; the "trim" tuning's, with
-  ``variable.hold_ki_trim`` and the zone selector's ``hold_after_free_heating``). The
+  ``variable.hold_ki_trim`` and the zone selector's ``hold_after_free_heating``),
+  ``variable.heat_pending_contraction`` (bool; the "trim_contract" tuning's). The
   defaults are the library's, i.e. the "limits" tuning
   (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of issue
   5 is the same with ``variable.contraction_overshoot: 8.0e-4``,
@@ -205,6 +206,9 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
                                   "return at 0 V, not the contraction overshoot at the "
                                   "ceiling (issue 15; default false; trim tuning: true)",
                                   None, None, None),
+    "heat_pending_contraction": ("", "a contraction not yet at r is heated at the ceiling "
+                                 "in zones b, c, e and h (issue 15; default false; "
+                                 "trim_contract tuning: true)", None, None, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

@@ -93,7 +93,7 @@ class SwitchedController:
             return self.fixed.update(strain_error(reference, strain), dt)
         v = self.variable
         return v.update(zone, v.error_for(reference, strain, estimate), estimate, dt,
-                        measured_error=strain_error(reference, strain))
+                        measured_error=strain_error(reference, strain), reference=reference)
 
     def status(self) -> PidStatus:
         """Status of the acting controller (the fixed PID reports zone 0)."""

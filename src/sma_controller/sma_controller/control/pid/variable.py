@@ -425,6 +425,28 @@ class VariablePidOptions:
     the ceiling to r - ``contraction_overshoot`` by the guard's filtered measured error
     (80 ms behind it) overshot by 1.7e-3 (control-bench, rho+5_epsL-5, 200 MPa, h = 5,
     random seed 3, the last step).
+
+    ``heat_pending_contraction`` (issue 15, default off; on in the "trim_contract" tuning
+    of ``sma_controller.experiments.protocols_control``): a contraction that has not
+    reached r is heated at the ceiling in the zones whose law cannot contract the wire.
+    A *pending contraction*: a move (since the controller left its hold, or since a step
+    of r larger than ``VariablePidGains.hold_trim_reach`` d_R, :meth:`VariablePid.update`'s
+    ``reference``) whose bias-corrected error e_T (VariablePidGains, the measured trim's)
+    was negative at its start, that has not reached r (the trim's "reached"), with the
+    estimated error e and e_T both below -d_R. Then b and c (cooling zones), e (free
+    cooling) and a hold (zone h in its hold proper) give the ceiling: in b/c/e until the
+    move is no longer pending (the zone selector then gives a, and a and h end the
+    contraction as they end any), in h as the approach's heat phase (to r -
+    ``contraction_overshoot``, then the return at 0 V). Why: a contraction inside the zone
+    selector's 5e-4 deadband from a hold (which sits on the cooling side of the
+    hysteresis) stays in b or h, whose laws heat it through the hysteresis by their
+    integrals only: a 1.6e-4 step took 55x its 0.31 s bang-bang time with the measured
+    trim and never reached r without it (control-bench, warm2, h = 35, tuning seed 12,
+    the last step); and a contraction in d that the estimator sees as free heating
+    becomes e at -5e-4, whose weak PID left the wire 4e-4 too long for 17-34 s (cold2,
+    warm2, rho+5_epsL-5, h = 5; the zone selector's ``hold_after_free_heating`` kept d
+    on instead, which also held an elongation that had run 4e-4 past r in d at V_SAT for
+    6 s). Needs the measured error; without it e_T = e.
     """
 
     error_source: str = "estimate"
@@ -436,6 +458,7 @@ class VariablePidOptions:
     measured_clamp: float = 4e-4
     measured_cutoff_hz: float = 2.0
     return_after_free_heating: bool = False
+    heat_pending_contraction: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
@@ -446,9 +469,9 @@ class VariablePidOptions:
                              f"got {self.error_source!r}")
         if not isinstance(self.approach, bool):
             raise ValueError(f"approach: must be a bool, got {self.approach!r}")
-        if not isinstance(self.return_after_free_heating, bool):
-            raise ValueError(f"return_after_free_heating: must be a bool, got "
-                             f"{self.return_after_free_heating!r}")
+        for name in ("return_after_free_heating", "heat_pending_contraction"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name}: must be a bool, got {getattr(self, name)!r}")
         for name in ("approach_tolerance", "contraction_overshoot", "measured_guard",
                      "measured_clamp"):
             v = _finite(name, getattr(self, name))
@@ -596,6 +619,7 @@ class VariablePid:
         self._e_trim: float | None = None  # measured trim: the bias-corrected error e_T
         self._trim_i = 0.0  # measured trim: its target fall I_T [degC]
         self._trim_sat = 0  # measured trim: +1 hold at its ceiling, -1 at 0 W, else 0
+        self._last_r: float | None = None  # the reference of the last tick (if given)
         self._reset_move()
 
     def handover(self, integral_term: float) -> None:
@@ -722,16 +746,23 @@ class VariablePid:
 
     # ---- one tick --------------------------------------------------------------------
     def update(self, zone: int, error: float, estimate: Estimate, dt: float | None = None,
-               strain: float | None = None, measured_error: float | None = None) -> float:
+               strain: float | None = None, measured_error: float | None = None,
+               reference: float | None = None) -> float:
         """One tick: the voltage [V] in [0, V_SAT].
 
         ``zone``: ControlZone code; ``error`` = eps_ref - eps [fraction]; ``estimate``:
         see :class:`Estimate`; ``dt`` [s]; ``strain`` [fraction]: the strain compared with
         eps_MAX in zone g (default: ``estimate.strain``); ``measured_error`` [fraction]:
         r - the measured strain, for ``VariablePidOptions.measured_guard`` (None, or not
-        finite: not used).
+        finite: not used); ``reference`` [fraction]: r, whose steps start a new move for
+        ``VariablePidOptions.heat_pending_contraction`` (None: not used).
         """
         self._em = float(measured_error) if _is_number(measured_error) else None
+        if _is_number(reference):
+            r_prev, self._last_r = self._last_r, float(reference)
+            if (self.options.heat_pending_contraction and r_prev is not None
+                    and abs(self._last_r - r_prev) > self._gains.hold_trim_reach):
+                self._reset_move()
         if dt is None:
             dt = self.dt
         self._tick_dt = dt
@@ -770,6 +801,11 @@ class VariablePid:
         if carry:
             v = self._carry_return(e, estimate, v_max)
             mode = "approach" if self._carry == "return" else "hold"
+            kp, ki, kd = 0.0, 0.0, 0.0
+        elif (zone_e in (ControlZone.B, ControlZone.C, ControlZone.E)
+              and self._contraction_pending(e)):
+            v = self._at_ceiling(v_max)  # heat_pending_contraction (VariablePidOptions)
+            mode = "full"
             kp, ki, kd = 0.0, 0.0, 0.0
         elif zone_e in (ControlZone.A, ControlZone.E, ControlZone.F):
             # zone f's "0 V above T_MAX" is the global ceiling, 0 at T1 >= T_MAX
@@ -817,6 +853,13 @@ class VariablePid:
             limited, mode)
         return v
 
+    def _at_ceiling(self, v_max: float) -> float:
+        """The ceiling ``v_max`` without touching the integrator; the status shows it."""
+        c = self._core
+        c.p_term, c.d_term, c.unclamped = 0.0, 0.0, v_max
+        c.prev_error = None
+        return v_max
+
     def _p_only(self, kp: float, e: float, v_max: float) -> float | None:
         """P law without touching the integrator; the status terms show it."""
         c = self._core
@@ -846,13 +889,13 @@ class VariablePid:
                     self._h_phase = "heat"
                 elif o.contraction_overshoot > 0.0:
                     self._h_phase = "return"
+        if (o.approach and self._h_phase == "hold" and self._contraction_pending(e)
+                and self._heat_error(e) < o.contraction_overshoot - tol):
+            self._h_phase = "heat"  # heat_pending_contraction (VariablePidOptions)
         # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
         if self._h_phase == "heat":
             if self._heat_error(e) < o.contraction_overshoot - tol:
-                c = self._core
-                c.p_term, c.d_term, c.unclamped = 0.0, 0.0, v_max
-                c.prev_error = None
-                return v_max
+                return self._at_ceiling(v_max)
             self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
         if self._h_phase in ("cool", "return"):
             if self._cool_error(e) > tol or self._trim_short():
@@ -949,6 +992,18 @@ class VariablePid:
         if em is None or g <= 0.0:
             return e
         return min(max(e, em - g), em + g)
+
+    def _contraction_pending(self, e: float) -> bool:
+        """``heat_pending_contraction`` (VariablePidOptions): a move that began too long
+        (e_T < 0 at its start) has not reached r and both the error ``e`` and the
+        bias-corrected error e_T say the wire is too long by more than
+        ``hold_trim_reach``."""
+        et = self._e_trim
+        if not self.options.heat_pending_contraction or self._reached or et is None:
+            return False
+        d = self._gains.hold_trim_reach
+        sign = self._move_sign if self._move_sign != 0 else (et > 0.0) - (et < 0.0)
+        return sign < 0 and e < -d and et < -d
 
     def _trim_short(self) -> bool:
         """With the measured trim (``hold_ki_trim`` > 0): the bias-corrected error says

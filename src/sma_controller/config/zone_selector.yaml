@@ -12,7 +12,7 @@
     use_estimator_zone: true       # use the estimator's transformation zone (else computed here)
     # P6 tuning (sma_controller.experiments.protocols_control docstring); MODEL.md 9 / thesis values:
     # hold_after_cooling: false, error_deadband: 0.0, heat_when_too_long: false, leave_hold_beyond: 0.0,
-    # hold_after_free_heating: false
+    # hold_after_free_heating: false, hold_after_free_cooling: false
     # (sma_controller.control.zones.THESIS_ZONE_SELECTOR)
     hold_after_cooling: true       # extension: zone h also after a cooling reaches the reference
     error_deadband: 0.0005         # [strain fraction] error band treated as zero (0: MODEL.md table)
@@ -20,6 +20,7 @@
     # off by default; on in the "recovery" tuning (leave_hold_beyond 0.001, hold_after_free_heating true; README)
     leave_hold_beyond: 0.0         # [strain fraction] extension (issue 15): h is left when e < -this (0: never)
     hold_after_free_heating: false # extension (issue 15): d goes on to e = 0 and enters h (false: d becomes e in the deadband)
+    hold_after_free_cooling: false # extension (issue 15): h also entered from e when an elongation reaches r (trim_contract_hold tuning: true)
     sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)
     qos_depth: 10                  # history depth of the loop topics (read-only)
     executor: events               # events | single | lean (read-only)

@@ -734,3 +734,98 @@ def test_return_after_free_heating_skips_the_contraction_overshoot_after_d():
         assert pid.update(Z.H, 1e-4, est(T1=80.0, T2=60.0)) == v_a
     with pytest.raises(ValueError, match="return_after_free_heating"):
         VariablePidOptions(return_after_free_heating=1)
+
+
+def test_hold_entered_from_e_is_entered_as_after_a_cooling():
+    # the zone selector's hold_after_free_cooling: an elongation that reached r in e (1e-4
+    # past it) is held, not heated on to r - contraction_overshoot as after a or d
+    pid = VariablePid(P)
+    pid.update(Z.E, 5e-4, est(T1=64.0), measured_error=5e-4)
+    v = pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0), measured_error=-1e-4)
+    assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
+    assert pid.status().mode == "hold"
+    # still short (both errors): the approach at 0 V goes on, as after b
+    pid = VariablePid(P)
+    pid.update(Z.E, 5e-4, est(T1=64.0), measured_error=5e-4)
+    assert pid.update(Z.H, 2e-4, est(T1=64.0, T2=55.0), measured_error=2e-4) == 0.0
+    assert pid.status().mode == "approach"
+
+
+# ---- heat_pending_contraction (issue 15) ------------------------------------------------------
+PENDING = VariablePidOptions(heat_pending_contraction=True)
+
+
+def _held(options, gains=TRIM, r=0.0138):
+    """A variable PID in a hold that reached r (entered after a cooling at 64 degC)."""
+    pid = VariablePid(P, gains, options=options)
+    pid.update(Z.B, 5e-4, est(T1=64.0), measured_error=5e-4, reference=r)
+    pid.update(Z.B, 0.0, est(T1=64.0), measured_error=0.0, reference=r)
+    for _ in range(10):
+        pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0, reference=r)
+    return pid
+
+
+def test_pending_contraction_is_heated_at_the_ceiling_in_b():
+    # r steps down by 2e-4 (inside the zone selector's deadband); the selector leaves h
+    # for b (the estimator's zone at the hold). b's PID gives a few tens of mV (its Kp
+    # on 2e-4), the option the ceiling until e and e_T are within hold_trim_reach of r
+    for options, full in ((VariablePidOptions(), False), (PENDING, True)):
+        pid = _held(options)
+        pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
+        v = pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
+        assert (v == 1.0) is full
+        assert (pid.status().mode == "full") is full
+        if not full:
+            assert v < 0.2
+    # the ceiling ends when the move has reached r (e and e_T within 6e-5, the filtered
+    # measured error within 6e-5 + measured_guard): b's law again
+    pid = _held(PENDING)
+    pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
+    for _ in range(400):  # the bias-corrected error follows the measured one
+        v = pid.update(Z.B, -5e-5, est(T1=64.0), measured_error=-5e-5, reference=0.0136)
+    assert v < 0.2 and pid.status().mode != "full"
+    # and does not come back when the wire is then too long again (the move reached r)
+    v = pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
+    assert v < 0.2 and pid.status().mode != "full"
+
+
+def test_pending_contraction_across_a_reference_step_inside_the_hold():
+    # the zone selector keeps h on a step inside its deadband when the estimator sees no
+    # transformation: the hold (dead zone 1.5e-4, the trim's 3e-4 after the move reached
+    # r) would not move; the option starts the heat phase of the approach (to r - 6e-4)
+    for options, full in ((VariablePidOptions(), False), (PENDING, True)):
+        pid = _held(options)
+        v = pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4,
+                       reference=0.0136)
+        assert (v == 1.0) is full
+        assert pid.status().mode == ("approach" if full else "hold")
+    # a step of r no larger than hold_trim_reach is not a new move
+    pid = _held(PENDING)
+    v = pid.update(Z.H, -5e-5, est(T1=64.0, T2=55.0), measured_error=-2e-4,
+                   reference=0.0138 - 5e-5)
+    assert v < 1.0 and pid.status().mode == "hold"
+    # without the reference the hold cannot tell a step from a drift: no new move
+    pid = _held(PENDING)
+    v = pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4)
+    assert v < 1.0 and pid.status().mode == "hold"
+
+
+def test_pending_contraction_goes_on_in_e_after_d_but_not_after_an_elongation():
+    # a contraction in d (the estimator sees free heating) handed to e at -5e-4 by the
+    # zone selector: e's PID at -4e-4 gives little, the option the ceiling
+    for options, full in ((VariablePidOptions(), False), (PENDING, True)):
+        pid = _held(options)
+        pid.update(Z.D, -1e-2, est(T1=64.0), measured_error=-1e-2, reference=0.004)
+        pid.update(Z.D, -2e-3, est(T1=70.0), measured_error=-2e-3, reference=0.004)
+        v = pid.update(Z.E, -4e-4, est(T1=75.0), measured_error=-4e-4, reference=0.004)
+        assert (v == 1.0) is full
+        if not full:
+            assert v < 0.5
+    # an elongation (e_T > 0 at the start of the move) that ran past r: no ceiling
+    pid = _held(PENDING)
+    pid.update(Z.B, 2e-3, est(T1=64.0), measured_error=2e-3, reference=0.0158)
+    pid.update(Z.B, 1e-3, est(T1=64.0), measured_error=1e-3, reference=0.0158)
+    v = pid.update(Z.E, -4e-4, est(T1=62.0), measured_error=-4e-4, reference=0.0158)
+    assert v < 0.5 and pid.status().mode != "full"
+    with pytest.raises(ValueError, match="heat_pending_contraction"):
+        VariablePidOptions(heat_pending_contraction=1)

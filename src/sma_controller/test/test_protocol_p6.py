@@ -228,7 +228,8 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
                    "zone_selector": {"hold_after_cooling": True, "error_deadband": 5e-4,
                                      "heat_when_too_long": False,
                                      "leave_hold_beyond": 0.0,
-                                     "hold_after_free_heating": False},
+                                     "hold_after_free_heating": False,
+                                     "hold_after_free_cooling": False},
                    "variable_gains_changed": {"a_kp": -5000.0, "hold_margin": 0.5},
                    "variable_options": {"error_source": "estimate", "approach": True,
                                         "approach_tolerance": 2e-5,
@@ -236,7 +237,8 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
                                         "return_across_zones": False,
                                         "measured_guard": 0.0, "measured_clamp": 0.0,
                                         "measured_cutoff_hz": 2.0,
-                                        "return_after_free_heating": False}}
+                                        "return_after_free_heating": False,
+                                        "heat_pending_contraction": False}}
     assert pc.tuning()["name"] == "limits"
     assert pc.tuning()["variable_options"]["return_across_zones"] is True
     assert pc.tuning()["variable_options"]["contraction_overshoot"] == 6e-4
@@ -244,7 +246,8 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     rec = pc.tuning("thesis")
     assert rec["zone_selector"] == {"hold_after_cooling": False, "error_deadband": 0.0,
                                     "heat_when_too_long": False, "leave_hold_beyond": 0.0,
-                                    "hold_after_free_heating": False}
+                                    "hold_after_free_heating": False,
+                                    "hold_after_free_cooling": False}
     assert pc.tuning()["zone_selector"]["heat_when_too_long"] is True
     assert pc.tuning()["zone_selector"]["leave_hold_beyond"] == 0.0
     rrec = pc.tuning("recovery")
@@ -262,6 +265,21 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     assert trec["variable_options"]["return_after_free_heating"] is True
     assert VariablePidGains().hold_ki_trim == 0.0
     assert VariablePidOptions().return_after_free_heating is False
+    # trim_only: the trim without the zone selector's hold_after_free_heating;
+    # trim_contract: that with heat_pending_contraction (neither the default)
+    orec, crec = pc.tuning("trim_only"), pc.tuning("trim_contract")
+    for r in (orec, crec):
+        assert r["zone_selector"]["hold_after_free_heating"] is False
+        assert r["variable_gains_changed"]["hold_ki_trim"] == 3000.0
+        assert r["variable_options"]["return_after_free_heating"] is True
+    assert orec["variable_options"]["heat_pending_contraction"] is False
+    assert crec["variable_options"]["heat_pending_contraction"] is True
+    assert VariablePidOptions().heat_pending_contraction is False
+    hrec = pc.tuning("trim_contract_hold")
+    assert hrec["zone_selector"]["hold_after_free_cooling"] is True
+    assert hrec["zone_selector"]["hold_after_free_heating"] is False
+    assert hrec["variable_options"]["heat_pending_contraction"] is True
+    assert crec["zone_selector"]["hold_after_free_cooling"] is False
     assert rec["variable_gains_changed"] == {}
     assert rec["variable_options"]["error_source"] == "measured"
 

@@ -222,6 +222,28 @@ def test_free_heating_goes_on_to_the_reference_and_enters_h(on):
     assert sel.update(40.0, 200.0, 0.5, 0.5, 2e-4, 0.03, reference_changed=True) == Z.E
 
 
+@pytest.mark.parametrize("on", [True, False])
+def test_free_cooling_enters_h_when_an_elongation_reaches_the_reference(on):
+    # no transformation seen (40 degC), the wire elongating in e and crossing r
+    sel = ZoneSelector(P, hold_after_free_cooling=on)
+    zones = [sel.update(40.0, 200.0, 0.5, 0.5, e, 0.03)
+             for e in (2e-3, 1e-3, 4e-4, 1e-4, 0.0, -1e-4, -3e-4)]
+    if on:  # h at e = 0, as after b or c
+        assert zones == [Z.E, Z.E, Z.E, Z.E, Z.H, Z.H, Z.H]
+    else:  # MODEL.md 9 with the deadband: e is kept inside it
+        assert zones == [Z.E] * 7
+    # a contraction handed from d to e inside the band (e < 0 all along): no h
+    sel = ZoneSelector(P, hold_after_free_cooling=on)
+    zones = [sel.update(40.0, 200.0, 0.5, 0.5, e, 0.03) for e in (-2e-3, -4e-4, -1e-4, 0.0)]
+    assert zones == [Z.D, Z.E, Z.E, Z.E]
+    # a reference change starts a new stay: the e > 0 before it does not count
+    sel = ZoneSelector(P, hold_after_free_cooling=on)
+    sel.update(40.0, 200.0, 0.5, 0.5, 2e-3, 0.03)
+    sel.update(40.0, 200.0, 0.5, 0.5, 1e-4, 0.03)
+    assert sel.update(40.0, 200.0, 0.5, 0.5, -1e-4, 0.03, reference_changed=True) == Z.E
+    assert sel.update(40.0, 200.0, 0.5, 0.5, -1e-4, 0.03) == Z.E
+
+
 def test_reference_step_up_while_heating_does_not_enter_h():
     sel = ZoneSelector(P)
     heating_ramp(sel, n=800, e_cross_T=1e9)  # e < 0 all along: in A at the end
@@ -371,15 +393,16 @@ def cooling_run(sel, n=600, e_cross_T=65.0):
 def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
     sel, thesis = ZoneSelector(P), ZoneSelector.thesis(P)
     assert (sel.hold_after_cooling, sel.error_deadband, sel.heat_when_too_long,
-            sel.leave_hold_beyond, sel.hold_after_free_heating) == (True, 5e-4, True, 0.0,
-                                                                    False)
+            sel.leave_hold_beyond, sel.hold_after_free_heating,
+            sel.hold_after_free_cooling) == (True, 5e-4, True, 0.0, False, False)
     assert (thesis.hold_after_cooling, thesis.error_deadband, thesis.heat_when_too_long,
-            thesis.leave_hold_beyond, thesis.hold_after_free_heating) == (
-                False, 0.0, False, 0.0, False)
+            thesis.leave_hold_beyond, thesis.hold_after_free_heating,
+            thesis.hold_after_free_cooling) == (False, 0.0, False, 0.0, False, False)
     assert dict(THESIS_ZONE_SELECTOR) == {"hold_after_cooling": False, "error_deadband": 0.0,
                                           "heat_when_too_long": False,
                                           "leave_hold_beyond": 0.0,
-                                          "hold_after_free_heating": False}
+                                          "hold_after_free_heating": False,
+                                          "hold_after_free_cooling": False}
     with pytest.raises(TypeError):
         THESIS_ZONE_SELECTOR["error_deadband"] = 1.0  # read-only
     # other arguments pass through; an explicit one wins over the preset

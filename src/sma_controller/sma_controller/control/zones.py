@@ -48,6 +48,10 @@ class ControlZone(IntEnum):
 
 
 _EZ_NONE = EstimatorZone.NONE
+#: the zones of one stay for the h entry after a cooling (``hold_after_cooling``), and
+#: with ``hold_after_free_cooling``
+_COOL_STAY = (ControlZone.B, ControlZone.C)
+_COOL_STAY_FREE = (ControlZone.B, ControlZone.C, ControlZone.E)
 _EZ_A = EstimatorZone.A
 _EZ_B = EstimatorZone.B
 _EZ_C = EstimatorZone.C
@@ -129,7 +133,8 @@ _VALID_ESTIMATOR_ZONES = frozenset(int(z) for z in EstimatorZone)
 #: table of MODEL.md section 9 exactly.
 THESIS_ZONE_SELECTOR: Mapping[str, Any] = MappingProxyType(
     {"hold_after_cooling": False, "error_deadband": 0.0, "heat_when_too_long": False,
-     "leave_hold_beyond": 0.0, "hold_after_free_heating": False})
+     "leave_hold_beyond": 0.0, "hold_after_free_heating": False,
+     "hold_after_free_cooling": False})
 _TIME_EPS = 1e-9  # [s] tolerance when comparing accumulated times
 
 
@@ -187,7 +192,17 @@ class ZoneSelector:
        elongation reached the reference). Extension (``hold_after_free_heating``, issue
        15; off by default as in MODEL.md, the thesis and the P6 tuning, on in the
        "recovery" and "trim" tunings): also from D when
-       0 <= e <= b and the transformation zone is not b or c (see 8);
+       0 <= e <= b and the transformation zone is not b or c (see 8). Extension
+       (``hold_after_free_cooling``, issue 15; off by default, on in the
+       "trim_contract_hold" tuning): also from E when e <= 0 after e was > 0 during this
+       stay in e, b or c (one stay: the moves between them keep the memory), i.e. an
+       elongation that reached r in free cooling is held as one in b does. On a wire
+       whose transformation temperatures differ from the model's the estimator can see
+       no transformation through an elongation (estimated T1 12-15 degC low on
+       rho+5_epsL-5, h = 5): it reached r in e, which never enters h, ran 4.5e-4 past r,
+       and b's PID, entered after the crossing, heated the wire for the rest of the
+       step without contracting it (1.77x the ideal's energy on that step;
+       control-bench, tuning seed 11, the third step);
     5. f: xi <= xi_tolerance and e < -b (fully austenitic, the wire cannot contract any
        more); g: xi >= 1 - xi_tolerance and e > b (fully martensitic, cannot elongate any
        more). They come before a-e because inside them the error cannot be corrected by
@@ -252,7 +267,8 @@ class ZoneSelector:
                  strain_rate_deadband: float = 2e-3, use_estimator_zone: bool = True,
                  hold_after_cooling: bool = True, error_deadband: float = 5e-4,
                  heat_when_too_long: bool = True, leave_hold_beyond: float = 0.0,
-                 hold_after_free_heating: bool = False) -> None:
+                 hold_after_free_heating: bool = False,
+                 hold_after_free_cooling: bool = False) -> None:
         self.params = params
         self.dt = _positive("dt", params.t_s if dt is None else dt)
         self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", derivative_cutoff_hz,
@@ -271,6 +287,7 @@ class ZoneSelector:
         self.heat_when_too_long = bool(heat_when_too_long)
         self.leave_hold_beyond = _nonneg("leave_hold_beyond", leave_hold_beyond)
         self.hold_after_free_heating = bool(hold_after_free_heating)
+        self.hold_after_free_cooling = bool(hold_after_free_cooling)
         self.reset()
 
     @classmethod
@@ -297,7 +314,8 @@ class ZoneSelector:
         self._prev_strain: float | None = None
         self._hold_until: float | None = None
         self._a_error_was_negative = False  # e < 0 seen during the current stay in A
-        self._cool_error_was_positive = False  # e > 0 seen during the current stay in B/C
+        # e > 0 seen during the current stay in B/C (and E, with hold_after_free_cooling)
+        self._cool_error_was_positive = False
         self._h_armed = False  # in H: b/c not running since (a b/c start now leaves H)
 
     # ---- derived rates -----------------------------------------------------------------
@@ -400,8 +418,9 @@ class ZoneSelector:
             self._a_error_was_negative = (self._a_error_was_negative and not restart) or error < 0
         else:
             self._a_error_was_negative = False
-        if zone in (ControlZone.B, ControlZone.C):
-            cont = prev in (ControlZone.B, ControlZone.C) and not reference_changed
+        stay = _COOL_STAY_FREE if self.hold_after_free_cooling else _COOL_STAY
+        if zone in stay:
+            cont = prev in stay and not reference_changed
             self._cool_error_was_positive = (self._cool_error_was_positive and cont) or error > 0
         else:
             self._cool_error_was_positive = False
@@ -430,6 +449,9 @@ class ZoneSelector:
                 return ControlZone.H
             if (self.hold_after_free_heating and prev == ControlZone.D
                     and 0.0 <= e <= band and not cooling):
+                return ControlZone.H
+            if (self.hold_after_free_cooling and prev == ControlZone.E and e <= 0.0
+                    and self._cool_error_was_positive):
                 return ControlZone.H
         tol = self.xi_tolerance
         band = self.error_deadband

@@ -228,9 +228,12 @@ TRANSITION_RATIO_MAX = 1.2
 #: limits with the hold's measured trim and ``hold_after_free_heating`` (:data:`TRIM`),
 #: "trim_only" the trim without the zone selector's ``hold_after_free_heating``
 #: (:data:`TRIM_ONLY`), "trim_contract" that with the variable PID's
-#: ``heat_pending_contraction`` (:data:`TRIM_CONTRACT`), "p6" the P6 tuning of issue 5
-#: (module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
-TUNINGS = ("limits", "recovery", "trim", "trim_only", "trim_contract", "p6", "thesis")
+#: ``heat_pending_contraction`` (:data:`TRIM_CONTRACT`), "trim_contract_hold" that with
+#: the zone selector's ``hold_after_free_cooling`` (:data:`TRIM_CONTRACT_HOLD`), "p6" the
+#: P6 tuning of issue 5 (module docstring), "thesis" thesis 9.1 / MODEL.md 9
+#: (:func:`tuning_kwargs`)
+TUNINGS = ("limits", "recovery", "trim", "trim_only", "trim_contract", "trim_contract_hold",
+           "p6", "thesis")
 #: the "recovery" tuning's changes to the limits (issue 15, for estimates that go wrong on
 #: a perturbed wire; measured on the control benchmark, README: not better overall, hence
 #: not the default): VariablePidGains fields, ZoneSelector arguments
@@ -257,6 +260,11 @@ TRIM_ONLY = {"gains": dict(TRIM["gains"]), "options": dict(TRIM["options"]),
 TRIM_CONTRACT = {"gains": dict(TRIM["gains"]),
                  "options": {**TRIM["options"], "heat_pending_contraction": True},
                  "zone_selector": {}}
+#: the "trim_contract_hold" tuning's changes to the limits (issue 15): :data:`TRIM_CONTRACT`
+#: with the zone selector's ``hold_after_free_cooling`` (an elongation that reaches r in
+#: zone e is held, as one in b)
+TRIM_CONTRACT_HOLD = {"gains": dict(TRIM["gains"]), "options": dict(TRIM_CONTRACT["options"]),
+                      "zone_selector": {"hold_after_free_cooling": True}}
 #: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
 #: control benchmark against the physical limits (issue 15,
 #: ``sma_controller.experiments.protocols_control_bench``); "p6" is the tuning of issue 5 (this
@@ -271,7 +279,8 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
         return {"gains": VariablePidGains(), "options": VariablePidOptions(),
                 "zone_selector": {}}
     changes = {"recovery": RECOVERY, "trim": TRIM, "trim_only": TRIM_ONLY,
-               "trim_contract": TRIM_CONTRACT}.get(name)
+               "trim_contract": TRIM_CONTRACT,
+               "trim_contract_hold": TRIM_CONTRACT_HOLD}.get(name)
     if changes is not None:  # the limits with the tuning's changes
         return {"gains": VariablePidGains().replace(**changes["gains"]),
                 "options": VariablePidOptions(**changes.get("options", {})),

@@ -82,9 +82,10 @@ CONTROLLERS = ("variable", "fixed", "ideal")
 #: "trim": the variable PID with ``--tuning trim`` (protocols_control.TRIM)
 #: "trim_only": the variable PID with ``--tuning trim_only`` (protocols_control.TRIM_ONLY)
 #: "trim_contract": the variable PID with ``--tuning trim_contract``
-#: (protocols_control.TRIM_CONTRACT)
+#: (protocols_control.TRIM_CONTRACT); "trim_contract_hold": ``--tuning trim_contract_hold``
+#: (protocols_control.TRIM_CONTRACT_HOLD)
 ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery", "trim",
-                   "trim_only", "trim_contract", "adaptive")
+                   "trim_only", "trim_contract", "trim_contract_hold", "adaptive")
 ADAPTIVE_CORRECTIONS = ("dT_A", "dT_M")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
          "seeds": (1,), "controllers": ("variable", "fixed", "ideal", "thesis")}
@@ -176,7 +177,8 @@ def case_key(case: dict[str, Any]) -> str:
 def _kind_and_tuning(controller: str) -> tuple[str, str]:
     if controller == "thesis":
         return "variable", "thesis"
-    if controller in ("p6", "recovery", "trim", "trim_only", "trim_contract"):
+    if controller in ("p6", "recovery", "trim", "trim_only", "trim_contract",
+                      "trim_contract_hold"):
         return "variable", controller
     if controller == "adaptive":
         return "variable", pc.DEFAULT_TUNING
@@ -186,7 +188,7 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
 def tuning_fingerprint(controller: str) -> str | None:
     """A short hash of the variable PID's gains, options and zone selector arguments of
     ``controller`` ("variable", "thesis", "p6", "recovery", "trim", "trim_only",
-    "trim_contract"; None for the others): a
+    "trim_contract", "trim_contract_hold"; None for the others): a
     cached result made with other values (the library defaults changed since) is not
     reused."""
     kind, tuning = _kind_and_tuning(controller)
@@ -431,7 +433,7 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
     colors = {"variable": "tab:red", "fixed": "tab:blue", "ideal": "tab:green",
               "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown",
               "trim": "tab:olive", "trim_only": "tab:pink",
-              "trim_contract": "tab:gray",
+              "trim_contract": "tab:gray", "trim_contract_hold": "black",
               "adaptive": "tab:cyan"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)

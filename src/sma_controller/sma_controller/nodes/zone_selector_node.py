@@ -29,10 +29,12 @@ selector is reset.
 Parameters: the ZoneSelector's (``derivative_cutoff_hz``, ``hold_s``, ``xi_tolerance``,
 ``strain_rate_cutoff_hz``, ``strain_rate_deadband``, ``use_estimator_zone``,
 ``hold_after_cooling``, ``error_deadband``, ``heat_when_too_long``, ``leave_hold_beyond``,
-``hold_after_free_heating``; changeable at run time, the selector's filter states are
+``hold_after_free_heating``, ``hold_after_free_cooling``; changeable at run time, the
+selector's filter states are
 kept; the defaults are the ZoneSelector's, i.e. the P6 tuning ``hold_after_cooling:
 true``, ``error_deadband: 5e-4`` and issue 15's ``heat_when_too_long: true``, with
-``leave_hold_beyond: 0.0`` and ``hold_after_free_heating: false`` (issue 15's "recovery"
+``leave_hold_beyond: 0.0``, ``hold_after_free_heating: false`` and
+``hold_after_free_cooling: false`` (issue 15's "recovery"
 tuning sets 1e-3 and true, its "trim" tuning 0.0 and true): set the first three to false,
 0.0 and false (:data:`sma_controller.control.zones.THESIS_ZONE_SELECTOR`) for the MODEL.md
 section 9 table exactly), ``sample_time`` (the selector's dt; ``model.t_s`` is not used) and the
@@ -99,6 +101,9 @@ SELECTOR_SPECS = [
     ParamSpec("hold_after_free_heating", _D["hold_after_free_heating"], "extension (issue "
               "15): zone d goes on while e < 0 and enters h at the reference, as a does; "
               "false (the default, MODEL.md 9): d becomes e inside the error deadband"),
+    ParamSpec("hold_after_free_cooling", _D["hold_after_free_cooling"], "extension (issue "
+              "15): zone h is also entered from e when the error reaches 0 after an "
+              "elongation (as from b or c); false (the default, MODEL.md 9): never from e"),
 ]
 SELECTOR_KEYS = tuple(s.name for s in SELECTOR_SPECS)
 

@@ -879,7 +879,9 @@ class VariablePid:
             self._start_hold(est)
             self._h_phase = "hold"
             if o.approach:
-                if self._last_zone in (ControlZone.B, ControlZone.C):
+                # from e only with the zone selector's hold_after_free_cooling: an
+                # elongation that reached r in free cooling, entered as from b/c
+                if self._last_zone in (ControlZone.B, ControlZone.C, ControlZone.E):
                     if self._cool_error(e) > tol or self._trim_short():
                         self._h_phase = "cool"
                 elif (o.return_after_free_heating and self._last_zone == ControlZone.D

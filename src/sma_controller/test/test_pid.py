@@ -789,6 +789,25 @@ def test_pending_contraction_is_heated_at_the_ceiling_in_b():
     assert v < 0.2 and pid.status().mode != "full"
 
 
+def test_pending_contraction_stops_where_the_raw_measurement_crosses_r():
+    # the filtered errors lag a fast contraction: on a tick whose raw measured error says
+    # the wire is already past r the ceiling stops (b's law, or 0 V in h), and comes back
+    # while the move is still pending and the raw measurement says too long again
+    pid = _held(PENDING)
+    pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
+    assert pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136) == 1.0
+    v = pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=1e-5, reference=0.0136)
+    assert v < 0.2 and pid.status().mode != "full"
+    assert pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136) == 1.0
+    pid = _held(PENDING)
+    assert pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4,
+                      reference=0.0136) == 1.0
+    v = pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=1e-5, reference=0.0136)
+    assert v == 0.0 and pid.status().mode == "approach"
+    assert pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4,
+                      reference=0.0136) == 1.0
+
+
 def test_pending_contraction_across_a_reference_step_inside_the_hold():
     # the zone selector keeps h on a step inside its deadband when the estimator sees no
     # transformation: the hold (dead zone 1.5e-4, the trim's 3e-4 after the move reached

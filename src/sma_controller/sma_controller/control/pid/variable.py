@@ -434,10 +434,14 @@ class VariablePidOptions:
     ``reference``) whose bias-corrected error e_T (VariablePidGains, the measured trim's)
     was negative at its start, that has not reached r (the trim's "reached"), with the
     estimated error e and e_T both below -d_R. Then b and c (cooling zones), e (free
-    cooling) and a hold (zone h in its hold proper) give the ceiling: in b/c/e until the
-    move is no longer pending (the zone selector then gives a, and a and h end the
-    contraction as they end any), in h as the approach's heat phase (to r -
-    ``contraction_overshoot``, then the return at 0 V). Why: a contraction inside the zone
+    cooling) and a hold (zone h in its hold proper) give the ceiling on the ticks whose raw
+    measured error also says the wire is too long (the filtered errors lag a fast
+    contraction): in b/c/e their own laws on the other ticks and once the move
+    is no longer pending (the zone selector then gives a, and a and h end the
+    contraction as they end any), in h 0 V on the other ticks and the approach's return
+    at 0 V once it is no longer pending (a contraction aimed at r -
+    ``contraction_overshoot`` at the ceiling overshot by 1.3-1.5e-3 where the wire sits at
+    its austenite start, tuning seed 13). Why: a contraction inside the zone
     selector's 5e-4 deadband from a hold (which sits on the cooling side of the
     hysteresis) stays in b or h, whose laws heat it through the hysteresis by their
     integrals only: a 1.6e-4 step took 55x its 0.31 s bang-bang time with the measured
@@ -803,7 +807,7 @@ class VariablePid:
             mode = "approach" if self._carry == "return" else "hold"
             kp, ki, kd = 0.0, 0.0, 0.0
         elif (zone_e in (ControlZone.B, ControlZone.C, ControlZone.E)
-              and self._contraction_pending(e)):
+              and self._contraction_pending(e) and self._still_long()):
             v = self._at_ceiling(v_max)  # heat_pending_contraction (VariablePidOptions)
             mode = "full"
             kp, ki, kd = 0.0, 0.0, 0.0
@@ -891,9 +895,14 @@ class VariablePid:
                     self._h_phase = "heat"
                 elif o.contraction_overshoot > 0.0:
                     self._h_phase = "return"
-        if (o.approach and self._h_phase == "hold" and self._contraction_pending(e)
-                and self._heat_error(e) < o.contraction_overshoot - tol):
-            self._h_phase = "heat"  # heat_pending_contraction (VariablePidOptions)
+        if o.approach and self._h_phase == "hold" and self._contraction_pending(e):
+            self._h_phase = "contract"  # heat_pending_contraction (VariablePidOptions)
+        if self._h_phase == "contract":
+            if self._contraction_pending(e):
+                if self._still_long():
+                    return self._at_ceiling(v_max)
+                return self._p_only(0.0, 0.0, v_max)
+            self._h_phase = "return"
         # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
         if self._h_phase == "heat":
             if self._heat_error(e) < o.contraction_overshoot - tol:
@@ -1006,6 +1015,18 @@ class VariablePid:
         d = self._gains.hold_trim_reach
         sign = self._move_sign if self._move_sign != 0 else (et > 0.0) - (et < 0.0)
         return sign < 0 and e < -d and et < -d
+
+    def _still_long(self) -> bool:
+        """``heat_pending_contraction``: the tick's raw measured error says the wire is
+        still too long (e_m < 0; True without a measured error). The ceiling of a pending
+        contraction stops on it, not on the filtered errors: at the austenite start of a
+        wire at 2.7 % strain the contraction runs at 1.4e-2 /s, and the 2 Hz filter's
+        80 ms lag ended it 1.2e-3 past r (control-bench, warm2, h = 5, tuning seed 13, the
+        third step). Near r the noise (8.8e-5 std) makes it a ceiling on most ticks, off
+        on the others; against -``hold_trim_reach`` instead of 0 a 1.1e-4 step (bang-bang
+        25 ms) took 5.2x its bang-bang time (the fourth step there)."""
+        em = self._em
+        return em is None or em < 0.0
 
     def _trim_short(self) -> bool:
         """With the measured trim (``hold_ki_trim`` > 0): the bias-corrected error says

@@ -791,8 +791,9 @@ def test_pending_contraction_is_heated_at_the_ceiling_in_b():
 
 def test_pending_contraction_stops_where_the_raw_measurement_crosses_r():
     # the filtered errors lag a fast contraction: on a tick whose raw measured error says
-    # the wire is already past r the ceiling stops (b's law, or 0 V in h), and comes back
-    # while the move is still pending and the raw measurement says too long again
+    # the wire is already past r (in h: past r - contraction_overshoot, the heat phase's
+    # aim) the ceiling stops (b's law, or 0 V in h), and comes back while the move is
+    # still pending and the raw measurement says too long again
     pid = _held(PENDING)
     pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
     assert pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136) == 1.0
@@ -803,6 +804,8 @@ def test_pending_contraction_stops_where_the_raw_measurement_crosses_r():
     assert pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4,
                       reference=0.0136) == 1.0
     v = pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=1e-5, reference=0.0136)
+    assert v == 1.0  # past r, not yet past r - 6e-4
+    v = pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=7e-4, reference=0.0136)
     assert v == 0.0 and pid.status().mode == "approach"
     assert pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4,
                       reference=0.0136) == 1.0

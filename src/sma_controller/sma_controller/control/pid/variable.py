@@ -426,22 +426,29 @@ class VariablePidOptions:
     (80 ms behind it) overshot by 1.7e-3 (control-bench, rho+5_epsL-5, 200 MPa, h = 5,
     random seed 3, the last step).
 
-    ``heat_pending_contraction`` (issue 15, default off; on in the "trim_contract" tuning
-    of ``sma_controller.experiments.protocols_control``): a contraction that has not
+    ``heat_pending_contraction`` (issue 15, default off; on in the "trim_contract" and
+    "trim_contract_hold" tunings of ``sma_controller.experiments.protocols_control``): a
+    contraction that has not
     reached r is heated at the ceiling in the zones whose law cannot contract the wire.
     A *pending contraction*: a move (since the controller left its hold, or since a step
     of r larger than ``VariablePidGains.hold_trim_reach`` d_R, :meth:`VariablePid.update`'s
     ``reference``) whose bias-corrected error e_T (VariablePidGains, the measured trim's)
     was negative at its start, that has not reached r (the trim's "reached"), with the
-    estimated error e and e_T both below -d_R. Then b and c (cooling zones), e (free
-    cooling) and a hold (zone h in its hold proper) give the ceiling on the ticks whose raw
-    measured error also says the wire is too long (the filtered errors lag a fast
-    contraction): in b/c/e their own laws on the other ticks and once the move
-    is no longer pending (the zone selector then gives a, and a and h end the
-    contraction as they end any), in h 0 V on the other ticks and the approach's return
-    at 0 V once it is no longer pending (a contraction aimed at r -
-    ``contraction_overshoot`` at the ceiling overshot by 1.3-1.5e-3 where the wire sits at
-    its austenite start, tuning seed 13). Why: a contraction inside the zone
+    estimated error e and e_T both below -d_R. Then b and c (cooling zones) and e (free
+    cooling) give the ceiling on the ticks whose raw measured error e_m also says the
+    wire is too long (e_m < 0; their own laws on the other ticks and once the move is no
+    longer pending: the zone selector then gives a, and a and h end the contraction as
+    they end any), and a hold (zone h in its hold proper) starts the approach's heat
+    phase (to r - ``contraction_overshoot``, then the return at 0 V) with its ceiling on
+    the ticks where e_m < ``contraction_overshoot`` (0 V on the others). The raw
+    measurement, because the filtered errors lag a fast contraction: where the wire sits
+    at its austenite start (2.7 % strain) it contracts at 1.4e-2 /s, and ended on the
+    filtered errors the heat phase overshot by 1.3-1.5e-3 and the ceiling in e by
+    1.2e-3 (tuning seed 13, warm2 and rho+5_epsL-5). Ending the ceiling in h where the
+    move is no longer pending (at r, not r - ``contraction_overshoot``) left the wire
+    1.2e-4 short of r where the estimate leads (cold2), and the hold after it, on the
+    cooling side of the hysteresis, let the wire elongate back (tuning seed 12). Why
+    the option: a contraction inside the zone
     selector's 5e-4 deadband from a hold (which sits on the cooling side of the
     hysteresis) stays in b or h, whose laws heat it through the hysteresis by their
     integrals only: a 1.6e-4 step took 55x its 0.31 s bang-bang time with the measured
@@ -895,14 +902,15 @@ class VariablePid:
                     self._h_phase = "heat"
                 elif o.contraction_overshoot > 0.0:
                     self._h_phase = "return"
-        if o.approach and self._h_phase == "hold" and self._contraction_pending(e):
+        if (o.approach and self._h_phase == "hold" and self._contraction_pending(e)
+                and self._heat_error(e) < o.contraction_overshoot - tol):
             self._h_phase = "contract"  # heat_pending_contraction (VariablePidOptions)
-        if self._h_phase == "contract":
-            if self._contraction_pending(e):
-                if self._still_long():
+        if self._h_phase == "contract":  # the heat phase, its ceiling on the raw measurement
+            if self._heat_error(e) < o.contraction_overshoot - tol:
+                if self._still_long(o.contraction_overshoot - tol):
                     return self._at_ceiling(v_max)
                 return self._p_only(0.0, 0.0, v_max)
-            self._h_phase = "return"
+            self._h_phase = "return" if o.contraction_overshoot > 0.0 else "hold"
         # approach phases (VariablePidOptions): ceiling or 0 V until the move is complete
         if self._h_phase == "heat":
             if self._heat_error(e) < o.contraction_overshoot - tol:
@@ -1016,17 +1024,16 @@ class VariablePid:
         sign = self._move_sign if self._move_sign != 0 else (et > 0.0) - (et < 0.0)
         return sign < 0 and e < -d and et < -d
 
-    def _still_long(self) -> bool:
-        """``heat_pending_contraction``: the tick's raw measured error says the wire is
-        still too long (e_m < 0; True without a measured error). The ceiling of a pending
-        contraction stops on it, not on the filtered errors: at the austenite start of a
-        wire at 2.7 % strain the contraction runs at 1.4e-2 /s, and the 2 Hz filter's
-        80 ms lag ended it 1.2e-3 past r (control-bench, warm2, h = 5, tuning seed 13, the
-        third step). Near r the noise (8.8e-5 std) makes it a ceiling on most ticks, off
-        on the others; against -``hold_trim_reach`` instead of 0 a 1.1e-4 step (bang-bang
-        25 ms) took 5.2x its bang-bang time (the fourth step there)."""
+    def _still_long(self, aim: float = 0.0) -> bool:
+        """``heat_pending_contraction``: the tick's raw measured error e_m is below ``aim``
+        (0: the wire still too long; True without a measured error). The ceiling of a
+        pending contraction stops on it, not on the filtered errors (VariablePidOptions:
+        their lag let a fast contraction run 1.2e-3 past r). Near the aim the noise
+        (8.8e-5 std) makes it a ceiling on most ticks, off on the others; against
+        -``hold_trim_reach`` instead of 0 a 1.1e-4 step (bang-bang 25 ms) took 5.2x its
+        bang-bang time (control-bench, warm2, h = 5, tuning seed 13, the second step)."""
         em = self._em
-        return em is None or em < 0.0
+        return em is None or em < aim
 
     def _trim_short(self) -> bool:
         """With the measured trim (``hold_ki_trim`` > 0): the bias-corrected error says

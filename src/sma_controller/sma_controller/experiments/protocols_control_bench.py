@@ -175,10 +175,7 @@ def case_key(case: dict[str, Any]) -> str:
 
 
 def _kind_and_tuning(controller: str) -> tuple[str, str]:
-    if controller == "thesis":
-        return "variable", "thesis"
-    if controller in ("p6", "recovery", "trim", "trim_only", "trim_contract",
-                      "trim_contract_hold"):
+    if controller in pc.TUNINGS:  # the variable PID with that --tuning (thesis, p6, ...)
         return "variable", controller
     if controller == "adaptive":
         return "variable", pc.DEFAULT_TUNING
@@ -187,10 +184,9 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
 
 def tuning_fingerprint(controller: str) -> str | None:
     """A short hash of the variable PID's gains, options and zone selector arguments of
-    ``controller`` ("variable", "thesis", "p6", "recovery", "trim", "trim_only",
-    "trim_contract", "trim_contract_hold"; None for the others): a
-    cached result made with other values (the library defaults changed since) is not
-    reused."""
+    ``controller`` ("variable", "adaptive" or a tuning of ``protocols_control.TUNINGS``;
+    None for the others): a cached result made with other values (the library defaults
+    changed since) is not reused."""
     kind, tuning = _kind_and_tuning(controller)
     if kind != "variable":
         return None

@@ -246,3 +246,9 @@ def test_the_bags_estimator_gives_the_base_wire_and_the_priors(tmp_path, noisy_r
     rec = json.loads((tmp_path / "w.yaml.json").read_text())
     assert rec["sigma_prior"] == [190.0, 10.0] and rec["base"] == "thesis"
     assert Parameters.from_yaml(out).A_S == BASE.A_S
+
+
+def test_refuses_unknowns_it_does_not_know(tmp_path):
+    with pytest.raises(SystemExit, match="--unknowns: calibration unknowns: \\['E'\\]"):
+        calibrate.main(["--bag", str(tmp_path), "--out", str(tmp_path / "w.yaml"),
+                        "--unknowns", "sigma,E"])

@@ -111,3 +111,11 @@ def test_bounds_and_strategies() -> None:
     for f in (staged, multi):
         assert dict(zip(f.names, f.z))["A_S_A_F"] == pytest.approx(1.0, abs=0.05)
     assert len(staged.starts) == 1 and len(multi.starts) == 2
+
+
+def test_unknowns_parse_from_a_list_or_all():
+    assert insitu.parse_unknowns(" all ") == list(insitu.DEFAULT_UNKNOWNS)
+    assert insitu.parse_unknowns("sigma, h,eps_L") == ["sigma", "h", "eps_L"]
+    for bad in ("sigma,E", "", "all,sigma"):
+        with pytest.raises(ValueError, match="calibration unknowns"):
+            insitu.parse_unknowns(bad)

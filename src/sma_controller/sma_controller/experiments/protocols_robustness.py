@@ -273,17 +273,10 @@ def case_spec(name: str, run: dict[str, Any], seed: int) -> CaseSpec:
 
 def calibration_unknowns(text: str) -> list[str]:
     """The calibration's unknowns from a comma-separated list ("all": sigma, h and every
-    spread of SPREADS)."""
-    from sma_plant.identify.insitu import DEFAULT_UNKNOWNS
+    spread of SPREADS): :func:`sma_plant.identify.insitu.parse_unknowns`."""
+    from sma_plant.identify.insitu import parse_unknowns
 
-    names = [n.strip() for n in str(text).split(",") if n.strip()]
-    if names == ["all"]:
-        return list(DEFAULT_UNKNOWNS)
-    bad = [n for n in names if n not in DEFAULT_UNKNOWNS]
-    if bad or not names:
-        raise ValueError(f"calibration unknowns: {bad or text!r} not in "
-                         f"{list(DEFAULT_UNKNOWNS)}")
-    return names
+    return parse_unknowns(text)
 
 
 def calibration_windows(value: Any) -> list[float]:

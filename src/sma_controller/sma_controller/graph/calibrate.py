@@ -215,14 +215,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     from sma_plant.identify import insitu
     from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE
 
-    if args.unknowns.strip() == "all":
-        names = list(insitu.DEFAULT_UNKNOWNS)
-    else:
-        names = [n.strip() for n in args.unknowns.split(",") if n.strip()]
-        bad = [n for n in names if n not in insitu.DEFAULT_UNKNOWNS]
-        if bad or not names:
-            raise SystemExit(f"--unknowns: {bad or args.unknowns!r} not in "
-                             f"{list(insitu.DEFAULT_UNKNOWNS)}")
+    try:
+        names = insitu.parse_unknowns(args.unknowns)
+    except ValueError as exc:
+        raise SystemExit(f"--unknowns: {exc}") from None
     try:
         data = read_samples(args.bag, args.namespace)
         est = data.estimator

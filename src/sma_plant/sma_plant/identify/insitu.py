@@ -74,6 +74,19 @@ def replay(voltages: np.ndarray, params: Parameters, sigma: float, h: float,
     return y, t1
 
 
+def parse_unknowns(text: str) -> list[str]:
+    """The calibration's unknowns from a comma-separated list of sigma, h and names of
+    SPREADS ("all": :data:`DEFAULT_UNKNOWNS`); ValueError naming the unknown ones."""
+    names = [n.strip() for n in str(text).split(",") if n.strip()]
+    if names == ["all"]:
+        return list(DEFAULT_UNKNOWNS)
+    bad = [n for n in names if n not in DEFAULT_UNKNOWNS]
+    if bad or not names:
+        raise ValueError(f"calibration unknowns: {bad or text!r} not in "
+                         f"{list(DEFAULT_UNKNOWNS)}")
+    return names
+
+
 class Problem:
     """The MAP problem of the module docstring on one window of data.
 
@@ -515,4 +528,5 @@ def window_data(ticks: Sequence[int], voltages: Sequence[float], strain: Sequenc
 
 
 __all__ = ["CalibrationDataError", "DEFAULT_UNKNOWNS", "Fit", "Problem", "STRATEGIES",
-           "WindowData", "calibrate", "levenberg_marquardt", "replay", "window_data"]
+           "WindowData", "calibrate", "levenberg_marquardt", "parse_unknowns", "replay",
+           "window_data"]

@@ -12,7 +12,8 @@ def test_cases_are_json_and_run_one_is_module_level():
     work = cases((200.0,), 5.0)
     assert json.loads(json.dumps(work)) == work
     kinds = {(c["kind"], c["memory"]) for c in work}
-    assert kinds == {(k, m) for k in ("dither", "loop") for m in ("return_point", "zone_entry")}
+    assert kinds == {(k, m) for k in ("dither", "loop")
+                     for m in ("return_point", "zone_entry", "return_point_crossing")}
     r = run_one(work[0])
     assert r["case"] == work[0] and 0.0 <= r["xi"] <= 1.0
     json.dumps(r)
@@ -29,6 +30,8 @@ def test_memory_protocol_short_run(tmp_path, capsys):
     m = doc["metrics"]
     assert m["summary"]["return_point"]["dither_all_within"]
     assert m["summary"]["return_point"]["loop_all_within"]
+    assert m["summary"]["return_point_crossing"]["dither_all_within"]
+    assert m["summary"]["return_point_crossing"]["loop_all_within"]
     assert not m["summary"]["zone_entry"]["dither_all_within"]
     assert not m["summary"]["zone_entry"]["loop_all_within"]
     assert sorted(doc["figures"]) == ["memory_dither.png", "memory_loop.png"]

@@ -31,4 +31,4 @@
     executor: events
     model:
       parameter_set: thesis    # must match the plant (or the real wire's identified set)
-      memory: return_point     # MODEL.md 6: return_point (resume a law's anchor, forward only) | zone_entry (thesis rule)
+      memory: return_point     # MODEL.md 6: return_point (resume a law's anchor, forward only) | zone_entry (thesis rule) | return_point_crossing (issue 14)

@@ -402,16 +402,24 @@ def test_return_point_jacobian_matches_central_differences(name, advancing, disc
         assert xn[0] == pytest.approx(xnone[0], abs=1e-12)
 
 
-def test_return_point_estimator_resumes_its_own_anchor():
-    """The estimator keeps the plant's rule on its own trajectory: an interrupted heating
+@pytest.mark.parametrize("memory", ["return_point", "return_point_crossing"])
+def test_return_point_estimator_resumes_its_own_anchor(memory):
+    """The estimator keeps the plant's rule on its own trajectory (both return-point
+    rules; on return_point_crossing its anchor at the austenite window's start is the
+    plant's: the prediction is the plant's to 1e-7 in xi and 1e-9 in strain, measured
+    1.0e-8 / 6.7e-10, from the first step inside the window, whose small catch-up to the
+    law the plant's Heun step and the estimator's transition heat differently): an
+    interrupted heating
     (0.5 s at 0 V inside the austenite window) resumes the law (one anchor). Its
     prediction from the true state is the plant's until the pause; the step on which the
     reheating wire passes the law's reach again is not split by the estimator (the plant
     splits it where the latent heat starts), which leaves a difference of about 2e-3 in xi
     in pure prediction (no measurement); the measurement update removes it."""
-    plant = Actuator(P, sigma=200.0, h=15.0, noise=False)
-    est = StateEstimator(P, sigma0=200.0, h0=15.0)
-    assert est.memory_rule == "return_point"
+    plant = Actuator(P, sigma=200.0, h=15.0, noise=False, memory=memory)
+    est = StateEstimator(P, sigma0=200.0, h0=15.0, memory=memory)
+    assert est.memory_rule == memory
+    assert est.laws.crossing == (memory == "return_point_crossing")
+    tol_xi, tol_strain = (1e-9, 1e-11) if memory == "return_point" else (1e-7, 1e-9)
     v_prev = 0.0
     anchors = []
     t_pause = None
@@ -421,8 +429,8 @@ def test_return_point_estimator_resumes_its_own_anchor():
         e = est.predict_only(v_prev)
         st = plant.state
         if t_pause is None or t < t_pause + 0.5:
-            assert e.xi == pytest.approx(st.xi, abs=1e-9)
-            assert e.strain == pytest.approx(st.strain, abs=1e-11)
+            assert e.xi == pytest.approx(st.xi, abs=tol_xi)
+            assert e.strain == pytest.approx(st.strain, abs=tol_strain)
         else:
             worst = max(worst, abs(e.xi - st.xi))
         if est.laws.law == ZONE_AUSTENITE:
@@ -438,7 +446,7 @@ def test_return_point_estimator_resumes_its_own_anchor():
 
 
 
-@pytest.mark.parametrize("memory", ["return_point", "zone_entry"])
+@pytest.mark.parametrize("memory", ["return_point", "zone_entry", "return_point_crossing"])
 def test_estimator_under_dither_follows_the_plant(memory):
     """A +-50 % tick-by-tick dither of V^2 in the austenite window, 30 s, the filter with
     measurements: the estimated strain and xi stay on the plant's on both rules (the

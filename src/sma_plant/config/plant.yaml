@@ -29,4 +29,4 @@
     executor: events           # events | single | lean
     model:
       parameter_set: thesis    # thesis (Table 4) | dsc (Table 1); model.<field> overrides it
-      memory: return_point     # MODEL.md 6: return_point (resume a law's anchor, forward only) | zone_entry (thesis rule)
+      memory: return_point     # MODEL.md 6: return_point (resume a law's anchor, forward only) | zone_entry (thesis rule) | return_point_crossing (issue 14)

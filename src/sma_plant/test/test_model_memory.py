@@ -35,8 +35,10 @@ from sma_plant.model.dither import (
 )
 from sma_plant.model import (
     MEMORY_RETURN_POINT,
+    MEMORY_RETURN_POINT_CROSSING,
     MEMORY_RULES,
     MEMORY_ZONE_ENTRY,
+    RETURN_POINT_RULES,
     ZONE_AUSTENITE,
     ZONE_NONE,
     ZONE_STRESS_MARTENSITE,
@@ -63,7 +65,9 @@ def mid_window_v2_of(sigma: float, window: str) -> float:
 
 
 def test_memory_rules_and_default():
-    assert MEMORY_RULES == (MEMORY_RETURN_POINT, MEMORY_ZONE_ENTRY)
+    assert MEMORY_RULES == (MEMORY_RETURN_POINT, MEMORY_ZONE_ENTRY,
+                            MEMORY_RETURN_POINT_CROSSING)
+    assert RETURN_POINT_RULES == (MEMORY_RETURN_POINT, MEMORY_RETURN_POINT_CROSSING)
     assert Actuator(P).memory_rule == MEMORY_RETURN_POINT
     for bad in ("thesis", "", None, 1):
         with pytest.raises(ValueError, match="memory"):
@@ -72,10 +76,16 @@ def test_memory_rules_and_default():
             check_memory(bad)
 
 
+#: (sigma, window, memory) of the dither test: both windows at three loads on the
+#: return-point and thesis rules, at 200 MPa on return_point_crossing (the same law but for
+#: the anchor of a law entered across its window's start)
+DITHER_CASES = [(s, w, m) for m in (MEMORY_RETURN_POINT, MEMORY_ZONE_ENTRY)
+                for w in ("austenite", "martensite") for s in (150.0, 200.0, 250.0)] + [
+    (200.0, w, MEMORY_RETURN_POINT_CROSSING) for w in ("austenite", "martensite")]
+
+
 @pytest.mark.timeout(900)  # 4 x 60000 steps: 5-10 s here, minutes on a loaded machine
-@pytest.mark.parametrize("memory", MEMORY_RULES)
-@pytest.mark.parametrize("window", ["austenite", "martensite"])
-@pytest.mark.parametrize("sigma", [150.0, 200.0, 250.0])
+@pytest.mark.parametrize(("sigma", "window", "memory"), DITHER_CASES)
 def test_dither_invariance_mid_window(sigma, window, memory):
     """MODEL.md 6 (a): constant, +-10 %, +-50 % tick-by-tick and 20 Hz PWM of the same
     mean V^2, 300 s: strains within 2e-4 (PWM 5e-4) on the return-point rule; the
@@ -85,7 +95,7 @@ def test_dither_invariance_mid_window(sigma, window, memory):
     # the constant input sits inside the window (mid-transformation), not at an end
     assert 0.1 < xi0 < 0.9, (xi0, T0)
     dev = {kind: abs(runs[kind]["strain"] - eps0) for kind in TOL}
-    if memory == MEMORY_RETURN_POINT:
+    if memory in RETURN_POINT_RULES:
         for kind, tol in TOL.items():
             assert dev[kind] <= tol, (kind, dev, runs)
     else:
@@ -109,7 +119,7 @@ def test_return_point_loop(branch, memory):
         assert r["T1_extreme"] - r["reversal_K"] > P.martensite_window(200.0)[0] + 1.0
     else:
         assert r["T1_extreme"] + r["reversal_K"] < P.austenite_window(200.0)[0] - 1.0
-    if memory == MEMORY_RETURN_POINT:
+    if memory in RETURN_POINT_RULES:
         assert r["xi_change_until_back"] <= 1e-12, r
         assert r["miss"] <= 1e-5, r
     else:
@@ -138,8 +148,10 @@ def _p1_windows(memory: str, sigma: float = 200.0):
 
 def test_p1_windows_are_the_same_on_both_rules():
     """MODEL.md 6 (c): the major loop is unchanged (76.4..83.6 and 71.4..56.4 degC at
-    200 MPa), and so is the whole P1 trace: with no reversal inside a window the two
-    rules integrate the same equations."""
+    200 MPa), and so is the whole P1 trace: with no reversal inside a window the
+    return-point and thesis rules integrate the same equations; return_point_crossing
+    anchors each law at its window's start instead of the first step inside (the same
+    windows, the end state within 1e-5)."""
     a_lo, a_hi = P.austenite_window(200.0)
     m_lo, m_hi = P.martensite_window(200.0)
     got = {}
@@ -148,7 +160,10 @@ def test_p1_windows_are_the_same_on_both_rules():
         assert abs(marks["a_start"] - a_lo) < 0.1 and abs(marks["a_end"] - a_hi) < 0.1
         assert abs(marks["m_start"] - m_lo) < 0.1 and abs(marks["m_end"] - m_hi) < 0.1
         got[memory] = (marks, act.state)
-    (m1, s1), (m2, s2) = got.values()
+    (m1, s1), (m2, s2) = got[MEMORY_RETURN_POINT], got[MEMORY_ZONE_ENTRY]
+    m3, s3 = got[MEMORY_RETURN_POINT_CROSSING]
+    assert s3.strain == pytest.approx(s1.strain, abs=1e-5)
+    assert s3.T1 == pytest.approx(s1.T1, abs=1e-2)
     assert m1 == pytest.approx(m2, abs=1e-9)
     assert s1.strain == pytest.approx(s2.strain, abs=1e-12)
     assert s1.T1 == pytest.approx(s2.T1, abs=1e-9)
@@ -272,3 +287,69 @@ def test_random_dither_keeps_invariants_and_tracks_the_constant_input(
             < 1e-6
         out.append(act.state.strain)
     assert abs(out[1] - out[0]) < 5e-4, out
+
+
+# --------------------------------------------------------------------------------------
+# return_point_crossing: a law entered across its window's start is anchored at the start
+
+
+def test_window_start_anchor_moves_only_a_driver_that_crossed_the_start():
+    """:func:`window_start_anchor`: zone 1 at T_aust = A_S, zone 2 at sigma_mart =
+    sigma_S_cr, the thermal law at T1 = M_S, the detwinning at sigma = sigma_S_cr, the
+    fractions unchanged; an entry whose driver was already inside the window (or never
+    reached it) keeps its own state (the same object)."""
+    from sma_plant.model import (ZONE_CONSTANT_STRESS_MARTENSITE, ZONE_THERMAL_MARTENSITE,
+                                 window_start_anchor)
+
+    s = 200.0
+    t_in = P.A_S + s / P.C_A + 0.01  # 0.01 K inside the austenite window
+    e = Memory.at(P, t_in, s, 0.9, 0.05, 0.05)
+    a = window_start_anchor(P, ZONE_AUSTENITE, e, t_in - 0.02, s)
+    assert a is not e and a.T_aust == P.A_S and (a.xi_s, a.xi_t, a.eps) == (0.9, 0.05, 0.05)
+    assert a.T1 == pytest.approx(P.A_S + s / P.C_A, abs=1e-12)
+    assert window_start_anchor(P, ZONE_AUSTENITE, e, t_in - 0.005, s) is e  # inside before
+    # zone 2: cooling across the stress-induced martensite start
+    t_m = P.M_S + (s - P.sigma_S_cr) / P.C_M - 0.01
+    e2 = Memory.at(P, t_m, s, 0.0, 0.0, 0.01)
+    a2 = window_start_anchor(P, ZONE_STRESS_MARTENSITE, e2, t_m + 0.02, s)
+    assert a2.sigma_mart == P.sigma_S_cr and a2.T1 == pytest.approx(t_m + 0.01, abs=1e-9)
+    assert window_start_anchor(P, ZONE_STRESS_MARTENSITE, e2, t_m + 0.005, s) is e2
+    # the thermal law (low load): T1 across M_S
+    e3 = Memory.at(P, P.M_S - 0.01, 50.0, 0.0, 0.0, 0.0)
+    assert window_start_anchor(P, ZONE_THERMAL_MARTENSITE, e3, P.M_S + 0.01, 50.0).T1 == P.M_S
+    # detwinning: sigma across sigma_S_cr
+    e4 = Memory.at(P, 30.0, P.sigma_S_cr + 0.1, 0.0, 1.0, 0.0)
+    a4 = window_start_anchor(P, ZONE_CONSTANT_STRESS_MARTENSITE, e4, 30.0, P.sigma_S_cr - 0.1)
+    assert a4.sigma == P.sigma_S_cr and a4.T1 == 30.0
+    # the law's value at the anchor is the entry's fractions (continuity at the start)
+    xs, xt = fractions(P, ZONE_AUSTENITE, a.T1, s, a)[:2]
+    assert (xs, xt) == pytest.approx((0.9, 0.05), abs=1e-12)
+
+
+def _heating_end_strain(memory: str, dA: float) -> float:
+    """Strain after 4 s at 0.8 V from a rest at 70 degC into the austenite window, on a
+    wire whose A_S (and so the window's start) is moved by ``dA`` [K]."""
+    p = Parameters.from_dict({"A_S": P.A_S + dA}, P)
+    act = Actuator(p, sigma=200.0, h=H, noise=False, t_inf=70.0, memory=memory)
+    for _ in range(800):
+        s = act.step(0.8, DT)
+    assert 0.05 < s.xi < 0.5, s  # inside the window: the law is at work
+    return s.strain
+
+
+def test_crossing_rule_does_not_depend_on_where_a_step_falls():
+    """The strain after a heating into the austenite window, as A_S moves by 0.002 K
+    steps over 0.05 K (one tick at 0.8 V raises T1 by about 0.01 K): on return_point
+    it is a staircase (the law starts at the first tick inside the window and its cosine
+    runs from there: jumps of 4e-5, nothing in between), on return_point_crossing a
+    smooth function of A_S (every step the same small change, d eps / d A_S about 1e-3
+    per K)."""
+    d_as = np.linspace(0.0, 0.05, 26)
+    jumps = {}
+    for memory in (MEMORY_RETURN_POINT, MEMORY_RETURN_POINT_CROSSING):
+        y = np.array([_heating_end_strain(memory, d) for d in d_as])
+        jumps[memory] = np.abs(np.diff(y))
+    step = jumps[MEMORY_RETURN_POINT]
+    assert step.max() > 1e-5 and np.median(step) < 1e-9, step
+    cross = jumps[MEMORY_RETURN_POINT_CROSSING]
+    assert np.median(cross) > 1e-7 and cross.max() < 1.5 * np.median(cross), cross

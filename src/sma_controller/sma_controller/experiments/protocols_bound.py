@@ -85,7 +85,7 @@ from typing import Any
 import numpy as np
 from sma_plant.identify.insitu import replay
 from sma_plant.identify.spreads import SPREADS, moved
-from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters, whiten
+from sma_plant.model import DEFAULT_MEMORY, NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters, whiten
 
 from sma_controller.experiments import batch
 from sma_controller.experiments.loop import applied_voltages
@@ -122,11 +122,14 @@ def prior_std(name: str) -> float:
 
 
 def nominal_run(run: dict[str, Any] | None = None, seed: int = 1,
-                base: Parameters | None = None) -> dict[str, np.ndarray]:
+                base: Parameters | None = None,
+                memory: str = DEFAULT_MEMORY) -> dict[str, np.ndarray]:
     """The traces of the closed-loop run ``run`` (default :data:`NOMINAL_RUN`) on the
-    wire ``base`` (thesis Table 4) with the strain-only estimator."""
+    wire ``base`` (thesis Table 4) with the strain-only estimator, plant and estimator
+    on the memory rule ``memory``."""
     r = dict(NOMINAL_RUN, **(run or {}))
-    return run_case(case_spec("bound", r, seed), base or Parameters.thesis(), {})
+    return run_case(case_spec("bound", r, seed), base or Parameters.thesis(), {},
+                    memory=memory)
 
 
 def _moved_run(name: str, sign: int, frac: float, base: Parameters,
@@ -148,7 +151,8 @@ def sensitivity(case: dict[str, Any]) -> dict[str, Any]:
     out = []
     for sign in (1, -1):
         p, sigma, h = _moved_run(case["name"], sign, case["frac"], base, case["run"])
-        out.append(replay(np.asarray(case["voltages"]), p, sigma, h))
+        out.append(replay(np.asarray(case["voltages"]), p, sigma, h,
+                          memory=case.get("memory", DEFAULT_MEMORY)))
     scale = 2.0 * case["frac"]
     return {"name": case["name"], "strain": (out[0][0] - out[1][0]) / scale,
             "T1": (out[0][1] - out[1][1]) / scale}
@@ -351,19 +355,22 @@ def ideal_filter(s_strain: np.ndarray, s_t1: np.ndarray, t: np.ndarray,
 
 def information_bound(duration: float | None = None, frac: float = STEP_FRACTION,
                       seed: int = 1, jobs: int | None = 1,
-                      dask: str | None = None, draws: int = IDEAL_DRAWS) -> dict[str, Any]:
+                      dask: str | None = None, draws: int = IDEAL_DRAWS,
+                      memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
     """The bounds of the module docstring on the nominal run (``duration`` [s], default
     600; statistics after min(140 s, half the run)), and the ideal filter's statistics
-    (``draws`` noise draws per case; 0: not computed)."""
+    (``draws`` noise draws per case; 0: not computed); ``memory``: the model's memory
+    rule (MODEL.md 6), of the run and of its replays."""
     if not 0.0 < frac <= 1.0:
         raise ValueError(f"step fraction: in (0, 1], got {frac}")
     run = dict(NOMINAL_RUN)
     if duration is not None:
         run["duration"] = float(duration)
         run["transient"] = min(NOMINAL_RUN["transient"], 0.5 * float(duration))
-    t, v = applied_voltages(nominal_run(run, seed))
+    t, v = applied_voltages(nominal_run(run, seed, memory=memory))
     names = unknowns()
-    cases = [{"name": n, "frac": frac, "voltages": v.tolist(), "run": run} for n in names]
+    cases = [{"name": n, "frac": frac, "voltages": v.tolist(), "run": run, "memory": memory}
+             for n in names]
     done = batch.run_cases(sensitivity, cases, jobs=jobs, dask=dask, label="bound")
     failed = batch.failures(done)
     if failed:
@@ -392,7 +399,8 @@ def information_bound(duration: float | None = None, frac: float = STEP_FRACTION
             r = ideal_filter(s_y[:, cols], s_t1[:, cols], np.asarray(t),
                              [names[j] for j in cols], run, draws, seed, grid=False)
             ideal["mc_with_known"][n] = r["cases"]["mc"]["share_met"]
-    return {"run": run, "seed": seed, "step_fraction": frac, "unknowns": names,
+    return {"run": run, "seed": seed, "step_fraction": frac, "memory": memory,
+            "unknowns": names,
             "prior_std": {n: prior_std(n) for n in names}, "bounds": bounds,
             "sensitivity_per_prior_std": sens, "ideal_filter": ideal}
 
@@ -456,7 +464,7 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"--draws: >= 0, got {args.draws}")
     res = information_bound(args.duration, args.step_fraction, args.seed,
                             getattr(args, "jobs", 1), getattr(args, "dask", None),
-                            args.draws)
+                            args.draws, getattr(args, "memory", DEFAULT_MEMORY))
     text = summary_markdown(res)
     Path(args.out, "summary.md").write_text(text, encoding="utf-8")
     print(text, flush=True)

@@ -2,8 +2,9 @@
 
     python -m sma_controller.experiment memory --out DIR [--seconds 300] [--sigmas 150 200 250]
 
-MODEL.md section 6 (revised, issue 12). For both memory rules (``return_point``, the
-default, and the thesis's ``zone_entry``) it runs, on the no-noise plant at h = 15:
+MODEL.md section 6 (revised, issue 12). For every memory rule (``return_point``, the
+default, the thesis's ``zone_entry``, and ``return_point_crossing``, issue 14) it runs, on
+the no-noise plant at h = 15:
 
 * the dither table, MODEL.md 6 (a): at each load (150, 200, 250 MPa) and in the middle of
   each window (austenite while heating, stress-induced martensite while cooling after a
@@ -126,7 +127,8 @@ def plot(dither: list[dict[str, Any]], loop: list[dict[str, Any]], out) -> list[
 
     plt = pyplot()
     files = []
-    fig, axes = plt.subplots(1, 2, figsize=(12, 4.5), sharey=True)
+    fig, axes = plt.subplots(1, len(MEMORY_RULES), figsize=(6 * len(MEMORY_RULES), 4.5),
+                             sharey=True)
     for ax, memory in zip(axes, MEMORY_RULES):
         labels, devs = [], []
         for r in dither:

@@ -50,7 +50,7 @@ from typing import Any
 
 import numpy as np
 from sma_plant.identify.spreads import SPREADS, moved as _moved
-from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters
+from sma_plant.model import DEFAULT_MEMORY, NOISE_CUTOFF_HZ, NOISE_VARIANCE, Parameters
 
 from sma_controller.experiments import batch
 from sma_controller.experiments.protocols_ekf import (
@@ -311,8 +311,9 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
 
     opts = dict(CALIBRATION, **(case.get("calibration") or {}))
     spec = case_spec(case["name"], case, case["seed"])
+    memory = case.get("memory", DEFAULT_MEMORY)
     a0 = run_case(spec, est_params, dict(ekw), plant_params=plant_params,
-                  plant_kwargs=plant_kwargs)
+                  plant_kwargs=plant_kwargs, memory=memory)
     t, v = applied_voltages(a0)
     windows = calibration_windows(opts["window"])
     names = calibration_unknowns(opts["unknowns"])
@@ -325,11 +326,12 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
                                (spec.sigma0f, math.sqrt(spec.p0_sigma)),
                                (spec.h0f, math.sqrt(spec.p0_h)), names,
                                strategy=str(opts["strategy"]),
-                               max_iter=int(opts["max_iter"]), dt=est_params.t_s, z0=z0)
+                               max_iter=int(opts["max_iter"]), dt=est_params.t_s, z0=z0,
+                               memory=memory)
         z0 = fit.z
         run2 = dict(case, sigma0f=fit.sigma, h0f=fit.h)
         a = run_case(case_spec(case["name"], run2, case["seed"]), fit.params, dict(ekw),
-                     plant_params=plant_params, plant_kwargs=plant_kwargs)
+                     plant_params=plant_params, plant_kwargs=plant_kwargs, memory=memory)
         same = same and bool(np.array_equal(a0["voltage"], a["voltage"]))
         use = t >= window - 1e-9
         for k in out:
@@ -392,11 +394,13 @@ def run_one(case: dict[str, Any]) -> dict[str, Any]:
                                                plant_kwargs)
     else:
         a = run_case(spec, est_params, ekw, plant_params=plant_params,
-                     plant_kwargs=plant_kwargs, resistance_sensor=sensor)
+                     plant_kwargs=plant_kwargs, resistance_sensor=sensor,
+                     memory=case.get("memory", DEFAULT_MEMORY))
     m = case_metrics(a, start)
     entry = {k: case[k] for k in ("name", "group", "param", "sign", "estimator", "seed",
                                   "overrides", "plant_noise")}
     entry["statistics_from_s"] = start
+    entry["memory"] = case.get("memory", DEFAULT_MEMORY)
     if case.get("estimator_kwargs"):
         entry["estimator_kwargs"] = dict(case["estimator_kwargs"])
     entry["run"] = {k: case[k] for k in NOMINAL_RUN}
@@ -598,6 +602,9 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
             cases += monte_carlo_cases(wires, args.seed, est, run, base, base_plant)
     if not cases:
         raise ValueError(f"--cases {args.cases!r}: no case selected")
+    memory = getattr(args, "memory", DEFAULT_MEMORY)
+    for c in cases:  # the plant's and the estimator's rule (and the calibration's model)
+        c["memory"] = memory
     extra = parse_estimator_kwargs(getattr(args, "estimator_kwargs", None))
     if extra:
         for c in cases:

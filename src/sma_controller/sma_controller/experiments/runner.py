@@ -189,7 +189,9 @@ def _common_arguments(parser: argparse.ArgumentParser) -> None:
 
     g.add_argument("--memory", choices=MEMORY_RULES, default=DEFAULT_MEMORY,
                    help="transformation memory of plant and estimator (MODEL.md 6): "
-                        "return_point (default) or zone_entry (the thesis rule)")
+                        "return_point (default), zone_entry (the thesis rule) or "
+                        "return_point_crossing (laws entered across their window's start "
+                        "anchored at it)")
 
 
 def _list_protocols() -> str:

@@ -14,10 +14,11 @@ from filterpy.kalman import ExtendedKalmanFilter
 from sma_plant.model import (
     DEFAULT_MEMORY,
     FRACTION_CHANGE_TOL,
-    MEMORY_RETURN_POINT,
+    MEMORY_RETURN_POINT_CROSSING,
     NOISE_CUTOFF_HZ,
     NOISE_VARIANCE,
     REACH_TOL,
+    RETURN_POINT_RULES,
     ZONE_AUSTENITE,
     ZONE_NONE,
     ZONE_STRESS_MARTENSITE,
@@ -189,7 +190,8 @@ class StateEstimator:
     ``h_floor`` [W/(m^2 K)] the smallest h the estimate may take;
     ``use_filterpy_update``: run filterpy's general update instead of the scalar one;
     ``memory``: the memory rule of MODEL.md 6 on the estimate's own trajectory
-    (``"return_point"``, default, or the thesis's ``"zone_entry"``), see the module
+    (``"return_point"``, default, the thesis's ``"zone_entry"``, or
+    ``"return_point_crossing"``: the plant's rule of that name), see the module
     docstring; ``underweighting``, ``underweighting_ratio``: beta and the threshold of
     the measurement underweighting (:meth:`_underweighted_r`; beta 0 = the plain EKF
     update of the thesis).
@@ -208,7 +210,7 @@ class StateEstimator:
         self.params = params or Parameters.thesis()
         p = self.params
         self.memory_rule = check_memory(memory)
-        self._rp = memory == MEMORY_RETURN_POINT
+        self._rp = memory in RETURN_POINT_RULES
         if p.t_coat <= 0.0:
             raise ValueError("StateEstimator models the coated wire (t_coat > 0)")
         sigma0 = _check_number("sigma0", sigma0)
@@ -317,7 +319,10 @@ class StateEstimator:
         x[I_H] = self._h0
         self.memory = Memory.at(p, self.t_inf, s0, xs, xt, eps)
         self.kin_memory = self.memory  # the kinetics' anchor (zone-entry rule), T1 - dT
-        self.laws = LawMemory()
+        self.laws = LawMemory(crossing=self.memory_rule == MEMORY_RETURN_POINT_CROSSING)
+        #: (T1, sigma) of the estimate at the start of the previous prediction
+        #: (return_point_crossing: a law entered across its window's start)
+        self._before: tuple[float, float] | None = None
         self._kf.x = x
         self._kf.P = self._P0.copy()
         self.prediction_zone = EST_ZONE_NONE
@@ -689,6 +694,7 @@ class StateEstimator:
             # the posterior's own zone was computed with the last voltage: reuse it
             zone = self.estimate.zone if V == self.last_voltage else self.own_zone(x, V)
         laws = self.laws
+        before, self._before = self._before, (float(x[I_T1]), float(x[I_S]))
         if zone != self.prediction_zone:
             # zone change: memory from the last state before the change (MODEL.md 6); on
             # the return-point rule the constitutive reference only, and the law resumes
@@ -702,7 +708,8 @@ class StateEstimator:
                                else Memory.at(p, T1 - dT, s, xs, xt, eps))
             self.prediction_zone = zone
             if self._rp:
-                laws.activate(p, KINETICS[zone], self.kin_memory)
+                laws.activate(p, KINETICS[zone], self.kin_memory,
+                              None if before is None else (before[0] - dT, before[1]))
         if self._rp and zone != EST_ZONE_NONE:
             xn, F, laws.reach, changed = self._transition(x, V, zone, self.memory,
                                                           laws.anchor, laws.reach)
@@ -831,12 +838,13 @@ class StateEstimator:
         kf = self._kf
         return (kf.x.copy(), kf.P.copy(), self.memory.copy(), self.prediction_zone,
                 self.last_voltage, self.tick, self.estimate, self._last_transforming_tick,
-                self.laws.copy(), self.kin_memory)
+                self.laws.copy(), self.kin_memory, self._before)
 
     def _restore(self, snap) -> None:
         kf = self._kf
         (kf.x, kf.P, self.memory, self.prediction_zone, self.last_voltage, self.tick,
-         self.estimate, self._last_transforming_tick, self.laws, self.kin_memory) = snap
+         self.estimate, self._last_transforming_tick, self.laws, self.kin_memory,
+         self._before) = snap
 
     def step(self, voltage: float, strain_measured: float, zone: int | None = None) -> Estimate:
         """One tick: predict with ``voltage`` [V] (held over the last step; clamped to

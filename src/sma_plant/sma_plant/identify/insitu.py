@@ -52,7 +52,8 @@ from typing import Any
 import numpy as np
 
 from sma_plant.identify.spreads import SPREADS, wire
-from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE, Actuator, Parameters, whiten
+from sma_plant.model import (DEFAULT_MEMORY, NOISE_CUTOFF_HZ, NOISE_VARIANCE, Actuator,
+                             Parameters, check_memory, whiten)
 
 #: the strategies of :func:`calibrate`
 STRATEGIES = ("plain", "staged", "multistart")
@@ -61,11 +62,13 @@ DEFAULT_UNKNOWNS: tuple[str, ...] = ("sigma", "h", *SPREADS)
 
 
 def replay(voltages: np.ndarray, params: Parameters, sigma: float, h: float,
-           dt: float = 0.005) -> tuple[np.ndarray, np.ndarray]:
+           dt: float = 0.005, memory: str = DEFAULT_MEMORY) -> tuple[np.ndarray, np.ndarray]:
     """(strain [fraction], T1 [degC]) of a noise-free plant ``params`` (ambient its
     T_inf) at load ``sigma`` [MPa] and convection ``h`` driven by ``voltages`` [V]
-    (``voltages[k]`` held over plant step k)."""
-    plant = Actuator(params, sigma=sigma, h=h, noise=False, t_inf=params.T_inf)
+    (``voltages[k]`` held over plant step k), with the memory rule ``memory`` (MODEL.md
+    6: the data's plant's)."""
+    plant = Actuator(params, sigma=sigma, h=h, noise=False, t_inf=params.T_inf,
+                     memory=memory)
     n = len(voltages)
     y, t1 = np.empty(n), np.empty(n)
     for k in range(n):
@@ -94,14 +97,15 @@ class Problem:
     of the same length; ``base``: the wire the spreads are relative to (the
     identification's); ``sigma_prior``, ``h_prior``: (mean, standard deviation) [MPa],
     [W/(m^2 K)]; ``names``: the unknowns ("sigma", "h" and names of SPREADS; those not
-    listed stay at ``base``, sigma and h at their prior means)."""
+    listed stay at ``base``, sigma and h at their prior means); ``memory``: the memory
+    rule of the model (MODEL.md 6; :func:`replay`)."""
 
     def __init__(self, voltages: Sequence[float], strain: Sequence[float],
                  base: Parameters, sigma_prior: tuple[float, float],
                  h_prior: tuple[float, float], names: Iterable[str] = DEFAULT_UNKNOWNS,
                  dt: float = 0.005, noise_variance: float = NOISE_VARIANCE,
                  cutoff_hz: float = NOISE_CUTOFF_HZ, z_bound: float = 4.0,
-                 h_min: float = 0.5) -> None:
+                 h_min: float = 0.5, memory: str = DEFAULT_MEMORY) -> None:
         self.voltages = np.asarray(voltages, dtype=float)
         self.strain = np.asarray(strain, dtype=float)
         if self.voltages.shape != self.strain.shape or self.voltages.ndim != 1:
@@ -115,6 +119,7 @@ class Problem:
         self.sigma_prior = (float(sigma_prior[0]), float(sigma_prior[1]))
         self.h_prior = (float(h_prior[0]), float(h_prior[1]))
         self.dt = float(dt)
+        self.memory = check_memory(memory)
         self.noise_variance = float(noise_variance)
         self.cutoff_hz = float(cutoff_hz)
         m = len(self.names)
@@ -156,7 +161,7 @@ class Problem:
         """The noise-free strain of ``z`` over the window."""
         p, sigma, h = self.point(z)
         self.replays += 1
-        return replay(self.voltages, p, sigma, h, self.dt)[0]
+        return replay(self.voltages, p, sigma, h, self.dt, self.memory)[0]
 
     def residual(self, y: np.ndarray) -> np.ndarray:
         """The whitened, normalised data residual of a simulated strain ``y`` (N(0, 1)

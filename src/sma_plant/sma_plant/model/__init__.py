@@ -7,7 +7,8 @@ This module is the single place where the physics is written (``MODEL.md`` secti
 * :func:`resistance`, :func:`resistance_partials`: the electrical resistance (thesis eq. 5.31),
 * :func:`plant_zone`: the transformation zones 0-5 with the corrected conditions (MODEL.md 5),
 * :func:`fractions`: the continuous kinetics of every zone with their exact derivatives,
-* :class:`LawMemory`, :func:`forward_fractions`: the return-point memory (MODEL.md 6),
+* :class:`LawMemory`, :func:`forward_fractions`, :func:`window_start_anchor`: the
+  return-point memory (MODEL.md 6),
 * :func:`thermal_rates`: the two-node thermal model with exact latent heat (eqs. 5.29-5.35),
 * :class:`Actuator`: the simulated plant that integrates all of the above at 200 Hz,
 * :func:`lowpass_alpha`, :func:`whiten`: its measurement noise model (MODEL.md 7) and the
@@ -53,7 +54,9 @@ from sma_plant.model.kinetics import (
     fractions,
     MEMORY_RETURN_POINT,
     MEMORY_ZONE_ENTRY,
+    MEMORY_RETURN_POINT_CROSSING,
     MEMORY_RULES,
+    RETURN_POINT_RULES,
     DEFAULT_MEMORY,
     FRACTION_CHANGE_TOL,
     REACH_TOL,
@@ -61,6 +64,7 @@ from sma_plant.model.kinetics import (
     check_memory,
     law_drivers,
     forward_fractions,
+    window_start_anchor,
     LawMemory,
 )
 from sma_plant.model.constitutive import (
@@ -104,6 +108,9 @@ __all__ = [
     "fractions",
     "MEMORY_RETURN_POINT",
     "MEMORY_ZONE_ENTRY",
+    "MEMORY_RETURN_POINT_CROSSING",
+    "RETURN_POINT_RULES",
+    "window_start_anchor",
     "MEMORY_RULES",
     "DEFAULT_MEMORY",
     "FRACTION_CHANGE_TOL",

@@ -13,9 +13,10 @@ from sma_plant.model.kinetics import (
     DEFAULT_MEMORY,
     FRACTION_CHANGE_TOL,
     LawMemory,
-    MEMORY_RETURN_POINT,
+    MEMORY_RETURN_POINT_CROSSING,
     Memory,
     REACH_TOL,
+    RETURN_POINT_RULES,
     ZONE_NONE,
     check_memory,
     forward_fractions,
@@ -160,8 +161,11 @@ class Actuator:
     law resumes its own anchor unless another law changed a fraction meanwhile, and moves
     its fraction forward only, with no latent heat on a step that does not advance it;
     :class:`LawMemory`, :func:`forward_fractions`) or ``"zone_entry"`` (the thesis rule:
-    every anchor renewed at every zone change; bitwise the model before issue 12). On
-    both rules ``memory`` (the attribute) is the constitutive law's reference, renewed at
+    every anchor renewed at every zone change; bitwise the model before issue 12) or
+    ``"return_point_crossing"`` (the return-point rule with a law entered across its
+    window's start anchored at that start, :func:`window_start_anchor`: the laws do
+    not depend on where a step boundary falls; issue 14). On
+    every rule ``memory`` (the attribute) is the constitutive law's reference, renewed at
     every zone change (its expression is conserved, so the strain does not depend on it);
     ``kinetics_memory`` is the anchor the active law runs from.
     Voltages outside [0, V_SAT] or non-finite are refused with ValueError: clamping is
@@ -178,7 +182,7 @@ class Actuator:
         self.params = params or Parameters.thesis()
         p = self.params
         self.memory_rule = check_memory(memory)
-        self._rp = memory == MEMORY_RETURN_POINT
+        self._rp = memory in RETURN_POINT_RULES
         _check_finite("sigma", sigma)
         _check_positive("h", h)
         if t_inf is None:
@@ -205,7 +209,9 @@ class Actuator:
         self.xi_s, self.xi_t = rest_fractions(p, self._sigma)
         eps = rest_strain(p, self._sigma, self.xi_s, self.xi_t)
         self.memory = Memory.at(p, self.T1, self._sigma, self.xi_s, self.xi_t, eps)
-        self.laws = LawMemory()
+        self.laws = LawMemory(crossing=memory == MEMORY_RETURN_POINT_CROSSING)
+        #: (T1, sigma) at the start of the previous internal step (return_point_crossing)
+        self._before: tuple[float, float] | None = None
         self.zone = ZONE_NONE
         self._sigma_prev = self._sigma
         self._state = self._make_state(0.0, 0.0, eps)
@@ -277,6 +283,7 @@ class Actuator:
         p = self.params
         T1, T2, xs, xt = self.T1, self.T2, self.xi_s, self.xi_t
         mem = self.memory
+        before, self._before = self._before, (T1, sig_a)
         eps = strain(p, sig_a, T1, xs, xt, mem)
         r_el = resistance(p, eps, xs + xt)
         p_in, q12, q_amb = heat_flows(p, V, T1, T2, r_el, self._h, self.t_inf, self.coated)
@@ -292,7 +299,7 @@ class Actuator:
             else:
                 cand = Memory.at(p, T1, sig_a, xs, xt, eps)
             if rp:
-                anc, reach = laws.candidate(p, zone, cand)
+                anc, reach = laws.candidate(p, zone, cand, before)
                 _, _, a, b, c, d = forward_fractions(p, zone, T1, sig_a, anc, reach)[0]
             else:
                 _, _, a, b, c, d = fractions(p, zone, T1, sig_a, cand)
@@ -305,7 +312,7 @@ class Actuator:
             mem = self.memory = Memory.at(p, T1, sig_a, xs, xt, eps)
             self.zone = zone
             if rp:
-                laws.activate(p, zone, mem)
+                laws.activate(p, zone, mem, before)
         if rp and zone != ZONE_NONE:
             self._heun(V, sig_a, sig_b, dsdt, hs, zone, mem, laws.anchor, _RP_NORMAL,
                        (p_in, q12, q_amb))

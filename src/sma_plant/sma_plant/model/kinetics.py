@@ -249,7 +249,13 @@ def _project(xs: float, xt: float, dxs_dT: float, dxt_dT: float, dxs_ds: float,
 MEMORY_RETURN_POINT = "return_point"
 #: thesis 5.3.4: every anchor renewed at every zone change (kept for thesis parity)
 MEMORY_ZONE_ENTRY = "zone_entry"
-MEMORY_RULES = (MEMORY_RETURN_POINT, MEMORY_ZONE_ENTRY)
+#: MODEL.md 6's return-point rule with a law that is entered across its window's start
+#: anchored at that start, not at the first step inside the window (issue 14): the law
+#: then no longer depends on where a step boundary falls (:func:`window_start_anchor`)
+MEMORY_RETURN_POINT_CROSSING = "return_point_crossing"
+MEMORY_RULES = (MEMORY_RETURN_POINT, MEMORY_ZONE_ENTRY, MEMORY_RETURN_POINT_CROSSING)
+#: the rules with per-law anchors (:class:`LawMemory`, :func:`forward_fractions`)
+RETURN_POINT_RULES = (MEMORY_RETURN_POINT, MEMORY_RETURN_POINT_CROSSING)
 DEFAULT_MEMORY = MEMORY_RETURN_POINT
 
 #: a law "changed a fraction" when |delta xi_s| + |delta xi_t| exceeds this (MODEL.md 6)
@@ -298,6 +304,50 @@ def law_drivers(p: Parameters, zone: int, T1: float, sigma: float) -> tuple[floa
     if zone == ZONE_NONE:
         return _NO_REACH, _NO_REACH
     return sigma, _NO_REACH
+
+
+def window_start_anchor(p: Parameters, law: int, entry: Memory, before_T1: float,
+                        before_sigma: float) -> Memory:
+    """The anchor of a law renewed at the state ``entry`` when its driving variable(s)
+    (:func:`law_drivers`) crossed the start of the law's window between the state
+    (``before_T1`` [degC], ``before_sigma`` [MPa]) at the start of the previous step and
+    ``entry`` (``memory = return_point_crossing``, issue 14): ``entry`` with that driver
+    moved back to the window's start (zone 1: T_aust = A_S; zone 2: sigma_mart =
+    sigma_S_cr; the thermal law of zones 3 and 5''': T1 = M_S; zones 4, 5', 5'': sigma =
+    sigma_S_cr; 5' also T1 = M_S), the fractions unchanged (nothing transforms outside
+    the window). ``law``: a :data:`LAW_OF_ZONE` code.
+
+    Why: the zone is decided at the start of each step, so a law entered by crossing
+    its window's start is otherwise anchored up to one step's change of its driver
+    inside the window, and every cosine law of MODEL.md 5 runs from its anchor to its
+    finish: the whole transformation curve then depends on where a step boundary falls
+    (measured: jumps of 3e-5 in the strain, 25-50 in a calibration's chi^2, for 0.05
+    prior standard deviations of the wire's parameters). At the window's start the laws
+    have zero slope, so the catch-up on the first step inside is second order in that
+    overshoot. Returns ``entry`` itself when no driver crossed its start."""
+    T1, sigma = entry.T1, entry.sigma
+    moved = False
+    if law == ZONE_AUSTENITE:
+        if before_T1 - before_sigma / p.C_A <= p.A_S < entry.T_aust:
+            T1, moved = p.A_S + sigma / p.C_A, True
+    elif law == ZONE_STRESS_MARTENSITE:
+        if before_sigma - p.C_M * (before_T1 - p.M_S) <= p.sigma_S_cr < entry.sigma_mart:
+            T1, moved = p.M_S + (sigma - p.sigma_S_cr) / p.C_M, True
+    else:
+        if law in (ZONE_THERMAL_MARTENSITE, ZONE_OVERLAP_COOLING_LOADING) and (
+                before_T1 >= p.M_S > entry.T1):
+            T1, moved = p.M_S, True
+        if law in (ZONE_CONSTANT_STRESS_MARTENSITE, ZONE_OVERLAP_COOLING_LOADING,
+                   ZONE_OVERLAP_HEATING_LOADING) and before_sigma <= p.sigma_S_cr < sigma:
+            sigma, moved = p.sigma_S_cr, True
+    if not moved:
+        return entry
+    m = Memory.at(p, T1, sigma, entry.xi_s, entry.xi_t, entry.eps)
+    if law == ZONE_AUSTENITE:
+        m.T_aust = p.A_S  # exactly, not through T1's rounding
+    elif law == ZONE_STRESS_MARTENSITE:
+        m.sigma_mart = p.sigma_S_cr
+    return m
 
 
 def forward_fractions(p: Parameters, zone: int, T1: float, sigma: float, mem: Memory,
@@ -365,9 +415,13 @@ class LawMemory:
     (:class:`Actuator`) and the estimator (``sma_ekf.filter``) on their own trajectories.
     """
 
-    __slots__ = ("anchors", "stamps", "seq", "law", "anchor", "reach")
+    __slots__ = ("anchors", "stamps", "seq", "law", "anchor", "reach", "crossing")
 
-    def __init__(self) -> None:
+    def __init__(self, crossing: bool = False) -> None:
+        #: ``memory = return_point_crossing``: a renewed law whose driver crossed its
+        #: window's start since the previous step is anchored at the start
+        #: (:func:`window_start_anchor`; needs ``before`` in :meth:`activate`)
+        self.crossing = bool(crossing)
         self.anchors: dict[int, tuple[Memory, tuple[float, float]]] = {}
         self.stamps: dict[int, int] = {}
         self.seq = 0
@@ -376,13 +430,24 @@ class LawMemory:
         self.reach: tuple[float, float] = (_NO_REACH, _NO_REACH)
 
     def copy(self) -> LawMemory:
-        m = LawMemory()
+        m = LawMemory(self.crossing)
         m.anchors = dict(self.anchors)
         m.stamps = dict(self.stamps)
         m.seq, m.law, m.anchor, m.reach = self.seq, self.law, self.anchor, self.reach
         return m
 
-    def candidate(self, p: Parameters, zone: int, entry: Memory
+    def _renewed(self, p: Parameters, zone: int, entry: Memory,
+                 before: tuple[float, float] | None) -> tuple[Memory, tuple[float, float]]:
+        """(anchor, reach) of a law renewed at ``entry``; the reach is the drivers at
+        ``entry`` on either rule."""
+        anchor = entry
+        law = LAW_OF_ZONE.get(zone)
+        if self.crossing and before is not None and law is not None:
+            anchor = window_start_anchor(p, law, entry, before[0], before[1])
+        return anchor, law_drivers(p, zone, entry.T1, entry.sigma)
+
+    def candidate(self, p: Parameters, zone: int, entry: Memory,
+                  before: tuple[float, float] | None = None
                   ) -> tuple[Memory, tuple[float, float]]:
         """(anchor, reach) that :meth:`activate` would give ``zone`` at the state
         ``entry`` (a Memory of the current state), without changing anything."""
@@ -392,11 +457,14 @@ class LawMemory:
         got = self.anchors.get(law)
         if got is not None and self.stamps.get(law) == self.seq:
             return got
-        return entry, law_drivers(p, zone, entry.T1, entry.sigma)
+        return self._renewed(p, zone, entry, before)
 
-    def activate(self, p: Parameters, zone: int, entry: Memory) -> None:
+    def activate(self, p: Parameters, zone: int, entry: Memory,
+                 before: tuple[float, float] | None = None) -> None:
         """Zone change to ``zone`` at the state ``entry``: the old law is stored (its
-        stamp is the current ``seq``), the new one resumes or renews (class docstring)."""
+        stamp is the current ``seq``), the new one resumes or renews (class docstring).
+        ``before``: (T1 [degC], sigma [MPa]) at the start of the previous step, used by
+        :attr:`crossing` (:func:`window_start_anchor`)."""
         law = LAW_OF_ZONE.get(zone)
         if law == self.law:
             return  # 3 <-> 5''': the same law goes on
@@ -409,7 +477,7 @@ class LawMemory:
             return
         got = self.anchors.get(law)
         if got is None or self.stamps.get(law) != self.seq:
-            got = (entry, law_drivers(p, zone, entry.T1, entry.sigma))
+            got = self._renewed(p, zone, entry, before)
             self.anchors[law] = got
         self.law = law
         self.anchor, self.reach = got

@@ -306,8 +306,10 @@ def memory_param_spec(prefix: str = "model.") -> ParamSpec:
 
     return ParamSpec(f"{prefix}memory", DEFAULT_MEMORY,
                      "transformation memory (MODEL.md 6): return_point (resume a law's "
-                     "anchor, forward only; default) or zone_entry (the thesis: renew every "
-                     "anchor at every zone change)", choices=MEMORY_RULES, read_only=True)
+                     "anchor, forward only; default), zone_entry (the thesis: renew every "
+                     "anchor at every zone change) or return_point_crossing (return_point "
+                     "with a law entered across its window's start anchored at the start)",
+                     choices=MEMORY_RULES, read_only=True)
 
 
 def memory_from_values(values: dict[str, Any], prefix: str = "model.") -> str:

@@ -59,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--filterpy-update", action="store_true",
                     help="time filterpy's general update instead of the scalar one")
     ap.add_argument("--memory", choices=(*MEMORY_RULES, "both"), default="both",
-                    help="memory rule (MODEL.md 6); both: each, interleaved, and the ratio")
+                    help="memory rule (MODEL.md 6); both: every rule, interleaved, and each "
+                         "one's ratio to zone_entry")
     ap.add_argument("--compare", action="store_true",
                     help="strain-only vs the issue-14 variants in one run, with ratios")
     ns = ap.parse_args(argv)
@@ -86,8 +87,7 @@ def main(argv: list[str] | None = None) -> int:
     for rule in rules:
         print(f"memory = {rule}:")
         _report(ns, *bests[rule])
-    if len(rules) == 2:
-        other = next(r for r in rules if r != MEMORY_ZONE_ENTRY)
+    for other in (r for r in rules if MEMORY_ZONE_ENTRY in rules and r != MEMORY_ZONE_ENTRY):
         r_med = bests[other][0] / bests[MEMORY_ZONE_ENTRY][0]
         r_mean = (statistics.mean(bests[other][1])
                   / statistics.mean(bests[MEMORY_ZONE_ENTRY][1]))

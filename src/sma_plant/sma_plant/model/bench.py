@@ -77,7 +77,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu", type=int, default=None, help="core to pin to (default: first)")
     ap.add_argument("--voltage", type=float, default=0.8)
     ap.add_argument("--memory", choices=(*MEMORY_RULES, "both"), default="both",
-                    help="memory rule (MODEL.md 6); both: each, interleaved, and the ratio")
+                    help="memory rule (MODEL.md 6); both: every rule, interleaved, and each "
+                         "one's ratio to zone_entry")
     args = ap.parse_args(argv)
     if args.seconds <= 0 or args.repeat < 1:
         ap.error("--seconds must be > 0 and --repeat >= 1")
@@ -115,8 +116,7 @@ def main(argv: list[str] | None = None) -> int:
               f"median; wall-clock {args.seconds / wall:.0f}x with the timer overhead)")
         print(f"  target {TARGET_RTF:.0f}x: ratio {rtf / TARGET_RTF:.2f} "
               f"({'meets' if rtf >= TARGET_RTF else 'below'} target)")
-    if len(rules) == 2:
-        other = next(r for r in rules if r != MEMORY_ZONE_ENTRY)
+    for other in (r for r in rules if MEMORY_ZONE_ENTRY in rules and r != MEMORY_ZONE_ENTRY):
         ratio_mean = best[other][1] / best[MEMORY_ZONE_ENTRY][1]
         ratio_med = best[other][0] / best[MEMORY_ZONE_ENTRY][0]
         print(f"{other} / {MEMORY_ZONE_ENTRY} step time: mean {ratio_mean:.3f}, median "

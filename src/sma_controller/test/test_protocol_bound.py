@@ -36,6 +36,23 @@ def test_the_replay_reproduces_the_closed_loop_plant():
     assert np.array_equal(y, a["true_strain"])
 
 
+def test_the_bound_follows_the_memory_rule():
+    """``memory`` (the runner's ``--memory``) is the closed-loop run's and the replays'
+    rule: on return_point_crossing the replay reproduces that plant, and it is recorded."""
+    run = {"duration": 130.0, "transient": 60.0}  # the first heating enters at ~126 s
+    a = pb.nominal_run(run, memory="return_point_crossing")
+    _t, v = pb.applied_voltages(a)
+    r = pb.NOMINAL_RUN
+    y, _t1 = pb.replay(v, Parameters.thesis(), r["sigma"], r["h"],
+                       memory="return_point_crossing")
+    assert np.array_equal(y, a["true_strain"])
+    y0, _ = pb.replay(v, Parameters.thesis(), r["sigma"], r["h"])
+    assert np.max(np.abs(y - y0)) > 0.0  # the heating after the rest enters a window
+    res = pb.information_bound(duration=20.0, frac=0.05, draws=0,
+                               memory="return_point_crossing")
+    assert res["memory"] == "return_point_crossing"
+
+
 def test_at_rest_sigma_is_known_only_as_well_as_eps_L():
     # 20 s at 0 V: the strain is sigma/D_M + eps_L (+ the ambient's thermal strain); the
     # data fix that sum, so with eps_L unknown the sigma bound is the prior's combination

@@ -198,3 +198,32 @@ def test_plant_params_file(tmp_path):
     assert set(case["T1_err"]) == {"mean", "std", "max_abs"}
     assert case["sigma_err"]["mean"] < -5.0
     assert doc["model_parameters"]["values"]["eps_L"] == P.eps_L  # the estimator's set
+
+
+def test_memory_rule_reaches_plant_estimator_and_calibration(monkeypatch):
+    """``--memory`` (the runner's, MODEL.md 6) is each case's plant, estimator and
+    in-situ calibration rule, and is recorded per case."""
+    ns = dict(cases="nominal", estimator="strain_calibrated", wires=0, duration=20.0,
+              seed=1, plant_params=None, calibration_window="12")
+    assert rb.build_cases(argparse.Namespace(**ns))[0]["memory"] == "return_point"
+    case = rb.build_cases(argparse.Namespace(**ns, memory="return_point_crossing"))[0]
+    assert case["memory"] == "return_point_crossing"
+    seen = {"run": set(), "fit": set()}
+    real_run = rb.run_case
+    from sma_plant.identify import insitu
+
+    real_fit = insitu.calibrate
+
+    def run_case(*a, memory="return_point", **kw):
+        seen["run"].add(memory)
+        return real_run(*a, memory=memory, **kw)
+
+    def calibrate(*a, memory="return_point", **kw):
+        seen["fit"].add(memory)
+        return real_fit(*a, memory=memory, **dict(kw, max_iter=1))
+
+    monkeypatch.setattr(rb, "run_case", run_case)
+    monkeypatch.setattr(insitu, "calibrate", calibrate)
+    entry = rb.run_one(dict(case, calibration=dict(case["calibration"], unknowns="sigma,h")))
+    assert entry["memory"] == "return_point_crossing"
+    assert seen == {"run": {"return_point_crossing"}, "fit": {"return_point_crossing"}}

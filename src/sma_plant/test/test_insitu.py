@@ -119,3 +119,23 @@ def test_unknowns_parse_from_a_list_or_all():
     for bad in ("sigma,E", "", "all,sigma"):
         with pytest.raises(ValueError, match="calibration unknowns"):
             insitu.parse_unknowns(bad)
+
+
+def test_the_replay_and_the_problem_follow_the_memory_rule() -> None:
+    """``replay(memory=...)`` is the plant on that rule (MODEL.md 6): on a heating into
+    the austenite window return_point_crossing anchors the law at the window's start,
+    so its strain differs from return_point's there; the Problem replays with its rule
+    and refuses an unknown one."""
+    v = _voltages(13.0)
+    y0, _ = insitu.replay(v, BASE, TRUE_SIGMA, TRUE_H)
+    y1, _ = insitu.replay(v, BASE, TRUE_SIGMA, TRUE_H, memory="return_point_crossing")
+    a = Actuator(BASE, sigma=TRUE_SIGMA, h=TRUE_H, noise=False, t_inf=BASE.T_inf,
+                 memory="return_point_crossing")
+    assert [a.step(float(x)).strain for x in v] == list(y1)
+    assert 0.0 < np.max(np.abs(y1 - y0)) < 1e-3
+    prob = insitu.Problem(v, y1, BASE, SIGMA_PRIOR, H_PRIOR, ["sigma", "h"],
+                          memory="return_point_crossing")
+    assert prob.point([0.25, 0.2])[1:] == (TRUE_SIGMA, TRUE_H)
+    assert np.array_equal(prob.simulate([0.25, 0.2]), y1)
+    with pytest.raises(ValueError, match="memory"):
+        insitu.Problem(v, y1, BASE, SIGMA_PRIOR, H_PRIOR, ["sigma"], memory="thesis")

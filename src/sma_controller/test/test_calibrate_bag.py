@@ -241,7 +241,15 @@ def test_the_bags_estimator_gives_the_base_wire_and_the_priors(tmp_path, noisy_r
     assert rec["sigma_prior"] == [205.0, calibrate.SIGMA_STD]
     assert rec["h_prior"] == [13.0, calibrate.H_STD]
     assert rec["base"].startswith("the bag's estimator")
+    assert rec["memory"] == "return_point"
     assert Parameters.from_yaml(out).A_S == 50.0  # not fitted: the base's
+    bag2 = _write_bag(tmp_path / "bag2", *noisy_run, scenario=scenario.replace(
+        "      sigma0:", "      model.memory: return_point_crossing\n      sigma0:"))
+    assert calibrate.main(["--bag", str(bag2), *argv[2:]]) == 0
+    assert json.loads((tmp_path / "w.yaml.json").read_text())["memory"] == (
+        "return_point_crossing")  # the bag's estimator rule
+    assert calibrate.main([*argv, "--memory", "zone_entry"]) == 0
+    assert json.loads((tmp_path / "w.yaml.json").read_text())["memory"] == "zone_entry"
     assert calibrate.main([*argv, "--base", "thesis", "--sigma-prior", "190,10"]) == 0
     rec = json.loads((tmp_path / "w.yaml.json").read_text())
     assert rec["sigma_prior"] == [190.0, 10.0] and rec["base"] == "thesis"

@@ -27,8 +27,10 @@ Defaults from the bag when the bring-up recorded the run (custom data
 ``model.*`` (else thesis Table 4; ``--base`` a named set or a YAML), the priors of
 sigma and h are centred on the estimator's ``sigma0`` and ``h0`` (else 200 MPa and 15
 W/(m^2 K)) with the robustness benchmark's standard deviations 20 and 15 (the P5
-initial variances 400, 225), and the noise model is the estimator's
-``noise_variance`` / ``noise_cutoff_hz``.
+initial variances 400, 225), the noise model is the estimator's
+``noise_variance`` / ``noise_cutoff_hz``, and the replay's memory rule (MODEL.md 6) the
+estimator's ``model.memory`` (``--memory`` to choose; ``return_point_crossing`` gives a
+cost without the step-boundary staircase, README "Transformation memory").
 
 Outputs: ``--out`` (the calibrated wire, :meth:`sma_plant.model.Parameters.to_yaml`,
 ``model.<field>`` under ``/**``: the file ``sma_plant.identify`` writes) and beside it
@@ -173,6 +175,7 @@ def _base(spec: str | None, estimator: dict[str, Any]):
 
 def build_parser() -> argparse.ArgumentParser:
     from sma_plant.identify.insitu import STRATEGIES
+    from sma_plant.model import MEMORY_RULES
 
     ap = argparse.ArgumentParser(
         prog="python -m sma_controller.calibrate",
@@ -204,6 +207,9 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--rest", type=float, default=1.0,
                     help="seconds at 0 V required at the start (default %(default)g; 0: "
                          "no check)")
+    ap.add_argument("--memory", default=None, choices=MEMORY_RULES,
+                    help="the replay's memory rule, MODEL.md 6 (default: the bag's "
+                         "estimator model.memory, else return_point)")
     ap.add_argument("--namespace", default=None,
                     help="graph namespace (default: the recorder's)")
     ap.add_argument("--quiet", action="store_true", help="no per-iteration log")
@@ -213,7 +219,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     from sma_plant.identify import insitu
-    from sma_plant.model import NOISE_CUTOFF_HZ, NOISE_VARIANCE
+    from sma_plant.model import DEFAULT_MEMORY, NOISE_CUTOFF_HZ, NOISE_VARIANCE, check_memory
 
     try:
         names = insitu.parse_unknowns(args.unknowns)
@@ -230,6 +236,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                    (float(est.get("h0", H0)), H_STD))
         noise_variance = float(est.get("noise_variance", NOISE_VARIANCE))
         cutoff = float(est.get("noise_cutoff_hz", NOISE_CUTOFF_HZ))
+        memory = check_memory(args.memory or est.get("model.memory", DEFAULT_MEMORY))
         win = insitu.window_data(data.ticks, data.voltage_applied, data.strain,
                                  args.window, dt, commands=data.commands,
                                  fill_gaps=args.fill_gaps, min_window=args.min_window,
@@ -247,7 +254,7 @@ def main(argv: Sequence[str] | None = None) -> int:
           flush=True)
     fit = insitu.calibrate(win.voltages, win.strain, base, sigma_prior, h_prior, names,
                            strategy=args.strategy, max_iter=args.max_iter, dt=dt, log=log,
-                           noise_variance=noise_variance, cutoff_hz=cutoff)
+                           noise_variance=noise_variance, cutoff_hz=cutoff, memory=memory)
     out = Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fit.params.to_yaml(out)
@@ -261,6 +268,7 @@ def main(argv: Sequence[str] | None = None) -> int:
               "gaps_filled": [list(g) for g in win.filled], "base": base_from,
               "sigma_prior": list(sigma_prior), "h_prior": list(h_prior),
               "noise_variance": noise_variance, "noise_cutoff_hz": cutoff,
+              "memory": memory,
               "fit": fit.to_dict(), "params_file": str(out)}
     json_path = out.with_name(out.name + ".json")
     json_path.write_text(json.dumps(record, indent=2) + "\n", encoding="utf-8")

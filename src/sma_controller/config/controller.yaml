@@ -15,9 +15,11 @@
     sample_time: 0.005          # [s] tick period t_s = the controllers' dt (model.t_s is not used)
     qos_depth: 10               # history depth of the loop topics (read-only)
     executor: events            # events | single | lean (read-only)
-    # variable PID (thesis 9.1) with the "limits" tuning (issue 15, sma_controller.experiments.protocols_control):
-    # sma_controller.control.pid.VariablePidGains and VariablePidOptions defaults; the P6 tuning of issue 5
-    # is the same with contraction_overshoot 8e-4, return_across_zones false, measured_guard 0, measured_clamp 0, hold_ke 2000,
+    # variable PID (thesis 9.1) with the "trim_contract_hold" tuning (issue 15, sma_controller.experiments.protocols_control,
+    # the default since session 10): sma_controller.control.pid.VariablePidGains and VariablePidOptions defaults.
+    # The "limits" tuning (the defaults before) is the same with hold_ki_trim 0.0, return_after_free_heating false,
+    # heat_pending_contraction false and the zone selector's hold_after_free_cooling false; the P6 tuning of issue 5
+    # is the limits with contraction_overshoot 8e-4, return_across_zones false, measured_guard 0, measured_clamp 0, hold_ke 2000,
     # hold_deadband 3e-4, hold_short_deadband 3e-4, hold_kc 0. Thesis 9.1 as implemented before the tuning
     # (VariablePidGains.thesis(), VariablePidOptions.thesis()): a_kp -1000.0, hold_margin 2.0,
     # error_source measured, approach false, contraction_overshoot 0.0, return_across_zones false,
@@ -56,7 +58,7 @@
       hold_kc_deadband:     0.00005   # [strain fraction] zone h: dead zone half-width of the creep
       hold_kc_max:          10.0      # [degC] zone h: bound of the creep target shift and of the too-short integral's
       hold_kc_delay:        2.0       # [s] zone h: time after the start of a hold from which its creep is measured
-      hold_ki_trim:         0.0       # [degC/s] zone h: measured trim, target moves at this rate per unit bias-corrected strain error beyond its dead zone (issue 15; trim tuning: 3000)
+      hold_ki_trim:         3000.0    # [degC/s] zone h: measured trim, target moves at this rate per unit bias-corrected strain error beyond its dead zone (issue 15; limits tuning: 0, off)
       hold_trim_deadband:   0.0003    # [strain fraction] zone h: measured trim dead zone half-width once the move has reached r
       hold_trim_reach:      0.00006   # [strain fraction] zone h: measured trim dead zone half-width until the move has reached r
       hold_trim_max:        15.0      # [degC] zone h: bound of the measured trim's target rise
@@ -76,7 +78,7 @@
       measured_guard:       1.5e-04   # [strain fraction] approaches also end on the measured error +- this (issue 15; P6: 0)
       measured_clamp:       4.0e-04   # [strain fraction] the error acted on stays within this of the measured error (issue 15; P6: 0)
       measured_cutoff_hz:   2.0       # [Hz] guard and clamp read e + low-pass(measured - estimated error) (issue 15)
-      return_after_free_heating: false  # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; trim tuning: true)
-      heat_pending_contraction: false  # a contraction not yet at r is heated at the ceiling in b, c, e and h (issue 15; trim_contract tuning: true)
+      return_after_free_heating: true   # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; limits tuning: false)
+      heat_pending_contraction: true   # a contraction not yet at r is heated at the ceiling in b, c, e and h (issue 15; limits tuning: false)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

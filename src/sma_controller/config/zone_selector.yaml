@@ -20,7 +20,7 @@
     # off by default; on in the "recovery" tuning (leave_hold_beyond 0.001, hold_after_free_heating true; README)
     leave_hold_beyond: 0.0         # [strain fraction] extension (issue 15): h is left when e < -this (0: never)
     hold_after_free_heating: false # extension (issue 15): d goes on to e = 0 and enters h (false: d becomes e in the deadband)
-    hold_after_free_cooling: false # extension (issue 15): h also entered from e when an elongation reaches r (trim_contract_hold tuning: true)
+    hold_after_free_cooling: true  # extension (issue 15): h also entered from e when an elongation reaches r (trim_contract_hold tuning, the default; limits tuning: false)
     sample_time: 0.005             # [s] tick period t_s = the selector's dt (model.t_s is not used)
     qos_depth: 10                  # history depth of the loop topics (read-only)
     executor: events               # events | single | lean (read-only)

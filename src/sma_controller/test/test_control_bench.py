@@ -174,8 +174,11 @@ def test_the_adaptive_controller_reads_the_estimator_with_the_corrections(monkey
         real(self, *a, **kw)
 
     monkeypatch.setattr(AdaptiveEstimator, "__init__", spy)
-    assert cb._kind_and_tuning("adaptive") == ("variable", pc.DEFAULT_TUNING)
-    assert cb.tuning_fingerprint("adaptive") == cb.tuning_fingerprint("variable")
+    # the adaptive estimator was measured with the "limits" tuning (the default then)
+    assert cb._kind_and_tuning("adaptive") == ("variable", "limits")
+    assert cb.tuning_fingerprint("adaptive") == cb.tuning_fingerprint("limits")
+    assert cb.tuning_fingerprint("limits") != cb.tuning_fingerprint("variable")
+    assert cb._kind_and_tuning("variable") == ("variable", pc.DEFAULT_TUNING)
     plain, adaptive = (cb.run_one(c) for c in cb.cases(
         loads=(200.0,), convections=(35.0,), references=("square",), seeds=(4,),
         controllers=("variable", "adaptive"), n_steps=1, delay=1.0,

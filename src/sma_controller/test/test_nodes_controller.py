@@ -309,7 +309,7 @@ def _controller_sequence(n):
 def test_controller_node_equals_the_pids_bitwise(ctx):
     node = ControllerNode(context=ctx)
     assert node.controller.kind == "variable"
-    # the defaults are the library's (the P6 tuning)
+    # the defaults are the library's (the trim_contract_hold tuning of issue 15)
     assert node.controller.variable.gains == VariablePidGains()
     assert node.controller.variable.options == VariablePidOptions()
     assert node.controller.variable.options.error_source == "estimate"
@@ -455,7 +455,8 @@ def test_controller_node_refuses_invalid_start_values(ctx):
 def test_lockstep_graph_equals_the_offline_loop(ctx):
     """The test plays plant and estimator (the offline objects), the three nodes do the
     rest; voltages and zones equal the offline ClosedLoop bitwise. Nodes and loop run
-    their defaults, the "limits" tuning: the variable PID acts on the estimated strain and
+    their defaults (the "trim_contract_hold" tuning since session 10): the variable PID
+    acts on the estimated strain and
     overshoots the contraction, and the zone selector holds after the return."""
     from sma_controller.experiments.loop import ClosedLoop
     from sma_plant.model import Actuator

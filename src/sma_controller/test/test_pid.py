@@ -1,6 +1,7 @@
 """Tests of sma_controller.control.pid: the fixed (thesis) PID and the variable PID."""
 
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -20,6 +21,10 @@ from sma_plant.model import Actuator, Parameters, resistance, thermal_rates
 
 P = Parameters.thesis()
 DT = 0.005
+#: issue 15's "limits" tuning, the defaults before session 10: the mechanisms of the zone laws
+#: and of the hold below are tested on it, the trim and the pending contraction against it
+LIMITS = VariablePidGains.limits()
+LIMITS_OPT = VariablePidOptions.limits()
 Z = ControlZone
 
 
@@ -175,8 +180,20 @@ def test_zone_a_gain_modulation(T2, h, kp, ki):
     assert (tuned_kp, tuned_ki) == pytest.approx((5.0 * kp, ki))
 
 
-def test_defaults_are_the_limits_tuning_and_p6_thesis_presets():
-    g, p6, t = VariablePidGains(), VariablePidGains.p6(), VariablePidGains.thesis()
+def test_defaults_are_the_trim_contract_hold_tuning_and_limits_p6_thesis_presets():
+    # the defaults since session 10 are issue 15's "trim_contract_hold" tuning: the
+    # "limits" tuning (the defaults before) with the measured trim
+    d, g = VariablePidGains(), VariablePidGains.limits()
+    assert d.hold_ki_trim == 3000.0 and g.hold_ki_trim == 0.0
+    assert {k for k in d.field_names() if getattr(d, k) != getattr(g, k)} == {"hold_ki_trim"}
+    o, lo = VariablePidOptions(), VariablePidOptions.limits()
+    assert (o.return_after_free_heating, o.heat_pending_contraction) == (True, True)
+    assert (lo.return_after_free_heating, lo.heat_pending_contraction) == (False, False)
+    assert lo == replace(o, return_after_free_heating=False, heat_pending_contraction=False)
+    for preset in (VariablePidOptions.p6(), VariablePidOptions.thesis()):
+        assert (preset.return_after_free_heating, preset.heat_pending_contraction) == (
+            False, False)
+    p6, t = VariablePidGains.p6(), VariablePidGains.thesis()
     assert (g.a_kp, g.hold_margin, g.hold_ke, g.hold_deadband) == (-5000.0, 0.5, 1e4, 1.5e-4)
     assert (g.hold_kc, g.hold_kc_deadband, g.hold_kc_max, g.hold_kc_delay) == (
         3e4, 5e-5, 10.0, 2.0)
@@ -192,7 +209,7 @@ def test_defaults_are_the_limits_tuning_and_p6_thesis_presets():
     assert VariablePidGains.thesis(a_kp=-2000.0).a_kp == -2000.0
     with pytest.raises(ValueError, match="unknown"):
         VariablePidGains.thesis(a_kpp=-1.0)
-    assert VariablePid(P).gains == g and VariablePid(P).options == VariablePidOptions()
+    assert VariablePid(P).gains == d and VariablePid(P).options == VariablePidOptions()
     # the same zone-a tick: the thesis PID acts on e, the default one on e - 8e-4 with
     # a Kp of -5000 (saturated)
     e = est(T2=90.0, h=35.0)
@@ -240,7 +257,7 @@ def test_zone_b_idle_until_e_negative_then_gradual():
 
 
 def test_zone_b_idle_drains_the_integral():
-    pid = VariablePid(P)
+    pid = VariablePid(P, LIMITS, options=LIMITS_OPT)
     for _ in range(200):
         pid.update(Z.E, -0.002, est())
     assert pid.integral_term > 0.0
@@ -335,10 +352,10 @@ def _hold_voltage(target, T1=64.0, T2=55.0):
 
 
 def test_hold_too_short_side_cools_with_a_narrow_dead_zone_and_an_integral():
-    # the "recovery" values (off by default); entered after a cooling at 64 degC (target
+    # the "recovery" values (off in the limits tuning); entered after a cooling at 64 degC (target
     # 64.5), the approach done (e = 0); then the estimate converges to a wire 1.5e-4 short
-    recovery = VariablePidGains(hold_short_deadband=5e-5, hold_ki_short=5000.0)
-    pid = VariablePid(P, recovery)
+    recovery = LIMITS.replace(hold_short_deadband=5e-5, hold_ki_short=5000.0)
+    pid = VariablePid(P, recovery, options=LIMITS_OPT)
     pid.update(Z.B, -1e-4, est(T1=64.0))
     assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
     for k in range(1, 201):
@@ -372,8 +389,8 @@ def test_hold_too_short_side_cools_with_a_narrow_dead_zone_and_an_integral():
     pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
     assert pid.update(Z.H, -1.4e-4, est(T1=64.0, T2=55.0)) == pytest.approx(
         _hold_voltage(64.5), rel=1e-9)
-    # the defaults: one dead zone of 1.5e-4 on both sides, no integral, the estimate read
-    d = VariablePid(P)
+    # the limits tuning: one dead zone of 1.5e-4 on both sides, no integral, the estimate read
+    d = VariablePid(P, LIMITS, options=LIMITS_OPT)
     d.update(Z.B, -1e-4, est(T1=64.0))
     d.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=0.0)
     for _ in range(400):
@@ -389,11 +406,11 @@ def test_hold_too_short_side_cools_with_a_narrow_dead_zone_and_an_integral():
         v = p6.update(Z.H, 2.9e-4, est(T1=64.0, T2=55.0))
     assert v == pytest.approx(_hold_voltage(64.5))
     with pytest.raises(ValueError, match="hold_ki_short"):
-        VariablePidGains(hold_ki_short=-1.0)
+        LIMITS.replace(hold_ki_short=-1.0)
 
 
 def test_hold_creep_action_raises_the_target_as_far_as_the_wire_creeps():
-    pid = VariablePid(P, VariablePidGains(hold_kc_delay=0.0))
+    pid = VariablePid(P, LIMITS.replace(hold_kc_delay=0.0), options=LIMITS_OPT)
     pid.update(Z.B, -1e-4, est(T1=64.0))
     assert pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0)) == pytest.approx(_hold_voltage(64.5))
     # creeping to 1e-4 longer than at the start of the hold: beyond hold_kc_deadband
@@ -422,7 +439,7 @@ def test_hold_creep_action_raises_the_target_as_far_as_the_wire_creeps():
         v = pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0))
     assert v == pytest.approx(_hold_voltage(64.5))
     # the creep is measured from the error hold_kc_delay (2 s) after the start of the hold
-    pid = VariablePid(P)
+    pid = VariablePid(P, LIMITS, options=LIMITS_OPT)
     pid.update(Z.B, -1e-4, est(T1=64.0))
     for k in range(int(round(2.0 / DT))):  # the estimate catching up with the stop
         e = -2e-4 * (k + 1) * DT / 2.0
@@ -432,7 +449,7 @@ def test_hold_creep_action_raises_the_target_as_far_as_the_wire_creeps():
     v = pid.update(Z.H, -3e-4, est(T1=64.0, T2=55.0))  # then 1e-4 more: the creep
     assert v == pytest.approx(_hold_voltage(64.5 + 1e4 * 1.5e-4 + 3e4 * 5e-5), rel=1e-9)
     # no creep action in the P6 tuning
-    p6 = VariablePid(P, VariablePidGains.p6())
+    p6 = VariablePid(P, VariablePidGains.p6(), options=LIMITS_OPT)
     p6.update(Z.B, -1e-4, est(T1=64.0))
     p6.update(Z.H, 0.0, est(T1=64.0, T2=55.0))
     for _ in range(400):
@@ -460,12 +477,12 @@ def test_variable_gain_change_and_zone_change_are_bumpless():
 
 
 def test_variable_integral_clamp_and_conditional_integration():
-    pid = VariablePid(P)
+    pid = VariablePid(P, LIMITS, options=LIMITS_OPT)
     for _ in range(4000):
         pid.update(Z.E, -0.002, est())  # 0.4 V of P, the integral grows to fill 1 V
     assert pid.voltage == 1.0
     assert 0.0 < pid.integral_term <= 0.6 + 2e-4  # stops where the output saturates
-    plain = VariablePid(P, conditional_integration=False)
+    plain = VariablePid(P, LIMITS, conditional_integration=False, options=LIMITS_OPT)
     for _ in range(6000):
         plain.update(Z.E, -0.002, est())
     assert plain.integral_term == pytest.approx(1.0)  # only the clamp (V_SAT) stops it
@@ -492,7 +509,7 @@ def test_variable_non_finite_gives_zero_and_a_flag():
 
 
 def test_status_fields():
-    pid = VariablePid(P)
+    pid = VariablePid(P, LIMITS, options=LIMITS_OPT)
     pid.update(Z.E, -0.002, est())
     s = pid.status()
     assert (s.zone, s.kp, s.ki, s.kd) == (int(Z.E), -200.0, -20.0, 0.0)
@@ -594,13 +611,13 @@ def test_variable_pid_tracks_a_square_on_the_plant():
 
 
 # ---- the hold's measured trim (issue 15) ----------------------------------------------------
-TRIM = VariablePidGains(hold_ki_trim=3000.0)
+TRIM = LIMITS.replace(hold_ki_trim=3000.0)  # = VariablePidGains() since session 10
 
 
 def test_measured_trim_integrates_the_measured_error_the_estimate_does_not_see():
     # the estimate says r (e = 0), the measurement 3e-4 too long throughout (its low-pass of
     # measured - estimated error is then exact); entered after a cooling at 64 degC
-    pid = VariablePid(P, TRIM)
+    pid = VariablePid(P, TRIM, options=LIMITS_OPT)
     pid.update(Z.B, 0.0, est(T1=64.0), measured_error=-3e-4)
     for k in range(1, 101):
         v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
@@ -622,8 +639,8 @@ def test_measured_trim_integrates_the_measured_error_the_estimate_does_not_see()
     pid.update(Z.B, 0.0, est(T1=64.0), measured_error=-3e-4)
     v = pid.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
     assert v == pytest.approx(_hold_voltage(64.5 + 3000.0 * 2.4e-4 * DT), rel=1e-9)
-    # off by default: the same inputs leave the target at 64.5
-    d = VariablePid(P)
+    # off in the limits tuning: the same inputs leave the target at 64.5
+    d = VariablePid(P, LIMITS, options=LIMITS_OPT)
     d.update(Z.B, 0.0, est(T1=64.0), measured_error=-3e-4)
     for _ in range(100):
         v = d.update(Z.H, 0.0, est(T1=64.0, T2=55.0), measured_error=-3e-4)
@@ -669,8 +686,8 @@ def test_measured_trim_goes_on_cooling_a_move_the_estimate_ends_early():
     # an elongation: the estimate leads it by 3e-4 throughout (the filters of measured -
     # estimated error are then exact); it says 1e-4 past r while the measurement says 2e-4
     # short, and the zone selector enters h (its noisy measured error crossed 0)
-    for gains, expect_cooling in ((TRIM, True), (VariablePidGains(), False)):
-        pid = VariablePid(P, gains)
+    for gains, expect_cooling in ((TRIM, True), (LIMITS, False)):
+        pid = VariablePid(P, gains, options=LIMITS_OPT)
         pid.update(Z.B, 5e-4, est(T1=64.0), measured_error=8e-4)
         pid.update(Z.B, -1e-4, est(T1=64.0), measured_error=2e-4)
         v = pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0), measured_error=2e-4)
@@ -697,7 +714,7 @@ def _biased_hold_run(gains, t1_bias, duration=30.0):
     where the true strain reaches r, the estimate the true state with T1 and T2
     ``t1_bias`` degC high: the true error [fraction] at the end."""
     act = Actuator(P, sigma=200.0, h=35.0, noise=True, noise_seed=3)
-    pid = VariablePid(P, gains)
+    pid = VariablePid(P, gains, options=LIMITS_OPT)
     r, s, zone = 0.02, act.state, Z.A
     for _ in range(int(duration / DT)):
         e_ = est(T1=s.T1 + t1_bias, T2=s.T2 + t1_bias, sigma=s.sigma, h=s.h, xi=s.xi,
@@ -715,7 +732,7 @@ def test_measured_trim_brings_a_biased_hold_back_into_the_band_on_the_plant():
     # proportional action and the creep action (at most 10 degC) leave the wire out of the
     # 1e-3 settling band; the trim, on the measured error, brings it back within its
     # dead zone (3e-4, the move reached r)
-    assert _biased_hold_run(VariablePidGains(), 12.0) < -1e-3
+    assert _biased_hold_run(LIMITS, 12.0) < -1e-3
     assert abs(_biased_hold_run(TRIM, 12.0)) < 4.5e-4
 
 
@@ -723,8 +740,9 @@ def test_return_after_free_heating_skips_the_contraction_overshoot_after_d():
     # d heated to the measured reference (the zone selector's hold_after_free_heating);
     # the wire 1e-4 past r: the default aims on at r - 6e-4 at the ceiling, the option
     # lets it return at 0 V; entered from a, both keep the heat phase
-    for options, v_d, v_a in ((VariablePidOptions(), 1.0, 1.0),
-                              (VariablePidOptions(return_after_free_heating=True), 0.0, 1.0)):
+    for options, v_d, v_a in ((LIMITS_OPT, 1.0, 1.0),
+                              (replace(LIMITS_OPT, return_after_free_heating=True), 0.0,
+                               1.0)):
         pid = VariablePid(P, options=options)
         pid.update(Z.D, -1e-3, est(T1=80.0))
         assert pid.update(Z.H, 1e-4, est(T1=80.0, T2=60.0)) == v_d
@@ -739,20 +757,20 @@ def test_return_after_free_heating_skips_the_contraction_overshoot_after_d():
 def test_hold_entered_from_e_is_entered_as_after_a_cooling():
     # the zone selector's hold_after_free_cooling: an elongation that reached r in e (1e-4
     # past it) is held, not heated on to r - contraction_overshoot as after a or d
-    pid = VariablePid(P)
+    pid = VariablePid(P, LIMITS, options=LIMITS_OPT)
     pid.update(Z.E, 5e-4, est(T1=64.0), measured_error=5e-4)
     v = pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0), measured_error=-1e-4)
     assert v == pytest.approx(_hold_voltage(64.5), rel=1e-9)
     assert pid.status().mode == "hold"
     # still short (both errors): the approach at 0 V goes on, as after b
-    pid = VariablePid(P)
+    pid = VariablePid(P, LIMITS, options=LIMITS_OPT)
     pid.update(Z.E, 5e-4, est(T1=64.0), measured_error=5e-4)
     assert pid.update(Z.H, 2e-4, est(T1=64.0, T2=55.0), measured_error=2e-4) == 0.0
     assert pid.status().mode == "approach"
 
 
 # ---- heat_pending_contraction (issue 15) ------------------------------------------------------
-PENDING = VariablePidOptions(heat_pending_contraction=True)
+PENDING = replace(LIMITS_OPT, heat_pending_contraction=True)
 
 
 def _held(options, gains=TRIM, r=0.0138):
@@ -769,7 +787,7 @@ def test_pending_contraction_is_heated_at_the_ceiling_in_b():
     # r steps down by 2e-4 (inside the zone selector's deadband); the selector leaves h
     # for b (the estimator's zone at the hold). b's PID gives a few tens of mV (its Kp
     # on 2e-4), the option the ceiling until e and e_T are within hold_trim_reach of r
-    for options, full in ((VariablePidOptions(), False), (PENDING, True)):
+    for options, full in ((LIMITS_OPT, False), (PENDING, True)):
         pid = _held(options)
         pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
         v = pid.update(Z.B, -2e-4, est(T1=64.0), measured_error=-2e-4, reference=0.0136)
@@ -815,7 +833,7 @@ def test_pending_contraction_across_a_reference_step_inside_the_hold():
     # the zone selector keeps h on a step inside its deadband when the estimator sees no
     # transformation: the hold (dead zone 1.5e-4, the trim's 3e-4 after the move reached
     # r) would not move; the option starts the heat phase of the approach (to r - 6e-4)
-    for options, full in ((VariablePidOptions(), False), (PENDING, True)):
+    for options, full in ((LIMITS_OPT, False), (PENDING, True)):
         pid = _held(options)
         v = pid.update(Z.H, -2e-4, est(T1=64.0, T2=55.0), measured_error=-2e-4,
                        reference=0.0136)
@@ -835,7 +853,7 @@ def test_pending_contraction_across_a_reference_step_inside_the_hold():
 def test_pending_contraction_goes_on_in_e_after_d_but_not_after_an_elongation():
     # a contraction in d (the estimator sees free heating) handed to e at -5e-4 by the
     # zone selector: e's PID at -4e-4 gives little, the option the ceiling
-    for options, full in ((VariablePidOptions(), False), (PENDING, True)):
+    for options, full in ((LIMITS_OPT, False), (PENDING, True)):
         pid = _held(options)
         pid.update(Z.D, -1e-2, est(T1=64.0), measured_error=-1e-2, reference=0.004)
         pid.update(Z.D, -2e-3, est(T1=70.0), measured_error=-2e-3, reference=0.004)

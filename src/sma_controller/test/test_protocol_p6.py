@@ -122,14 +122,19 @@ def est(T1=72.0, T2=60.0, sigma=200.0, h=35.0, xi=0.1, strain=0.01):
 
 
 def test_options_validation_and_defaults():
-    # the defaults are the "limits" tuning (issue 15), p6() the P6 tuning of issue 5;
+    # the defaults are the "trim_contract_hold" tuning (issue 15, since session 10),
+    # limits() the "limits" tuning (the defaults before), p6() the P6 tuning of issue 5;
     # thesis() switches every extension off
     assert VariablePidOptions() == VariablePidOptions("estimate", True, 2e-5, 6e-4, True,
-                                                      1.5e-4, 4e-4)
+                                                      1.5e-4, 4e-4, 2.0, True, True)
+    assert VariablePidOptions.limits() == VariablePidOptions("estimate", True, 2e-5, 6e-4,
+                                                             True, 1.5e-4, 4e-4, 2.0, False,
+                                                             False)
     assert VariablePidOptions.p6() == VariablePidOptions("estimate", True, 2e-5, 8e-4, False,
-                                                         0.0, 0.0)
+                                                         0.0, 0.0, 2.0, False, False)
     assert VariablePidOptions.thesis() == VariablePidOptions("measured", False, 2e-5, 0.0,
-                                                             False, 0.0, 0.0)
+                                                             False, 0.0, 0.0, 2.0, False,
+                                                             False)
     for bad in (dict(error_source="truth"), dict(approach=1), dict(approach_tolerance=-1e-5),
                 dict(return_across_zones=1),
                 dict(contraction_overshoot=0.03), dict(contraction_overshoot=math.nan)):
@@ -206,15 +211,29 @@ def test_set_options_at_run_time_ends_an_approach():
     assert pid.error_for(0.02, 0.0199, est(strain=0.0202)) == pytest.approx(1e-4)
 
 
-def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
-    assert pc.DEFAULT_TUNING == "limits"
-    kw = pc.tuning_kwargs("limits")
+def test_tunings_trim_contract_hold_is_the_library_defaults_limits_p6_thesis_presets():
+    assert pc.DEFAULT_TUNING == "trim_contract_hold"
+    kw = pc.tuning_kwargs("trim_contract_hold")
     assert kw["gains"] == VariablePidGains() and kw["options"] == VariablePidOptions()
-    assert kw["zone_selector"] == {}
+    assert kw["zone_selector"] == {"hold_after_free_cooling": True}
+    zs, zd = ZoneSelector(P, **kw["zone_selector"]), ZoneSelector(P)
+    assert ({k: getattr(zs, k) for k in THESIS_ZONE_SELECTOR}
+            == {k: getattr(zd, k) for k in THESIS_ZONE_SELECTOR})
+    # the defaults before session 10, explicit
+    kw = pc.tuning_kwargs("limits")
+    assert kw["gains"] == VariablePidGains.limits() != VariablePidGains()
+    assert kw["gains"] == VariablePidGains().replace(hold_ki_trim=0.0)
+    assert kw["options"] == VariablePidOptions.limits() != VariablePidOptions()
+    assert kw["options"] == VariablePidOptions(return_after_free_heating=False,
+                                               heat_pending_contraction=False)
+    assert kw["zone_selector"] == {"hold_after_free_cooling": False}
+    assert pc.tuning("limits")["zone_selector"]["hold_after_free_cooling"] is False
     kw = pc.tuning_kwargs("p6")
     assert kw["gains"] == VariablePidGains.p6() and kw["options"] == VariablePidOptions.p6()
+    assert kw["gains"].hold_ki_trim == 0.0
     assert kw["zone_selector"] == {"heat_when_too_long": False, "leave_hold_beyond": 0.0,
-                                   "hold_after_free_heating": False}
+                                   "hold_after_free_heating": False,
+                                   "hold_after_free_cooling": False}
     th = pc.tuning_kwargs("thesis")
     assert th["gains"] == VariablePidGains.thesis()
     assert th["options"] == VariablePidOptions.thesis()
@@ -239,7 +258,7 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
                                         "measured_cutoff_hz": 2.0,
                                         "return_after_free_heating": False,
                                         "heat_pending_contraction": False}}
-    assert pc.tuning()["name"] == "limits"
+    assert pc.tuning()["name"] == "trim_contract_hold"
     assert pc.tuning()["variable_options"]["return_across_zones"] is True
     assert pc.tuning()["variable_options"]["contraction_overshoot"] == 6e-4
     assert pc.tuning()["variable_options"]["measured_clamp"] == 4e-4
@@ -255,26 +274,31 @@ def test_tunings_limits_is_the_library_defaults_p6_and_thesis_the_presets():
     assert rrec["zone_selector"]["hold_after_free_heating"] is True
     assert rrec["variable_gains_changed"]["hold_ki_short"] == 5000.0
     kw = pc.tuning_kwargs("recovery")
-    assert kw["gains"] == VariablePidGains().replace(hold_short_deadband=5e-5,
-                                                     hold_ki_short=5000.0)
-    assert kw["options"] == VariablePidOptions()
+    assert kw["gains"] == VariablePidGains.limits().replace(hold_short_deadband=5e-5,
+                                                            hold_ki_short=5000.0)
+    assert kw["options"] == VariablePidOptions.limits()
+    assert rrec["zone_selector"]["hold_after_free_cooling"] is False
     trec = pc.tuning("trim")  # issue 15's measured trim (not the default)
     assert trec["zone_selector"]["hold_after_free_heating"] is True
     assert trec["zone_selector"]["leave_hold_beyond"] == 0.0
     assert trec["variable_gains_changed"]["hold_ki_trim"] == 3000.0
     assert trec["variable_options"]["return_after_free_heating"] is True
-    assert VariablePidGains().hold_ki_trim == 0.0
-    assert VariablePidOptions().return_after_free_heating is False
+    assert trec["variable_options"]["heat_pending_contraction"] is False
+    assert trec["zone_selector"]["hold_after_free_cooling"] is False
+    assert VariablePidGains().hold_ki_trim == 3000.0
+    assert VariablePidOptions().return_after_free_heating is True
     # trim_only: the trim without the zone selector's hold_after_free_heating;
-    # trim_contract: that with heat_pending_contraction (neither the default)
+    # trim_contract: that with heat_pending_contraction (neither the default; both without
+    # the zone selector's hold_after_free_cooling)
     orec, crec = pc.tuning("trim_only"), pc.tuning("trim_contract")
     for r in (orec, crec):
         assert r["zone_selector"]["hold_after_free_heating"] is False
         assert r["variable_gains_changed"]["hold_ki_trim"] == 3000.0
         assert r["variable_options"]["return_after_free_heating"] is True
+        assert r["zone_selector"]["hold_after_free_cooling"] is False
     assert orec["variable_options"]["heat_pending_contraction"] is False
     assert crec["variable_options"]["heat_pending_contraction"] is True
-    assert VariablePidOptions().heat_pending_contraction is False
+    assert VariablePidOptions().heat_pending_contraction is True
     hrec = pc.tuning("trim_contract_hold")
     assert hrec["zone_selector"]["hold_after_free_cooling"] is True
     assert hrec["zone_selector"]["hold_after_free_heating"] is False

@@ -60,7 +60,10 @@ def test_variable_is_variable_pid_update_bitwise():
     volts = []
     for k, (r, y, zone, est) in enumerate(_inputs(400)):
         a = sc.command(k * 0.005, r, y, zone, est)
-        assert a == vp.update(zone, strain_error(r, est.strain), est)
+        # the measured error and the reference, as the command passes them (the measured
+        # clamp and guard, the trim and the pending contraction read them)
+        assert a == vp.update(zone, strain_error(r, est.strain), est,
+                              measured_error=strain_error(r, y), reference=r)
         assert sc.strain_used(y, est) == est.strain
         volts.append(a)
     assert sc.status() == vp.status()

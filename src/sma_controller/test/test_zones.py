@@ -256,7 +256,9 @@ def test_reference_step_up_while_heating_does_not_enter_h():
 
 
 def test_full_transformation_zones_f_and_g():
-    sel = ZoneSelector(P, xi_tolerance=0.01)
+    # without hold_after_free_cooling (on by default: its h entry from e, which the e > 0
+    # then e < 0 ticks below would make, is tested with it)
+    sel = ZoneSelector(P, xi_tolerance=0.01, hold_after_free_cooling=False)
     # free zone at 40 degC, 200 MPa (no transformation possible)
     assert sel.update(40.0, 200.0, 0.5, 0.5, -0.001, 0.03) == Z.D
     assert sel.update(40.0, 200.0, 0.5, 0.5, 0.001, 0.03) == Z.E
@@ -391,10 +393,12 @@ def cooling_run(sel, n=600, e_cross_T=65.0):
 
 
 def test_defaults_are_the_p6_tuning_and_the_thesis_a_preset():
+    # the P6 tuning with issue 15's heat_when_too_long and (since session 10, the
+    # "trim_contract_hold" tuning) hold_after_free_cooling
     sel, thesis = ZoneSelector(P), ZoneSelector.thesis(P)
     assert (sel.hold_after_cooling, sel.error_deadband, sel.heat_when_too_long,
             sel.leave_hold_beyond, sel.hold_after_free_heating,
-            sel.hold_after_free_cooling) == (True, 5e-4, True, 0.0, False, False)
+            sel.hold_after_free_cooling) == (True, 5e-4, True, 0.0, False, True)
     assert (thesis.hold_after_cooling, thesis.error_deadband, thesis.heat_when_too_long,
             thesis.leave_hold_beyond, thesis.hold_after_free_heating,
             thesis.hold_after_free_cooling) == (False, 0.0, False, 0.0, False, False)

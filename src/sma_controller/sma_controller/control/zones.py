@@ -193,11 +193,12 @@ class ZoneSelector:
        15; off by default as in MODEL.md, the thesis and the P6 tuning, on in the
        "recovery" and "trim" tunings): also from D when
        0 <= e <= b and the transformation zone is not b or c (see 8). Extension
-       (``hold_after_free_cooling``, issue 15; off by default, on in the
-       "trim_contract_hold" tuning): also from E when e <= 0 after e was > 0 during this
-       stay in e, b or c (one stay: the moves between them keep the memory), i.e. an
-       elongation that reached r in free cooling is held as one in b does. On a wire
-       whose transformation temperatures differ from the model's the estimator can see
+       (``hold_after_free_cooling``, issue 15; on by default, the "trim_contract_hold"
+       tuning; off in MODEL.md, the thesis, the P6 and the "limits" tunings): also from
+       E when e <= 0 after e was > 0 during this stay in e, b or c (one stay: the moves
+       between them keep the memory), i.e. an elongation that reached r in free cooling
+       is held as one in b does. On a wire whose transformation temperatures differ from
+       the model's the estimator can see
        no transformation through an elongation (estimated T1 12-15 degC low on
        rho+5_epsL-5, h = 5): it reached r in e, which never enters h, ran 4.5e-4 past r,
        and b's PID, entered after the crossing, heated the wire for the rest of the
@@ -268,7 +269,7 @@ class ZoneSelector:
                  hold_after_cooling: bool = True, error_deadband: float = 5e-4,
                  heat_when_too_long: bool = True, leave_hold_beyond: float = 0.0,
                  hold_after_free_heating: bool = False,
-                 hold_after_free_cooling: bool = False) -> None:
+                 hold_after_free_cooling: bool = True) -> None:
         self.params = params
         self.dt = _positive("dt", params.t_s if dt is None else dt)
         self.derivative_cutoff_hz = _positive("derivative_cutoff_hz", derivative_cutoff_hz,

@@ -222,18 +222,27 @@ ENERGY_RATIO_MAX = 0.8
 SETTLING_RATIO_MAX = 0.8
 TRANSITION_RATIO_MAX = 1.2
 
-#: ``--tuning``: "limits" the library defaults of the variable PID and the zone selector,
-#: "recovery" the limits with the hold's too-short integral and the zone selector's
-#: ``leave_hold_beyond`` and ``hold_after_free_heating`` on (:data:`RECOVERY`), "trim" the
-#: limits with the hold's measured trim and ``hold_after_free_heating`` (:data:`TRIM`),
-#: "trim_only" the trim without the zone selector's ``hold_after_free_heating``
-#: (:data:`TRIM_ONLY`), "trim_contract" that with the variable PID's
-#: ``heat_pending_contraction`` (:data:`TRIM_CONTRACT`), "trim_contract_hold" that with
-#: the zone selector's ``hold_after_free_cooling`` (:data:`TRIM_CONTRACT_HOLD`), "p6" the
-#: P6 tuning of issue 5 (module docstring), "thesis" thesis 9.1 / MODEL.md 9
-#: (:func:`tuning_kwargs`)
+#: ``--tuning``: "trim_contract_hold" the library defaults (since session 10;
+#: :data:`TRIM_CONTRACT_HOLD`), "limits" the library defaults before (the variable PID's
+#: :meth:`~VariablePidGains.limits` and :meth:`~VariablePidOptions.limits`, the zone
+#: selector without ``hold_after_free_cooling``: :data:`LIMITS`), "recovery" the limits
+#: with the hold's too-short integral and the zone selector's ``leave_hold_beyond`` and
+#: ``hold_after_free_heating`` on (:data:`RECOVERY`), "trim" the limits with the hold's
+#: measured trim and ``hold_after_free_heating`` (:data:`TRIM`), "trim_only" the trim
+#: without the zone selector's ``hold_after_free_heating`` (:data:`TRIM_ONLY`),
+#: "trim_contract" that with the variable PID's ``heat_pending_contraction``
+#: (:data:`TRIM_CONTRACT`), "trim_contract_hold" that with the zone selector's
+#: ``hold_after_free_cooling`` (:data:`TRIM_CONTRACT_HOLD`), "p6" the P6 tuning of issue 5
+#: (module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
 TUNINGS = ("limits", "recovery", "trim", "trim_only", "trim_contract", "trim_contract_hold",
            "p6", "thesis")
+#: the "limits" tuning (issue 15, the library defaults before session 10), as the values
+#: of the fields whose defaults have changed since: VariablePidGains fields,
+#: VariablePidOptions fields, ZoneSelector arguments. The tunings below are the limits
+#: with their changes (:func:`tuning_kwargs`)
+LIMITS = {"gains": dict(VariablePidGains._LIMITS),
+          "options": {"return_after_free_heating": False, "heat_pending_contraction": False},
+          "zone_selector": {"hold_after_free_cooling": False}}
 #: the "recovery" tuning's changes to the limits (issue 15, for estimates that go wrong on
 #: a perturbed wire; measured on the control benchmark, README: not better overall, hence
 #: not the default): VariablePidGains fields, ZoneSelector arguments
@@ -262,33 +271,34 @@ TRIM_CONTRACT = {"gains": dict(TRIM["gains"]),
                  "zone_selector": {}}
 #: the "trim_contract_hold" tuning's changes to the limits (issue 15): :data:`TRIM_CONTRACT`
 #: with the zone selector's ``hold_after_free_cooling`` (an elongation that reaches r in
-#: zone e is held, as one in b)
+#: zone e is held, as one in b). The library defaults since session 10 (tested): every
+#: field of :data:`LIMITS` at its changed default
 TRIM_CONTRACT_HOLD = {"gains": dict(TRIM["gains"]), "options": dict(TRIM_CONTRACT["options"]),
                       "zone_selector": {"hold_after_free_cooling": True}}
-#: the tuning of the library defaults (``--tuning`` default): "limits", tuned on the
-#: control benchmark against the physical limits (issue 15,
-#: ``sma_controller.experiments.protocols_control_bench``); "p6" is the tuning of issue 5 (this
-#: module's "Tuning" section), kept as a named preset
-DEFAULT_TUNING = "limits"
+#: the tuning of the library defaults (``--tuning`` default): "trim_contract_hold" since
+#: session 10 (issue 15: every target of the control benchmark on the nominal wire, and on
+#: the perturbed wires every step target, README); "limits", tuned on the control
+#: benchmark against the physical limits before, and "p6", the tuning of issue 5 (this
+#: module's "Tuning" section), are kept as named presets
+DEFAULT_TUNING = "trim_contract_hold"
 
 
 def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     """``gains``, ``options`` and ``zone_selector`` (ZoneSelector keyword arguments) of
     :func:`run_controller` for the tuning ``name`` (:data:`TUNINGS`)."""
-    if name == "limits":
-        return {"gains": VariablePidGains(), "options": VariablePidOptions(),
-                "zone_selector": {}}
-    changes = {"recovery": RECOVERY, "trim": TRIM, "trim_only": TRIM_ONLY,
-               "trim_contract": TRIM_CONTRACT,
+    changes = {"limits": {"gains": {}, "zone_selector": {}}, "recovery": RECOVERY,
+               "trim": TRIM, "trim_only": TRIM_ONLY, "trim_contract": TRIM_CONTRACT,
                "trim_contract_hold": TRIM_CONTRACT_HOLD}.get(name)
     if changes is not None:  # the limits with the tuning's changes
-        return {"gains": VariablePidGains().replace(**changes["gains"]),
-                "options": VariablePidOptions(**changes.get("options", {})),
-                "zone_selector": dict(changes["zone_selector"])}
+        return {"gains": VariablePidGains.limits().replace(**changes["gains"]),
+                "options": VariablePidOptions(**{**LIMITS["options"],
+                                                 **changes.get("options", {})}),
+                "zone_selector": {**LIMITS["zone_selector"], **changes["zone_selector"]}}
     if name == "p6":
         return {"gains": VariablePidGains.p6(), "options": VariablePidOptions.p6(),
                 "zone_selector": {"heat_when_too_long": False, "leave_hold_beyond": 0.0,
-                                  "hold_after_free_heating": False}}
+                                  "hold_after_free_heating": False,
+                                  "hold_after_free_cooling": False}}
     if name == "thesis":
         return {"gains": VariablePidGains.thesis(), "options": VariablePidOptions.thesis(),
                 "zone_selector": dict(THESIS_ZONE_SELECTOR)}
@@ -837,8 +847,10 @@ def add_arguments_p6(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--step-length", type=float, default=RANDOM_STEP,
                    help="random steps: step length [s]")
     g.add_argument("--tuning", choices=TUNINGS, default=DEFAULT_TUNING,
-                   help="variable PID and zone selector: limits (the library defaults, "
-                        "tuned on control-bench), p6 (issue 5) or thesis 9.1 / MODEL.md 9")
+                   help="variable PID and zone selector: trim_contract_hold (the library "
+                        "defaults), limits (the defaults before, tuned on control-bench), "
+                        "recovery, trim, trim_only, trim_contract (issue 15), p6 (issue 5) "
+                        "or thesis 9.1 / MODEL.md 9")
     batch.add_batch_arguments(parser)
 
 

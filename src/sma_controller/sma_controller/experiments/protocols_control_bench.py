@@ -75,16 +75,20 @@ TUNING_SEEDS = tuple(range(101, 111))
 DELAY = 30.0  # [s]
 N_STEPS = 4
 CONTROLLERS = ("variable", "fixed", "ideal")
+#: "variable": the variable PID with the default tuning (protocols_control.DEFAULT_TUNING,
+#: "trim_contract_hold" since session 10); "limits": with ``--tuning limits`` (the defaults
+#: before, protocols_control.LIMITS)
 #: "thesis": the variable PID with ``--tuning thesis`` (thesis 9.1, MODEL.md 9)
 #: "recovery": the variable PID with ``--tuning recovery`` (protocols_control.RECOVERY)
-#: "adaptive": the variable PID (default tuning) reading the estimator with the
-#: transformation-temperature corrections :data:`ADAPTIVE_CORRECTIONS` (issue 14; strain only)
+#: "adaptive": the variable PID with the "limits" tuning (the default when it was measured,
+#: README) reading the estimator with the transformation-temperature corrections
+#: :data:`ADAPTIVE_CORRECTIONS` (issue 14; strain only)
 #: "trim": the variable PID with ``--tuning trim`` (protocols_control.TRIM)
 #: "trim_only": the variable PID with ``--tuning trim_only`` (protocols_control.TRIM_ONLY)
 #: "trim_contract": the variable PID with ``--tuning trim_contract``
 #: (protocols_control.TRIM_CONTRACT); "trim_contract_hold": ``--tuning trim_contract_hold``
 #: (protocols_control.TRIM_CONTRACT_HOLD)
-ALL_CONTROLLERS = ("variable", "fixed", "ideal", "thesis", "p6", "recovery", "trim",
+ALL_CONTROLLERS = ("variable", "fixed", "ideal", "limits", "thesis", "p6", "recovery", "trim",
                    "trim_only", "trim_contract", "trim_contract_hold", "adaptive")
 ADAPTIVE_CORRECTIONS = ("dT_A", "dT_M")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
@@ -178,7 +182,7 @@ def _kind_and_tuning(controller: str) -> tuple[str, str]:
     if controller in pc.TUNINGS:  # the variable PID with that --tuning (thesis, p6, ...)
         return "variable", controller
     if controller == "adaptive":
-        return "variable", pc.DEFAULT_TUNING
+        return "variable", "limits"
     return controller, pc.DEFAULT_TUNING
 
 
@@ -430,7 +434,7 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
               "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown",
               "trim": "tab:olive", "trim_only": "tab:pink",
               "trim_contract": "tab:gray", "trim_contract_hold": "black",
-              "adaptive": "tab:cyan"}
+              "adaptive": "tab:cyan", "limits": "darkred"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)
     width = 0.8 / max(1, len(ctls))

@@ -61,9 +61,12 @@ bumpless, see :mod:`sma_controller.control.pid`):
   ``variable.return_after_free_heating`` (bool; the "trim" tuning's, with
   ``variable.hold_ki_trim`` and the zone selector's ``hold_after_free_heating``),
   ``variable.heat_pending_contraction`` (bool; the "trim_contract" tuning's). The
-  defaults are the library's, i.e. the "limits" tuning
-  (``sma_controller.experiments.protocols_control``, issue 15; the P6 tuning of issue
-  5 is the same with ``variable.contraction_overshoot: 8.0e-4``,
+  defaults are the library's, i.e. the "trim_contract_hold" tuning
+  (``sma_controller.experiments.protocols_control``, issue 15, since session 10; the
+  "limits" tuning, the defaults before, is the same with ``variable.hold_ki_trim: 0.0``,
+  ``variable.return_after_free_heating: false``, ``variable.heat_pending_contraction:
+  false`` and the zone selector's ``hold_after_free_cooling: false``; the P6 tuning of
+  issue 5 is the limits with ``variable.contraction_overshoot: 8.0e-4``,
   ``variable.return_across_zones: false``, ``variable.measured_guard: 0.0``,
   ``variable.measured_clamp: 0.0``); thesis
   9.1 as implemented before it: ``variable.a_kp: -1000.0``, ``variable.hold_margin:
@@ -159,7 +162,7 @@ _GAIN_DOC: dict[str, tuple[str, str]] = {
                       "is measured"),
     "hold_ki_trim": ("degC/s", "zone h: measured trim, the target moves at this rate per "
                      "unit of the bias-corrected (measured) strain error beyond its dead "
-                     "zone (issue 15; 0: off, the default; trim tuning: 3000)"),
+                     "zone (issue 15; 3000, the default; 0: off, limits tuning)"),
     "hold_trim_deadband": ("strain fraction", "zone h: measured trim dead zone half-width "
                            "once the move has reached r"),
     "hold_trim_reach": ("strain fraction", "zone h: measured trim dead zone half-width "
@@ -204,11 +207,11 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
                                  "(issue 15: 2)", 1e-3, 1e6, None),
     "return_after_free_heating": ("", "with approach: a hold entered from d starts with the "
                                   "return at 0 V, not the contraction overshoot at the "
-                                  "ceiling (issue 15; default false; trim tuning: true)",
+                                  "ceiling (issue 15; default true; limits tuning: false)",
                                   None, None, None),
     "heat_pending_contraction": ("", "a contraction not yet at r is heated at the ceiling "
-                                 "in zones b, c, e and h (issue 15; default false; "
-                                 "trim_contract tuning: true)", None, None, None),
+                                 "in zones b, c, e and h (issue 15; default true; "
+                                 "limits tuning: false)", None, None, None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

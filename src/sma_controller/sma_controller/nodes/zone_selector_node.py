@@ -34,7 +34,8 @@ selector's filter states are
 kept; the defaults are the ZoneSelector's, i.e. the P6 tuning ``hold_after_cooling:
 true``, ``error_deadband: 5e-4`` and issue 15's ``heat_when_too_long: true``, with
 ``leave_hold_beyond: 0.0``, ``hold_after_free_heating: false`` and
-``hold_after_free_cooling: false`` (issue 15's "recovery"
+``hold_after_free_cooling: true`` (issue 15's "trim_contract_hold" tuning, the default
+since session 10; its "limits" tuning, the default before, has it false; its "recovery"
 tuning sets 1e-3 and true, its "trim" tuning 0.0 and true): set the first three to false,
 0.0 and false (:data:`sma_controller.control.zones.THESIS_ZONE_SELECTOR`) for the MODEL.md
 section 9 table exactly), ``sample_time`` (the selector's dt; ``model.t_s`` is not used) and the
@@ -103,7 +104,8 @@ SELECTOR_SPECS = [
               "false (the default, MODEL.md 9): d becomes e inside the error deadband"),
     ParamSpec("hold_after_free_cooling", _D["hold_after_free_cooling"], "extension (issue "
               "15): zone h is also entered from e when the error reaches 0 after an "
-              "elongation (as from b or c); false (the default, MODEL.md 9): never from e"),
+              "elongation (as from b or c; the default, trim_contract_hold tuning); false "
+              "(MODEL.md 9, limits tuning): never from e"),
 ]
 SELECTOR_KEYS = tuple(s.name for s in SELECTOR_SPECS)
 

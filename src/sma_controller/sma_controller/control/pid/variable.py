@@ -119,8 +119,9 @@ class VariablePidGains:
     than where it stopped).
     ``hold_ki_trim`` k_T [degC per unit strain and s], ``hold_trim_deadband`` d_T and
     ``hold_trim_reach`` d_R [fraction], ``hold_trim_max`` and ``hold_trim_max_cool``
-    [degC], ``hold_trim_cutoff_hz`` f_T [Hz] (issue 15, defaults 0 (off), 3e-4, 6e-5, 15,
-    3 and 0.5): the **measured trim**
+    [degC], ``hold_trim_cutoff_hz`` f_T [Hz] (issue 15, defaults 3000, 3e-4, 6e-5, 15,
+    3 and 0.5; ``hold_ki_trim`` 0 (off) in :meth:`limits`, :meth:`p6` and :meth:`thesis`):
+    the **measured trim**
     of the hold, a slow integral action on the measured strain error that makes the true
     strain converge to r whatever the bias of the estimate. The hold works in estimated
     temperatures and strains; on a wire whose parameters differ from the model's the
@@ -218,7 +219,7 @@ class VariablePidGains:
     hold_kc_deadband: float = 5e-5
     hold_kc_max: float = 10.0
     hold_kc_delay: float = 2.0
-    hold_ki_trim: float = 0.0
+    hold_ki_trim: float = 3000.0
     hold_trim_deadband: float = 3e-4
     hold_trim_reach: float = 6e-5
     hold_trim_max: float = 15.0
@@ -273,16 +274,27 @@ class VariablePidGains:
     #: docstring)
     _THESIS = (("a_kp", -1000.0), ("hold_margin", 2.0))
 
+    #: the fields whose defaults are the "trim_contract_hold" tuning of issue 15 (the
+    #: defaults since session 10), at their values in the "limits" tuning (the defaults
+    #: before)
+    _LIMITS = (("hold_ki_trim", 0.0),)
+
     #: the fields whose defaults are the "limits" tuning of issue 15, at their P6 values
     _P6 = (("hold_ke", 2000.0), ("hold_deadband", 3e-4), ("hold_short_deadband", 3e-4),
            ("hold_ki_short", 0.0), ("hold_kc", 0.0))
 
     @classmethod
+    def limits(cls) -> VariablePidGains:
+        """The "limits" tuning of issue 15 (the defaults before session 10): the
+        defaults without the measured trim (``hold_ki_trim`` 0)."""
+        return cls().replace(**dict(cls._LIMITS))
+
+    @classmethod
     def p6(cls) -> VariablePidGains:
-        """The P6 tuning of issue 5 (the defaults before issue 15): ``hold_ke`` 2000,
-        ``hold_deadband`` and ``hold_short_deadband`` 3e-4, no creep action (``hold_kc``
-        0)."""
-        return cls().replace(**dict(cls._P6))
+        """The P6 tuning of issue 5 (the defaults before issue 15): the "limits" tuning
+        (:meth:`limits`) with ``hold_ke`` 2000, ``hold_deadband`` and
+        ``hold_short_deadband`` 3e-4, no creep action (``hold_kc`` 0)."""
+        return cls.limits().replace(**dict(cls._P6))
 
     @classmethod
     def thesis(cls, **changes: float) -> VariablePidGains:
@@ -415,7 +427,8 @@ class VariablePidOptions:
     With the clamp the hold sees the wire too short by at least e_m - G and lets it
     cool back. Needs the measured error, as ``measured_guard``.
 
-    ``return_after_free_heating`` (issue 15, default off; on in the "trim" tuning of
+    ``return_after_free_heating`` (issue 15, default on; off in :meth:`limits`,
+    :meth:`p6` and :meth:`thesis`; on in the "trim" tunings of
     ``sma_controller.experiments.protocols_control``): with ``approach``, a hold entered
     from d (the zone selector's ``hold_after_free_heating``: d went on at full voltage to
     the measured reference) starts with the return at 0 V (or the hold, when the wire is
@@ -426,8 +439,9 @@ class VariablePidOptions:
     (80 ms behind it) overshot by 1.7e-3 (control-bench, rho+5_epsL-5, 200 MPa, h = 5,
     random seed 3, the last step).
 
-    ``heat_pending_contraction`` (issue 15, default off; on in the "trim_contract" and
-    "trim_contract_hold" tunings of ``sma_controller.experiments.protocols_control``): a
+    ``heat_pending_contraction`` (issue 15, default on; off in :meth:`limits`, :meth:`p6`
+    and :meth:`thesis`; on in the "trim_contract" and "trim_contract_hold" tunings of
+    ``sma_controller.experiments.protocols_control``): a
     contraction that has not
     reached r is heated at the ceiling in the zones whose law cannot contract the wire.
     A *pending contraction*: a move (since the controller left its hold, or since a step
@@ -468,8 +482,8 @@ class VariablePidOptions:
     measured_guard: float = 1.5e-4
     measured_clamp: float = 4e-4
     measured_cutoff_hz: float = 2.0
-    return_after_free_heating: bool = False
-    heat_pending_contraction: bool = False
+    return_after_free_heating: bool = True
+    heat_pending_contraction: bool = True
 
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
@@ -498,15 +512,23 @@ class VariablePidOptions:
         """Every extension off: the controller of thesis 9.1 (measured error, no
         approach, no contraction overshoot)."""
         return cls(error_source="measured", approach=False, contraction_overshoot=0.0,
-                   return_across_zones=False, measured_guard=0.0, measured_clamp=0.0)
+                   return_across_zones=False, measured_guard=0.0, measured_clamp=0.0,
+                   return_after_free_heating=False, heat_pending_contraction=False)
+
+    @classmethod
+    def limits(cls) -> VariablePidOptions:
+        """The "limits" tuning of issue 15 (the defaults before session 10): no
+        ``return_after_free_heating``, no ``heat_pending_contraction``."""
+        return cls(return_after_free_heating=False, heat_pending_contraction=False)
 
     @classmethod
     def p6(cls) -> VariablePidOptions:
-        """The P6 tuning of issue 5 (the defaults before issue 15): no
-        ``return_across_zones``, no ``measured_guard``, no ``measured_clamp``,
-        ``contraction_overshoot`` 8e-4."""
+        """The P6 tuning of issue 5 (the defaults before issue 15): the "limits" tuning
+        (:meth:`limits`) without ``return_across_zones``, ``measured_guard`` and
+        ``measured_clamp``, ``contraction_overshoot`` 8e-4."""
         return cls(contraction_overshoot=8e-4, return_across_zones=False, measured_guard=0.0,
-                   measured_clamp=0.0)
+                   measured_clamp=0.0, return_after_free_heating=False,
+                   heat_pending_contraction=False)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

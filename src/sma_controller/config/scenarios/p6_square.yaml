@@ -32,11 +32,11 @@ estimator:
   # bring-up expands the mapping into ekf_node's full p0 list
   p0: {sigma: 0.01, h: 0.01}
   use_zone: false         # the estimator picks its own zone, as the offline loop does
-zone_selector:            # the P6 tuning (protocols_control.P6_ZONE_SELECTOR)
+zone_selector:            # the P6 tuning's hold settings (the rest: zone_selector.yaml)
   hold_after_cooling: true
   error_deadband: 5.0e-4  # [strain fraction]
 controller:               # the P6 tuning of the variable PID (protocols_control.P6_GAINS,
-                          # P6_OPTIONS), explicit although controller.yaml's defaults agree
+                          # P6_OPTIONS), explicit: controller.yaml's defaults are issue 15's
   variable:
     a_kp: -5000.0         # [V]
     hold_margin: 0.5      # [degC]

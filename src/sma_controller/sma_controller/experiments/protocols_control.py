@@ -23,7 +23,8 @@ minus twice the bang-bang time); per run ``ideal_energy_J``, ``energy_ratio_idea
 ``beats_ideal_steps`` and ``settling_band``. The benchmark over loads, convections,
 references, seeds and wires is ``experiment control-bench``
 (:mod:`sma_controller.experiments.protocols_control_bench`). The variable PID's library defaults are
-now the "limits" tuning (issue 15: ``VariablePidOptions.return_across_zones``); the
+now the "trim_contract_hold" tuning (issue 15, since session 10; the "limits" tuning,
+``VariablePidOptions.return_across_zones``, before it); the
 measurements below are those of the "p6" tuning of issue 5 (``--tuning p6``), which is
 kept as a named preset.
 

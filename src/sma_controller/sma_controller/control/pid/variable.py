@@ -168,9 +168,10 @@ class VariablePidGains:
     200 MPa (5.55 %, MODEL.md 6), so it never acts in the nominal 1-3 % range, and at
     about the 6 % strain where NiTi wires start to accumulate plastic strain.
 
-    **Defaults: the P6 tuning** (measurements in ``sma_controller.experiments.protocols_control``,
-    "Tuning"). Two defaults depart from thesis 9.1 / MODEL.md 9; :meth:`thesis` gives the
-    thesis values:
+    **Defaults: the issue-15 tuning "trim_contract_hold"** (since session 10; the one before
+    is :meth:`limits`, issue 5's :meth:`p6`), which keeps the P6 tuning's departures from
+    thesis 9.1 / MODEL.md 9 (measurements in ``sma_controller.experiments.protocols_control``,
+    "Tuning"); :meth:`thesis` gives the thesis values. Two of them:
 
     * ``a_kp`` -5000 (thesis -1000): zone a saturated until 1e-4..2e-4 from its target
       ("arrive quickly at the reference"). With -1000 the output falls below ~0.7 V,

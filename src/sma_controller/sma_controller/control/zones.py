@@ -249,7 +249,8 @@ class ZoneSelector:
     **Defaults: the issue-15 tuning** (since session 10 with ``hold_after_cooling``,
     ``heat_when_too_long`` and ``hold_after_free_cooling`` on), built on the P6 tuning
     (``sma_controller.experiments.protocols_control``, "Tuning", has the measurements).
-    ``hold_after_cooling`` True and ``error_deadband`` 5e-4 (5.7 standard deviations of the 8.8e-5 measurement noise, half the 0.1 % settling band) depart
+    ``hold_after_cooling`` True and ``error_deadband`` 5e-4 (5.7 standard deviations of
+    the 8.8e-5 measurement noise, half the 0.1 % settling band) depart
     from MODEL.md section 9 (h entered from a only, b = 0); :data:`THESIS_ZONE_SELECTOR`
     / :meth:`thesis` give the MODEL.md table exactly. In P6 (seed 1, with the default
     variable PID) ``hold_after_cooling`` off raises the energy from 324.0 to 342.5 J and

@@ -242,7 +242,7 @@ TUNINGS = ("limits", "recovery", "trim", "trim_only", "trim_contract", "trim_con
 #: VariablePidOptions fields, ZoneSelector arguments. The tunings below are the limits
 #: with their changes (:func:`tuning_kwargs`)
 LIMITS = {"gains": dict(VariablePidGains._LIMITS),
-          "options": {"return_after_free_heating": False, "heat_pending_contraction": False},
+          "options": dict(VariablePidOptions._LIMITS),
           "zone_selector": {"hold_after_free_cooling": False}}
 #: the "recovery" tuning's changes to the limits (issue 15, for estimates that go wrong on
 #: a perturbed wire; measured on the control benchmark, README: not better overall, hence

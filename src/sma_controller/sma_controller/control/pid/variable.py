@@ -486,6 +486,11 @@ class VariablePidOptions:
     return_after_free_heating: bool = True
     heat_pending_contraction: bool = True
 
+    #: the fields whose defaults are the "trim_contract_hold" tuning of issue 15 (the
+    #: defaults since session 10), at their values in the "limits" tuning (the defaults
+    #: before)
+    _LIMITS = (("return_after_free_heating", False), ("heat_pending_contraction", False))
+
     def __post_init__(self) -> None:
         if not isinstance(self.return_across_zones, bool):
             raise ValueError(f"return_across_zones: must be a bool, got "
@@ -520,7 +525,7 @@ class VariablePidOptions:
     def limits(cls) -> VariablePidOptions:
         """The "limits" tuning of issue 15 (the defaults before session 10): no
         ``return_after_free_heating``, no ``heat_pending_contraction``."""
-        return cls(return_after_free_heating=False, heat_pending_contraction=False)
+        return cls(**dict(cls._LIMITS))
 
     @classmethod
     def p6(cls) -> VariablePidOptions:
@@ -528,8 +533,7 @@ class VariablePidOptions:
         (:meth:`limits`) without ``return_across_zones``, ``measured_guard`` and
         ``measured_clamp``, ``contraction_overshoot`` 8e-4."""
         return cls(contraction_overshoot=8e-4, return_across_zones=False, measured_guard=0.0,
-                   measured_clamp=0.0, return_after_free_heating=False,
-                   heat_pending_contraction=False)
+                   measured_clamp=0.0, **dict(cls._LIMITS))
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -271,14 +271,6 @@ def case_spec(name: str, run: dict[str, Any], seed: int) -> CaseSpec:
                     P0_WRONG[0], P0_WRONG[1])
 
 
-def calibration_unknowns(text: str) -> list[str]:
-    """The calibration's unknowns from a comma-separated list ("all": sigma, h and every
-    spread of SPREADS): :func:`sma_plant.identify.insitu.parse_unknowns`."""
-    from sma_plant.identify.insitu import parse_unknowns
-
-    return parse_unknowns(text)
-
-
 def calibration_windows(value: Any) -> list[float]:
     """The calibration schedule [s]: a number or a comma-separated increasing list."""
     parts = value if isinstance(value, (list, tuple)) else str(value).split(",")
@@ -316,7 +308,7 @@ def run_calibrated(case: dict[str, Any], est_params: Parameters,
                   plant_kwargs=plant_kwargs, memory=memory)
     t, v = applied_voltages(a0)
     windows = calibration_windows(opts["window"])
-    names = calibration_unknowns(opts["unknowns"])
+    names = insitu.parse_unknowns(opts["unknowns"])
     truth = offsets(est_params, plant_params)
     out = {k: np.array(x, copy=True) for k, x in a0.items()}
     fits, z0, same = [], None, True
@@ -614,12 +606,12 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
            "strategy": str(getattr(args, "calibration_strategy", CALIBRATION["strategy"])),
            "unknowns": str(getattr(args, "calibration_unknowns", CALIBRATION["unknowns"]))}
     if any(ESTIMATORS[c["estimator"]].get("calibrate") for c in cases):
-        from sma_plant.identify.insitu import STRATEGIES
+        from sma_plant.identify.insitu import STRATEGIES, parse_unknowns
 
         if cal["strategy"] not in STRATEGIES:
             raise ValueError(f"--calibration-strategy: one of {STRATEGIES}, got "
                              f"{cal['strategy']!r}")
-        calibration_unknowns(cal["unknowns"])
+        parse_unknowns(cal["unknowns"])
         if cal["window"][-1] > run["duration"]:
             raise ValueError(f"--calibration-window: within the run ({run['duration']:g} "
                              f"s), got {cal['window']}")
@@ -677,7 +669,7 @@ def run_robustness(args: argparse.Namespace) -> dict[str, Any]:
 
 
 __all__ = ["CALIBRATION", "ESTIMATORS", "GRID", "NOISE_CASES", "NOMINAL_RUN", "SPREADS",
-           "TARGETS", "add_arguments_robustness", "build_cases", "calibration_unknowns",
+           "TARGETS", "add_arguments_robustness", "build_cases",
            "calibration_windows", "case_spec", "draw_wire", "grid_cases",
            "monte_carlo_cases", "parse_estimator_kwargs", "run_calibrated", "run_one",
            "run_robustness", "summary", "targets"]

@@ -227,3 +227,34 @@ def test_memory_rule_reaches_plant_estimator_and_calibration(monkeypatch):
     entry = rb.run_one(dict(case, calibration=dict(case["calibration"], unknowns="sigma,h")))
     assert entry["memory"] == "return_point_crossing"
     assert seen == {"run": {"return_point_crossing"}, "fit": {"return_point_crossing"}}
+
+
+def test_excursion_is_inserted_after_the_rest_and_moves_what_follows():
+    """``--excursion S``: V_SAT open loop over [120, 120 + S) with the reference idle, then
+    the fixed PID on the square reference from 120 + S; the run, the transient and the
+    calibration's default window move by S; refused outside [0, 120 s]."""
+    ns = dict(cases="nominal", estimator="strain_calibrated", wires=0, duration=None,
+              seed=1, plant_params=None)
+    plain = rb.build_cases(argparse.Namespace(**ns))[0]
+    case = rb.build_cases(argparse.Namespace(**ns, excursion=25.0))[0]
+    assert plain["excursion"] == 0.0 and plain["calibration"]["window"] == [140.0]
+    assert (case["excursion"], case["delay"], case["duration"], case["transient"]) == (
+        25.0, 145.0, 625.0, 165.0)
+    assert case["calibration"]["window"] == [165.0]
+    given = rb.build_cases(argparse.Namespace(**ns, excursion=25.0,
+                                              calibration_window="200"))[0]
+    assert given["calibration"]["window"] == [200.0]
+    for bad in (-1.0, 121.0, math.nan):
+        with pytest.raises(ValueError, match="excursion"):
+            rb.build_cases(argparse.Namespace(**ns, excursion=bad))
+    run = dict(SHORT, delay=19.0, excursion=15.0, duration=30.0, transient=20.0)
+    r = rb.run_one(rb.grid_cases(seed=1, names=["nominal"], run=run)[0])
+    assert r["run"]["excursion"] == 15.0
+    spec = rb.case_spec("x", run, 1)
+    a = rb.run_case(spec, P, {})
+    t, v = a["t"], a["voltage"]
+    assert np.all(v[t < 4.0 - 1e-9] == 0.0)
+    assert np.all(v[(t >= 4.0 - 1e-9) & (t < 19.0 - 1e-9)] == P.V_SAT)
+    assert not np.any(a["reference_active"][t < 19.0 - 1e-9])
+    assert np.all(a["reference_active"][t >= 19.0 - 1e-9])
+    assert a["true_xi"][int(round(19.0 / P.t_s)) - 1] < 1e-6  # a complete transformation

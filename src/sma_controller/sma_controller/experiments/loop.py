@@ -13,7 +13,8 @@ One :meth:`ClosedLoop.tick` at tick k (t_k = k t_s):
    change flag and the estimator's zone;
 5. the controller: voltage(k) from (t_k, r(k), y(k), zone(k), estimate(k)); while the
    reference is not active (its initial delay: the parameter conditioning of thesis
-   8.3.5) the voltage is 0 V and the controller is not called;
+   8.3.5) the controller is not called and the voltage is 0 V, or the open-loop
+   ``rest_voltage(t_k)`` when given (e.g. a calibration excursion, issue 14);
 6. the plant holds voltage(k) over [k, k+1): ``plant.step(v(k))`` gives the sample of
    tick k+1.
 
@@ -124,13 +125,17 @@ class ClosedLoop:
     ``sma_plant.model.self_sensing.ResistanceSensor`` (self-sensing, issue 14) measuring the
     plant's R_el of tick k with voltage(k-1); its sample and variance are passed to
     ``estimator.step(..., resistance=, resistance_variance=)``. None: strain only.
+    ``rest_voltage``: a function of t [s] giving the voltage [V] while the reference is
+    not active (default None: 0 V), e.g. a :class:`PulseTrain`.
     """
 
     def __init__(self, plant: Any, estimator: Any, controller: Any = None,
                  reference: Any = None, zone_selector: Any = None,
                  estimator_zone_from_selector: bool | None = None,
-                 resistance_sensor: Any = None) -> None:
+                 resistance_sensor: Any = None,
+                 rest_voltage: Callable[[float], float] | None = None) -> None:
         self.plant = plant
+        self.rest_voltage = rest_voltage
         self.estimator = estimator
         self.controller = controller
         self.reference = reference
@@ -178,6 +183,8 @@ class ClosedLoop:
                 self.zone_for_estimator = int(zs.transformation_zone)
         if active and self.controller is not None:
             v = float(self.controller.command(t, r, y, zone, est))
+        elif not active and self.rest_voltage is not None:
+            v = float(self.rest_voltage(t))
         else:
             v = 0.0
         self.plant.step(v, self.dt)

@@ -150,7 +150,10 @@ class CaseSpec:
     conditioning delay; duration, transient [s]; seed: plant noise (and random steps);
     reference: 'pulses', 'random' or 'square'; p0_sigma [MPa^2], p0_h [(W/(m^2 K))^2]: the
     estimator's initial variances of sigma and h, i.e. what the experimenter knows about
-    the initial values (see :data:`P0_CORRECT`, :data:`P0_WRONG`)."""
+    the initial values (see :data:`P0_CORRECT`, :data:`P0_WRONG`); excursion [s]: the
+    last ``excursion`` seconds of the conditioning delay at V_SAT, open loop (one full
+    heating into austenite before the reference starts: the calibration excursion of
+    issue 14, README "A full heating pins sigma"), 0: none (the thesis protocols)."""
 
     name: str
     protocol: str
@@ -167,6 +170,7 @@ class CaseSpec:
     p0_sigma: float = 400.0
     p0_h: float = 225.0
     notes: list[str] = field(default_factory=list)
+    excursion: float = 0.0
 
 
 # --------------------------------------------------------------------------------------
@@ -241,6 +245,18 @@ def load_plant_overrides(path: str | Path, base: Parameters | None = None) -> Pa
     return Parameters.from_mapping(doc)
 
 
+def excursion_voltage(spec: CaseSpec, v_sat: float) -> PulseTrain | None:
+    """The open-loop voltage of the conditioning delay: ``v_sat`` [V] over its last
+    ``spec.excursion`` seconds, 0 V before (None when there is no excursion);
+    ValueError when the excursion is negative or longer than the delay."""
+    e = float(spec.excursion)
+    if not math.isfinite(e) or e < 0.0 or e > spec.delay + 1e-9:
+        raise ValueError(f"excursion: between 0 and the delay ({spec.delay:g} s), got {e!r}")
+    if e == 0.0:
+        return None
+    return PulseTrain([(spec.delay - e, spec.delay)], v_sat)
+
+
 def run_case(spec: CaseSpec, params: Parameters | None = None,
              estimator_kwargs: dict[str, Any] | None = None,
              zone_selector: bool = True, memory: str = DEFAULT_MEMORY,
@@ -283,7 +299,8 @@ def run_case(spec: CaseSpec, params: Parameters | None = None,
         zs = ZoneSelector(p) if zone_selector else None
         pid = FixedPid.from_params(p)
         loop = ClosedLoop(plant, est, ErrorController(pid), ref, zs,
-                          resistance_sensor=resistance_sensor)
+                          resistance_sensor=resistance_sensor,
+                          rest_voltage=excursion_voltage(spec, p.V_SAT))
     rec = loop.run(spec.duration, TraceRecorder(optional=hasattr(est, "adapt")))
     return rec.arrays()
 

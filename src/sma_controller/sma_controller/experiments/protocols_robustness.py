@@ -66,7 +66,7 @@ from sma_controller.experiments.protocols_ekf import (
 
 #: the run of every case (the issue's table): plant load / h, estimator initial values
 NOMINAL_RUN = {"sigma": 200.0, "h": 15.0, "sigma0f": 190.0, "h0f": 10.0, "delay": 120.0,
-               "duration": 600.0, "transient": P5_TRANSIENT}
+               "duration": 600.0, "transient": P5_TRANSIENT, "excursion": 0.0}
 
 #: one-parameter grid: name -> (parameters moved together, "abs" [their unit] or "rel"
 #: [fraction], step). Each runs with +step and -step.
@@ -268,7 +268,7 @@ def case_spec(name: str, run: dict[str, Any], seed: int) -> CaseSpec:
     initial variances."""
     return CaseSpec(name, "robustness", "square", run["sigma"], run["h"], run["sigma0f"],
                     run["h0f"], run["delay"], run["duration"], run["transient"], seed, None,
-                    P0_WRONG[0], P0_WRONG[1])
+                    P0_WRONG[0], P0_WRONG[1], excursion=float(run.get("excursion", 0.0)))
 
 
 def calibration_windows(value: Any) -> list[float]:
@@ -549,11 +549,15 @@ def add_arguments_robustness(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--estimator-kwargs", default=None, metavar="JSON",
                    help="a JSON object of estimator keyword arguments merged into every "
                         "variant's (e.g. '{\"underweighting\": 0}'), recorded per case")
-    g.add_argument("--calibration-window", default=str(CALIBRATION["window"]),
+    g.add_argument("--excursion", type=float, default=0.0, metavar="S",
+                   help="a full heating at V_SAT for S [s] inserted after the 120 s rest, "
+                        "open loop, before the reference starts (the reference, the run "
+                        "and the transient move by S; default 0: none)")
+    g.add_argument("--calibration-window", default=None,
                    help="strain_calibrated: the calibration's window from the start [s], "
                         "or an increasing comma-separated schedule of re-calibrations "
                         "(statistics after the first; default "
-                        f"{CALIBRATION['window']:g})")
+                        f"{CALIBRATION['window']:g} + the excursion)")
     g.add_argument("--calibration-strategy", default=CALIBRATION["strategy"],
                    help="strain_calibrated: plain, staged or multistart (default "
                         f"{CALIBRATION['strategy']})")
@@ -575,6 +579,13 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
     if args.duration is not None:
         run["duration"] = float(args.duration)
         run["transient"] = min(P5_TRANSIENT, 0.5 * float(args.duration))
+    excursion = float(getattr(args, "excursion", 0.0) or 0.0)
+    if not math.isfinite(excursion) or not 0.0 <= excursion <= 120.0:
+        raise ValueError(f"--excursion: between 0 and 120 s, got {excursion!r}")
+    if excursion > 0.0:  # inserted after the rest: everything after it moves
+        run.update(excursion=excursion, delay=run["delay"] + excursion,
+                   duration=run["duration"] + excursion,
+                   transient=run["transient"] + excursion)
     base = getattr(args, "parameters", None) or Parameters.thesis()
     base_plant: dict[str, float] = {}
     if getattr(args, "plant_params", None):
@@ -601,8 +612,10 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
     if extra:
         for c in cases:
             c["estimator_kwargs"] = dict(extra)
-    cal = {"window": calibration_windows(getattr(args, "calibration_window",
-                                                 CALIBRATION["window"])),
+    window = getattr(args, "calibration_window", None)
+    if window is None:
+        window = CALIBRATION["window"] + excursion
+    cal = {"window": calibration_windows(window),
            "strategy": str(getattr(args, "calibration_strategy", CALIBRATION["strategy"])),
            "unknowns": str(getattr(args, "calibration_unknowns", CALIBRATION["unknowns"]))}
     if any(ESTIMATORS[c["estimator"]].get("calibrate") for c in cases):

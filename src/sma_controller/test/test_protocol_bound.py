@@ -208,3 +208,18 @@ def test_a_spread_the_ideal_filter_knows_no_longer_costs():
     assert set(known) == {"nominal", "mc"}
     assert unknown["mc"]["T1_max_abs"]["median"] > 0.05
     assert known["mc"]["T1_max_abs"]["median"] == 0.0
+
+
+def test_a_full_heating_after_the_rest_tightens_the_sigma_bound():
+    """``excursion``: at xi = 0 the strain no longer involves eps_L, so 15 s at V_SAT after
+    the rest (then 5 s of the reference) bound sigma, every spread unknown, well below the
+    same 140 s of the plain run (rest, then 20 s of the reference; measured 2.06 vs 4.38
+    MPa); the run, the transient and the record move by the excursion."""
+    kw = dict(frac=0.05, draws=0, memory="return_point_crossing")
+    plain = pb.information_bound(duration=140.0, **kw)
+    exc = pb.information_bound(duration=125.0, excursion=15.0, **kw)
+    assert (exc["run"]["delay"], exc["run"]["duration"], exc["run"]["excursion"]) == (
+        135.0, 140.0, 15.0)
+    assert exc["bounds"]["all"]["sigma_std"] < 0.6 * plain["bounds"]["all"]["sigma_std"]
+    with pytest.raises(ValueError, match="excursion"):
+        pb.information_bound(duration=20.0, excursion=-1.0, **kw)

@@ -320,8 +320,9 @@ def ideal_filter(s_strain: np.ndarray, s_t1: np.ndarray, t: np.ndarray,
     in_window = np.nonzero(t[ends - 1] >= run["transient"] - 1e-9)[0]
     stats = {k: _Stats(draws) for k in [*offsets, "mc"]}
     # the calibration schedules: the estimate fitted at each window's end, then frozen
-    schedules = {k: w for k, w in CALIBRATION_SCHEDULES.items()
-                 if grid and w[0] <= run["transient"] + 1e-9}
+    shift = float(run.get("excursion", 0.0))  # the windows move with the excursion
+    schedules = {k: tuple(x + shift for x in w) for k, w in CALIBRATION_SCHEDULES.items()
+                 if grid and w[0] + shift <= run["transient"] + 1e-9}
     frozen: dict[str, tuple[float, np.ndarray, np.ndarray]] = {}
     for k in schedules:
         stats[f"nominal_{k}"] = _Stats(draws)
@@ -356,17 +357,26 @@ def ideal_filter(s_strain: np.ndarray, s_t1: np.ndarray, t: np.ndarray,
 def information_bound(duration: float | None = None, frac: float = STEP_FRACTION,
                       seed: int = 1, jobs: int | None = 1,
                       dask: str | None = None, draws: int = IDEAL_DRAWS,
-                      memory: str = DEFAULT_MEMORY) -> dict[str, Any]:
+                      memory: str = DEFAULT_MEMORY,
+                      excursion: float = 0.0) -> dict[str, Any]:
     """The bounds of the module docstring on the nominal run (``duration`` [s], default
     600; statistics after min(140 s, half the run)), and the ideal filter's statistics
     (``draws`` noise draws per case; 0: not computed); ``memory``: the model's memory
-    rule (MODEL.md 6), of the run and of its replays."""
+    rule (MODEL.md 6), of the run and of its replays; ``excursion`` [s]: the robustness
+    benchmark's ``--excursion`` (a full heating at V_SAT inserted after the rest; the
+    reference, the run, the transient and the calibration schedules move by it)."""
     if not 0.0 < frac <= 1.0:
         raise ValueError(f"step fraction: in (0, 1], got {frac}")
+    if not 0.0 <= excursion <= 120.0:
+        raise ValueError(f"excursion: between 0 and 120 s, got {excursion}")
     run = dict(NOMINAL_RUN)
     if duration is not None:
         run["duration"] = float(duration)
         run["transient"] = min(NOMINAL_RUN["transient"], 0.5 * float(duration))
+    if excursion > 0.0:
+        run.update(excursion=float(excursion), delay=run["delay"] + excursion,
+                   duration=run["duration"] + excursion,
+                   transient=run["transient"] + excursion)
     t, v = applied_voltages(nominal_run(run, seed, memory=memory))
     names = unknowns()
     cases = [{"name": n, "frac": frac, "voltages": v.tolist(), "run": run, "memory": memory}
@@ -455,6 +465,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--draws", type=int, default=IDEAL_DRAWS,
                    help="the ideal filter's noise draws per case (0: not computed; "
                         f"default {IDEAL_DRAWS})")
+    g.add_argument("--excursion", type=float, default=0.0, metavar="S",
+                   help="the robustness run's full heating at V_SAT for S [s] after the "
+                        "rest (default 0: none)")
     batch.add_batch_arguments(parser)
 
 
@@ -464,7 +477,8 @@ def run(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"--draws: >= 0, got {args.draws}")
     res = information_bound(args.duration, args.step_fraction, args.seed,
                             getattr(args, "jobs", 1), getattr(args, "dask", None),
-                            args.draws, getattr(args, "memory", DEFAULT_MEMORY))
+                            args.draws, getattr(args, "memory", DEFAULT_MEMORY),
+                            float(getattr(args, "excursion", 0.0) or 0.0))
     text = summary_markdown(res)
     Path(args.out, "summary.md").write_text(text, encoding="utf-8")
     print(text, flush=True)

@@ -3,13 +3,17 @@ no rclpy).
 
     python -m sma_controller.experiment robustness --out DIR [--cases LIST]
         [--wires N] [--seed S] [--estimator strain,fused,...] [--duration S]
-        [--plant-params FILE]
+        [--plant-params FILE] [--excursion S]
 
 The plant's wire differs from the estimator's (the estimator always keeps its own
 parameters, ``--params``, thesis Table 4 by default). Every case is the P5-like run of the
 issue: fixed PID on a square reference 1..3 % (period 120 s, 40 s high), 120 s of
 parameter conditioning at 0 V, plant sigma 200 MPa, h 15, estimator started at
 sigma0f 190 MPa, h0f 10 with the P5 initial variances, 600 s, statistics after 140 s.
+``--excursion S`` inserts S seconds at V_SAT, open loop, after the rest (one full heating
+into austenite before the reference starts, README "A full heating pins sigma"): the
+reference then starts at 120 + S s, the run lasts 600 + S s, the statistics start at
+140 + S s and the calibration's default window is [0, 140 + S s].
 
 **Grid** (``--cases grid``, one parameter at a time, both signs, :data:`GRID`): A_S and A_F
 +-1.5 degC together, M_S and M_F +-1.5 degC together, C_A and C_M +-5 %, eps_L +-3 %,

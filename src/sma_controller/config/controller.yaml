@@ -80,5 +80,14 @@
       measured_cutoff_hz:   2.0       # [Hz] guard and clamp read e + low-pass(measured - estimated error) (issue 15)
       return_after_free_heating: true   # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; limits tuning: false)
       heat_pending_contraction: true   # a contraction not yet at r is heated at the ceiling in b, c, e and h (issue 15; limits tuning: false)
+    # calibration excursion (issue 14; README "Calibrating a wire from a recorded bag"): while the reference is NOT
+    # active and excursion.start <= k t_s < excursion.start + excursion.duration (k the tick, 1e-9 s tolerance),
+    # excursion.voltage open loop, the controller not stepped (the offline ClosedLoop's rest_voltage); 0 V elsewhere
+    # before the reference starts. Non-finite inputs (and, variable PID, a bad or stale estimate or zone) still give
+    # 0 V. Changeable at run time (duration 0.0 ends it). The bring-up's --excursion S sets start and duration.
+    excursion:
+      start:    0.0             # [s] start of the excursion in tick time k t_s (>= 0)
+      duration: 0.0             # [s] its length (>= 0; 0 = none)
+      voltage:  1.0             # [V] its open-loop voltage (0..model.V_SAT; 0 = none)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

@@ -12,13 +12,21 @@ One tick, the decision in this order:
 
 1. strain or reference value non-finite: 0 V, the controller is not stepped (its state is
    kept), counted (``rejected_nonfinite_strain`` / ``_reference``), a warning;
-2. reference not active (its initial delay): 0 V, the controller is not stepped and keeps
-   its state, exactly as the offline loop (:mod:`sma_controller.experiments.loop`);
-3. variable PID only (the fixed PID uses no estimate): a non-finite estimate (counted
+2. variable PID only (the fixed PID uses no estimate): a non-finite estimate (counted
    ``rejected_nonfinite_estimate``), a stale estimate (``EstimatedState.stale``, a
    predict-only step: counted ``stale_estimates``) or a zone code outside 0..8 (counted
    ``invalid_zone``): 0 V, the controller not stepped. 0 V is the safe output of a
    heating actuator; the next good tick continues from the kept state;
+3. reference not active (its initial delay): the controller is not stepped and keeps its
+   state, exactly as the offline loop (:mod:`sma_controller.experiments.loop`); the
+   output is 0 V, or ``excursion.voltage`` on the ticks of the calibration excursion
+   (issue 14: one full heating into austenite before the reference starts pins sigma,
+   README "Calibrating a wire from a recorded bag"): ``excursion.start <= k * t_s <
+   excursion.start + excursion.duration`` with the 1e-9 s tolerance of
+   :class:`~sma_controller.experiments.loop.PulseTrain` (which computes it: the offline
+   loop's ``ClosedLoop(rest_voltage=PulseTrain(...))``), counted ``excursion_ticks``.
+   The reasons of 1 and 2 win over the excursion (0 V), and it never acts while the
+   reference is active (an excursion reaching past the delay is cut there);
 4. else the call of the offline loop, with the same arguments:
    ``controller.command(k * t_s, r, y, zone, estimate)``, y = strain.strain (measured),
    r = reference.strain, zone = zone.zone, estimate = the EstimatedState seen as
@@ -34,8 +42,8 @@ with it and the error e = r - strain (``SwitchedController.strain_used``: y, or 
 estimated strain with ``variable.error_source: estimate``), the gains, integral,
 integral term and saturation of the acting controller, the voltage and the power
 V^2 / R_el with the estimated R_el (NaN when the estimate has none and V > 0). When the
-controller is not stepped (cases 1-3) the status shows 0 V, gains 0 and the kept
-integral term.
+controller is not stepped (cases 1-3) the status shows the tick's voltage (0 V, or the
+excursion's), gains 0 and the kept integral term.
 
 A message for the tick already answered (the lockstep re-send) makes the node re-publish
 that tick's voltage_cmd (not the status: one status per tick in the bags). A strain tick
@@ -76,6 +84,14 @@ bumpless, see :mod:`sma_controller.control.pid`):
   (``VariablePidGains.thesis()``,
   ``VariablePidOptions.thesis()``; the zone selector's thesis values are in
   ``zone_selector_node``);
+* ``excursion.start`` [s] (0..1e6, default 0), ``excursion.duration`` [s] (0..1e6,
+  default 0: none) and ``excursion.voltage`` [V] (0..model.V_SAT, default 1.0; 0: none;
+  checked against ``model.V_SAT`` when duration > 0): the calibration excursion of
+  case 3, in the time of the tick k * t_s (of the run, as the reference's delay).
+  Changeable at run time like the reference's ``delay`` (the next tick uses it): an
+  operator can end an excursion early (``excursion.duration: 0.0``) on a hot wire; the
+  ``voltage_applied`` of the strain samples records what was held, which is what the
+  calibration replays. The bring-up's ``--excursion S`` sets them (README);
 * ``sample_time`` (the controllers' dt; ``model.t_s`` is not used), ``model.*`` (V_SAT and
   the variable PID's model quantities; they should equal the estimator's).
 
@@ -92,6 +108,7 @@ from sma_msgs.msg import ControllerStatus, EstimatedState, StrainMeasurement, Vo
 from sma_msgs.msg import ControlZone as ControlZoneMsg
 from sma_msgs.msg import StrainReference
 
+from sma_controller.experiments.loop import PulseTrain
 from sma_controller.nodes.inputs import EstimateView, TickInputsNode
 from sma_controller.control.pid import (
     CONTROLLER_KINDS,
@@ -237,6 +254,18 @@ def _variable_specs() -> list[ParamSpec]:
     return specs
 
 
+EXCURSION_PREFIX = "excursion."
+EXCURSION_SPECS = [
+    ParamSpec(EXCURSION_PREFIX + "start", 0.0, "calibration excursion: its start, in the "
+              "time of the tick k t_s; acts only while the reference is not active", "s",
+              0.0, 1e6),
+    ParamSpec(EXCURSION_PREFIX + "duration", 0.0, "calibration excursion: its length "
+              "(0: none)", "s", 0.0, 1e6),
+    ParamSpec(EXCURSION_PREFIX + "voltage", 1.0, "calibration excursion: the open-loop "
+              "voltage, at most model.V_SAT (0: none)", "V", 0.0, 10.0),
+]
+
+
 CONTROLLER_SPECS = [
     ParamSpec("controller", "variable", "acting controller: variable (zone-scheduled PID, "
               "thesis 9.1) or fixed (reference PID, thesis 6.2)", choices=CONTROLLER_KINDS),
@@ -248,6 +277,7 @@ CONTROLLER_SPECS = [
     ParamSpec("integral_max", 0.0, "fixed PID: upper clamp of the integral of e",
               "strain s"),
     *_variable_specs(),
+    *EXCURSION_SPECS,
     *loop_specs("tick period t_s (the controllers' dt)"),
 ] + model_param_specs()
 
@@ -269,6 +299,30 @@ def variable_options(values: dict[str, Any]) -> VariablePidOptions:
     return VariablePidOptions(**{k: values[VARIABLE_PREFIX + k] for k in OPTION_KEYS})
 
 
+def make_excursion(values: dict[str, Any]) -> PulseTrain | None:
+    """The calibration excursion the ``excursion.*`` values describe: excursion.voltage
+    [V] over [start, start + duration) [s] (PulseTrain), None when there is none (duration
+    or voltage 0); ValueError with the reason (a voltage above model.V_SAT)."""
+    start = float(values[EXCURSION_PREFIX + "start"])
+    duration = float(values[EXCURSION_PREFIX + "duration"])
+    voltage = float(values[EXCURSION_PREFIX + "voltage"])
+    for name, x in (("start", start), ("duration", duration), ("voltage", voltage)):
+        if not math.isfinite(x) or x < 0.0:
+            raise ValueError(f"{EXCURSION_PREFIX}{name}: must be finite and >= 0, got {x!r}")
+    if duration == 0.0 or voltage == 0.0:
+        return None
+    v_sat = float(model_from_values(values).V_SAT)
+    if voltage > v_sat:
+        raise ValueError(f"{EXCURSION_PREFIX}voltage: {voltage:g} V is above model.V_SAT "
+                         f"({v_sat:g} V)")
+    return PulseTrain([(start, start + duration)], voltage)
+
+
+def _make_node_objects(values: dict[str, Any]) -> tuple[SwitchedController,
+                                                         PulseTrain | None]:
+    return make_controller(values), make_excursion(values)
+
+
 def make_controller(values: dict[str, Any]) -> SwitchedController:
     """The SwitchedController the parameter values describe (ValueError with the reason)."""
     model = model_from_values(values)
@@ -287,8 +341,9 @@ class ControllerNode(TickInputsNode, LoopNode):
 
     def __init__(self, **kwargs: Any) -> None:
         super().__init__("controller", CONTROLLER_SPECS, on_change=self._on_change,
-                         validate_all=validator(make_controller), **kwargs)
+                         validate_all=validator(_make_node_objects), **kwargs)
         self.controller = make_controller(self.params.values)
+        self.excursion = make_excursion(self.params.values)
         self._last_status: ControllerStatus | None = None
         self._status_args: tuple | None = None  # the last tick's inputs of _status
         self.pub_cmd = self.loop_publisher(VoltageCommand, "voltage_cmd")
@@ -298,7 +353,8 @@ class ControllerNode(TickInputsNode, LoopNode):
                                TickSync)
         self.diag = Diagnostics(self, "controller", values=self._diag_values)
         self.get_logger().info(f"controller: {self.controller.kind}, V_SAT="
-                               f"{self.controller.params.V_SAT} V, t_s={self.dt} s")
+                               f"{self.controller.params.V_SAT} V, t_s={self.dt} s, "
+                               f"excursion: {self._excursion_text()}")
 
     # ---- parameters --------------------------------------------------------------
     def _on_change(self, changed: dict[str, Any]) -> str | None:
@@ -315,6 +371,9 @@ class ControllerNode(TickInputsNode, LoopNode):
                 options = variable_options(new)
                 if options != ctrl.variable.options:
                     ctrl.variable.set_options(options)
+            if any(k.startswith(EXCURSION_PREFIX) for k in keys):
+                self.excursion = make_excursion(new)
+                self.get_logger().info(f"excursion: {self._excursion_text()}")
         except ValueError as exc:
             return str(exc)
         if "controller" in keys and ctrl.select(new["controller"]):
@@ -342,7 +401,8 @@ class ControllerNode(TickInputsNode, LoopNode):
         if problem is not None:
             voltage = 0.0
         elif not ref.active:
-            voltage = 0.0  # the offline loop does not call the controller either
+            # the offline loop does not call the controller either (its rest_voltage)
+            voltage = self._rest_voltage(tick)
         else:
             voltage = ctrl.command(tick * self.dt, r, y, zone, est, dt)
             stepped = True
@@ -367,6 +427,24 @@ class ControllerNode(TickInputsNode, LoopNode):
         if self._last_status is None and self._status_args is not None:
             self._last_status = self._status(*self._status_args)
         return self._last_status
+
+    def _rest_voltage(self, tick: int) -> float:
+        """The voltage of a tick while the reference is not active: the excursion's on
+        its ticks (counted), else 0 V."""
+        exc = self.excursion
+        if exc is None:
+            return 0.0
+        voltage = exc(tick * self.dt)
+        if voltage != 0.0:  # PulseTrain: its level (> 0) inside, 0 V outside
+            self.diag.count("excursion_ticks")
+        return voltage
+
+    def _excursion_text(self) -> str:
+        exc = self.excursion
+        if exc is None:
+            return "none"
+        (a, b), = exc.pulses
+        return f"{exc.level:g} V over [{a:g}, {b:g}) s while the reference is inactive"
 
     def _problem(self, est: EstimateView, y: float, r: float, zone: int) -> str | None:
         """Why this tick gets 0 V without stepping the controller (None: no reason)."""
@@ -431,7 +509,8 @@ class ControllerNode(TickInputsNode, LoopNode):
         return m
 
     def _diag_values(self) -> dict[str, Any]:
-        out: dict[str, Any] = {"controller": self.controller.kind, **self._input_counts()}
+        out: dict[str, Any] = {"controller": self.controller.kind,
+                               "excursion": self._excursion_text(), **self._input_counts()}
         s = self._current_status()
         if s is not None:
             out.update({"tick": s.tick, "zone": s.zone, "voltage [V]": s.voltage,

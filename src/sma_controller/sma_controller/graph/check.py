@@ -1,7 +1,7 @@
 """graph_check: is a lockstep graph run the offline run, bitwise? (benchmark script)
 
     python -m sma_controller.graph_check SCENARIO [--controller variable|fixed]
-        [--duration S] [-p ROLE.NAME=VALUE ...] [--record DIR] [--bag DIR]
+        [--duration S] [-p ROLE.NAME=VALUE ...] [--excursion S] [--record DIR] [--bag DIR]
 
 Runs SCENARIO on the node graph in lockstep with ``--record`` (:mod:`.bringup`; or reads
 an existing run with ``--bag``), runs the same case with the offline runner
@@ -15,6 +15,12 @@ otherwise. The full-length P5 case 3 and P6 runs:
     python -m sma_controller.graph_check p6_square --controller fixed
     python -m sma_controller.graph_check p6_square --controller variable
     python -m sma_controller.graph_check p5_case3 --compose     # the composed graph
+    python -m sma_controller.graph_check p5_case3 --excursion 25  # + the calibration excursion
+
+A run with the controller's calibration excursion (the bring-up's ``--excursion S``:
+V_SAT over the last S s of the reference's delay) is compared with the offline
+``run_case`` of ``CaseSpec(excursion=S)``; an excursion of another form has no offline
+equivalent (ValueError).
 """
 
 from __future__ import annotations
@@ -36,10 +42,23 @@ def offline_run(run: Any) -> tuple[dict[str, np.ndarray], Any]:
     metrics (protocols_ekf.case_metrics / protocols_control.controller_metrics)."""
     from sma_plant.ros.node_util import memory_from_values
 
-    from sma_controller.graph.report import _model, case_spec, sample_time, trace_ticks
+    from sma_controller.graph.report import (
+        _model,
+        case_spec,
+        graph_excursion,
+        sample_time,
+        trace_ticks,
+    )
 
     protocol = str(run.scenario.get("protocol", ""))
     duration = len(trace_ticks(run)) * sample_time(run)
+    exc = graph_excursion(run)
+    if exc is not None and (protocol not in ("p3", "p4", "p5")
+                            or not case_spec(run, duration).excursion):
+        raise ValueError(f"no offline equivalent of the controller's excursion {exc} "
+                         f"(start [s], duration [s], voltage [V]) for protocol {protocol!r}: "
+                         "the offline runner's is V_SAT over the last S s of the "
+                         "reference's delay, P3-P5 (bring-up --excursion S)")
     if protocol in ("p3", "p4", "p5"):
         from sma_controller.experiments.protocols_ekf import case_metrics, run_case
 
@@ -158,6 +177,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--controller", choices=("variable", "fixed"), default=None)
     ap.add_argument("--duration", type=float, default=None)
     ap.add_argument("--param", "-p", action="append", default=[])
+    ap.add_argument("--excursion", type=float, default=None, metavar="S",
+                    help="the bring-up's calibration excursion (P3-P5)")
     ap.add_argument("--record", type=Path, default=None, help="run directory (kept)")
     ap.add_argument("--bag", type=Path, default=None, help="check an existing run")
     ap.add_argument("--domain-id", default="auto")
@@ -178,6 +199,8 @@ def main(argv: list[str] | None = None) -> int:
             args += ["--duration", str(ns.duration)]
         for p in ns.param:
             args += ["-p", p]
+        if ns.excursion is not None:
+            args += ["--excursion", str(ns.excursion)]
         if ns.priority:
             args += ["--priority", ns.priority]
         if ns.compose:

@@ -376,8 +376,33 @@ def _transient(sc: dict[str, Any], delay: float) -> float:
     return 0.0
 
 
+def graph_excursion(run: Run) -> tuple[float, float, float] | None:
+    """The controller's calibration excursion of a run (controller_node ``excursion.*``):
+    (start [s], duration [s], voltage [V]), None when there is none."""
+    ctrl = run.params("controller")
+    start = float(ctrl.get("excursion.start", 0.0))
+    duration = float(ctrl.get("excursion.duration", 0.0))
+    voltage = float(ctrl.get("excursion.voltage", 1.0))
+    return None if duration == 0.0 or voltage == 0.0 else (start, duration, voltage)
+
+
+def offline_excursion(run: Run, delay: float) -> float | None:
+    """The run's excursion as ``CaseSpec.excursion`` [s]: 0 without one; its duration S
+    when it has the offline form (V_SAT over the last S s of the reference's delay,
+    protocols_ekf.excursion_voltage; the bring-up's ``--excursion S``); None for another
+    form, which the offline runner cannot give."""
+    exc = graph_excursion(run)
+    if exc is None:
+        return 0.0
+    start, duration, voltage = exc
+    if voltage != float(_model(run).V_SAT) or abs(start + duration - delay) > 1e-9:
+        return None
+    return duration
+
+
 def case_spec(run: Run, duration: float):
-    """The protocols_ekf.CaseSpec of a P3-P5 run."""
+    """The protocols_ekf.CaseSpec of a P3-P5 run (an excursion without the offline form,
+    :func:`offline_excursion`, is left out: excursion 0)."""
     from sma_controller.experiments.protocols_ekf import THESIS_FIGURES, CaseSpec
 
     sc = run.scenario
@@ -387,18 +412,20 @@ def case_spec(run: Run, duration: float):
     p0 = list(est.get("p0") or [])
     kind = str(ref.get("kind", "pulses" if "open_loop" in run.nodes else "square"))
     case = str(sc.get("case") or sc.get("name") or "case")
+    delay = float(ref["delay"] if "delay" in ref else
+                  (sc.get("open_loop_schedule") or {}).get("start", 0.0))
     return CaseSpec(
         name=case, protocol=str(sc.get("protocol", "")), reference=kind,
         sigma=float(plant.get("sigma", 200.0)), h=float(plant.get("h", 15.0)),
         sigma0f=float(est.get("sigma0", 200.0)), h0f=float(est.get("h0", 15.0)),
-        delay=float(ref["delay"] if "delay" in ref else
-                    (sc.get("open_loop_schedule") or {}).get("start", 0.0)),
+        delay=delay,
         duration=duration,
         transient=_transient(sc, float(ref.get("delay", 120.0))),
         seed=int(plant.get("noise_seed", 1)),
         thesis=case if case in THESIS_FIGURES else None,
         p0_sigma=float(p0[4]) if len(p0) >= 6 else 400.0,
-        p0_h=float(p0[5]) if len(p0) >= 6 else 225.0)
+        p0_h=float(p0[5]) if len(p0) >= 6 else 225.0,
+        excursion=offline_excursion(run, delay) or 0.0)
 
 
 def report_estimator(runs: list[Run], out: Path, plots: bool) -> dict[str, Any]:

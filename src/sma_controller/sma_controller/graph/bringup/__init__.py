@@ -4,7 +4,7 @@ in one process with ``--compose``).
     python -m sma_controller.bringup [SCENARIO] [--clock lockstep|realtime]
         [--controller variable|fixed] [--duration S] [--record DIR] [--compose]
         [--plant sim | --plant serial --port PATH] [--domain-id N|auto]
-        [--namespace NS] [--param ROLE.NAME=VALUE ...] [--dry-run]
+        [--namespace NS] [--param ROLE.NAME=VALUE ...] [--excursion S] [--dry-run]
     ros2 run sma_controller bringup ...          (the installed executable)
 
 SCENARIO is a scenario name (``config/scenarios/<name>.yaml`` installed in
@@ -18,7 +18,11 @@ share/sma_controller, e.g. ``p6_square``) or the path of a scenario YAML (format
 2. writes one ROS params file per node (``/**: ros__parameters:``): the scenario's
    ``common`` section, then the node's own section, then what the command line fixes:
    ``clock``, ``use_sim_time`` (true for every node but the plant in lockstep),
-   ``duration`` (plant), ``controller`` (controller), then ``--param`` overrides;
+   ``duration`` (plant), ``controller`` (controller), then ``--param`` overrides
+   (``--excursion S`` amounts to three of them,
+   :func:`~sma_controller.graph.bringup.scenario.excursion_overrides`: the controller's
+   calibration excursion over [R, R + S) after the reference's delay R, and the
+   reference's delay R + S);
 3. starts the recorder (if any) and waits for its subscriptions, starts the downstream
    nodes and waits until they all subscribe ``strain``, then starts the plant, each as
    ``<exe> --ros-args --params-file <file> -r __ns:=<namespace>`` in the chosen
@@ -77,6 +81,7 @@ from sma_controller.graph.bringup.scenario import (
     Scenario,
     parse_overrides,
     node_parameters,
+    excursion_overrides,
     open_loop_pulses,
     expand_covariances,
     write_params_file,
@@ -133,6 +138,7 @@ __all__ = [
     "Scenario",
     "parse_overrides",
     "node_parameters",
+    "excursion_overrides",
     "open_loop_pulses",
     "expand_covariances",
     "write_params_file",

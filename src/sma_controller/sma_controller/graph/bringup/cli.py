@@ -20,6 +20,7 @@ from sma_controller.graph.bringup.scenario import (
     PLANTS,
     ROLES,
     Scenario,
+    excursion_overrides,
     parse_overrides,
     scenario_names,
 )
@@ -52,6 +53,12 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=None,
                     help="simulated time [s] after which the plant stops (default: the "
                          "scenario's; 0 = until Ctrl-C)")
+    ap.add_argument("--excursion", type=float, default=0.0, metavar="S",
+                    help="the calibration excursion (README 'Calibrating a wire from a "
+                         "recorded bag'): after the reference's delay R (the rest), the "
+                         "controller's excursion.voltage (1 V) open loop over [R, R + S), "
+                         "the reference starts at R + S; without --duration the scenario's "
+                         "duration grows by S (default 0: none)")
     ap.add_argument("--record", type=Path, default=None, metavar="DIR",
                     help="run directory: DIR/bag (rosbag2, MCAP), DIR/logs, DIR/params, "
                          "DIR/run.json")
@@ -117,7 +124,13 @@ def domain_id(value: str | None) -> int:
 
 def options_from_args(ns: argparse.Namespace) -> RunOptions:
     sc = Scenario.load(ns.scenario)
+    overrides = parse_overrides(ns.param)
+    excursion = excursion_overrides(sc, ns.excursion, overrides)
+    for role, values in excursion.items():
+        overrides.setdefault(role, {}).update(values)
     duration = sc.duration if ns.duration is None else float(ns.duration)
+    if ns.duration is None and excursion and duration > 0.0:
+        duration += float(ns.excursion)  # everything after the rest moves by S
     if not duration >= 0.0:
         raise BringupError("--duration must be >= 0 s")
     # a board has a wall clock only: --plant serial runs in real time unless told otherwise
@@ -127,7 +140,7 @@ def options_from_args(ns: argparse.Namespace) -> RunOptions:
         scenario=sc, clock=clock, controller=ns.controller or sc.controller,
         duration=duration, plant=ns.plant, port=ns.port, record=ns.record,
         log_dir=ns.log_dir, namespace="/" + ns.namespace.strip("/"),
-        domain_id=domain_id(ns.domain_id), overrides=parse_overrides(ns.param),
+        domain_id=domain_id(ns.domain_id), overrides=overrides,
         stop_timeout=ns.stop_timeout, stall_timeout=ns.stall_timeout,
         record_clock=ns.record_clock, progress_every=ns.progress, quiet=ns.quiet,
         settle=(ns.settle if ns.settle is not None

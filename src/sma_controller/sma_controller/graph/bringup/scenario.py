@@ -224,6 +224,48 @@ def node_parameters(sc: Scenario, role: str, clock: str, controller: str,
     return params
 
 
+def excursion_overrides(sc: Scenario, seconds: float,
+                        overrides: dict[str, dict[str, Any]] | None = None
+                        ) -> dict[str, dict[str, Any]]:
+    """``--excursion S``: the calibration excursion of issue 14 (controller_node's
+    ``excursion.*``) inserted after the rest, as the offline ``robustness --excursion S``:
+    with R the reference's delay of the run (the scenario's ``reference.delay`` or a
+    ``-p reference.delay`` override, else reference_node's default 120 s), the controller
+    gives ``excursion.voltage`` (default 1.0 V = V_SAT) open loop over [R, R + S) and the
+    reference starts at R + S. Returned as the ``-p`` overrides it amounts to
+    (``controller.excursion.start``, ``controller.excursion.duration``,
+    ``reference.delay``), {} for S = 0. BringupError for a negative or non-finite S, a
+    graph without controller or reference, or a scenario / ``-p`` that sets the
+    excursion's start or duration itself."""
+    import math
+
+    seconds = float(seconds)
+    if not math.isfinite(seconds) or not 0.0 <= seconds <= 1e6:
+        raise BringupError(f"--excursion: between 0 and 1e6 s, got {seconds!r}")
+    if seconds == 0.0:
+        return {}
+    missing = [r for r in ("controller", "reference") if r not in sc.graph]
+    if missing:
+        raise BringupError(f"--excursion needs the controller and the reference in the "
+                           f"graph (scenario {sc.name!r} has no {', '.join(missing)})")
+    ov = overrides or {}
+    given = {**_flat(sc.sections.get("controller", {})), **_flat(ov.get("controller", {}))}
+    clash = sorted(k for k in given if k in ("excursion.start", "excursion.duration"))
+    if clash:
+        raise BringupError(f"--excursion sets controller.{' and controller.'.join(clash)}: "
+                           "give one or the other")
+    ref = {**_flat(sc.common), **_flat(ov.get("common", {})),
+           **_flat(sc.sections.get("reference", {})), **_flat(ov.get("reference", {}))}
+    if "delay" in ref:
+        rest = float(ref["delay"])
+    else:
+        from sma_controller.nodes.reference_node import REFERENCE_SPECS
+
+        rest = float(next(s.default for s in REFERENCE_SPECS if s.name == "delay"))
+    return {"controller": {"excursion.start": rest, "excursion.duration": seconds},
+            "reference": {"delay": rest + seconds}}
+
+
 def open_loop_pulses(sc: Scenario, duration: float,
                      overrides: dict[str, dict[str, Any]] | None = None
                      ) -> dict[str, Any]:

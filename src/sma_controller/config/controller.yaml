@@ -80,5 +80,6 @@
       measured_cutoff_hz:   2.0       # [Hz] guard and clamp read e + low-pass(measured - estimated error) (issue 15)
       return_after_free_heating: true   # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; limits tuning: false)
       heat_pending_contraction: true   # a contraction not yet at r is heated at the ceiling in b, c, e and h (issue 15; limits tuning: false)
+      trim_window_guard: false  # the measured trim does not cool the estimate into its martensite window (issue 15; trim_window tuning: true)
     model:
       parameter_set: thesis     # thesis (Table 4) | dsc (Table 1); model.<field> overrides it

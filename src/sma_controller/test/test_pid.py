@@ -769,6 +769,66 @@ def test_hold_entered_from_e_is_entered_as_after_a_cooling():
     assert pid.status().mode == "approach"
 
 
+# ---- trim_window_guard (issue 15, session 11) -------------------------------------------------
+WINDOW = replace(LIMITS_OPT, trim_window_guard=True)
+
+
+def test_trim_window_guard_stops_the_trims_fall_at_the_estimates_martensite_start():
+    # a hold entered after a cooling at 72 degC, above the martensite start at 200 MPa
+    # (T_cool 71.37 degC): target min(72.5, T_cool + 0.5); then the measurement says the
+    # wire is 1e-4 short (the trim's too-short side cools, at most hold_trim_max_cool)
+    t_cool = VariablePid(P).t_cool(200.0)
+    assert t_cool == pytest.approx(47.0 + (200.0 - 36.7) / 6.7)
+    for options, floor in ((LIMITS_OPT, t_cool + 0.5 - 3.0), (WINDOW, t_cool)):
+        pid = VariablePid(P, TRIM, options=options)
+        pid.update(Z.B, 5e-4, est(T1=72.0), measured_error=5e-4)
+        pid.update(Z.B, 0.0, est(T1=72.0), measured_error=0.0)
+        pid.update(Z.H, 0.0, est(T1=72.0, T2=40.0), measured_error=0.0)
+        for _ in range(40000):
+            v = pid.update(Z.H, 0.0, est(T1=72.0, T2=40.0), measured_error=1e-4)
+        # the guard stops the fall where the target reaches T_cool (within one tick's step
+        # of the integral, 3000 * 4e-5 * 5 ms)
+        lo = _hold_voltage(floor - 6e-4, T1=72.0, T2=40.0)
+        assert lo <= v <= _hold_voltage(floor + 1e-12, T1=72.0, T2=40.0)
+    # the floor is the martensite start at the *estimated* load: at 180 MPa 68.39 degC
+    # (the hold's target starts at T_cool + 0.5 there, and falls by 0.5 degC only)
+    pid = VariablePid(P, TRIM, options=WINDOW)
+    t_low = pid.t_cool(180.0)
+    assert t_low == pytest.approx(47.0 + (180.0 - 36.7) / 6.7)
+    pid.update(Z.B, 5e-4, est(T1=72.0, sigma=180.0), measured_error=5e-4)
+    pid.update(Z.B, 0.0, est(T1=72.0, sigma=180.0), measured_error=0.0)
+    for _ in range(40000):
+        v = pid.update(Z.H, 0.0, est(T1=72.0, T2=40.0, sigma=180.0), measured_error=1e-4)
+    assert (_hold_voltage(t_low - 6e-4, T1=72.0, T2=40.0) <= v
+            <= _hold_voltage(t_low + 1e-12, T1=72.0, T2=40.0))
+
+
+def test_trim_window_guard_ends_the_approach_by_the_estimate_inside_the_window():
+    # as test_measured_trim_goes_on_cooling_a_move_the_estimate_ends_early: the estimate
+    # says 1e-4 past r, the measurement 2e-4 short. With the guard, an estimate below its
+    # martensite start (64 < 71.37 degC at 200 MPa) ends the approach by its own error; one
+    # above it (72 degC, or 70 degC at an estimated 180 MPa: T_cool 68.4) goes on by e_T
+    for options, T1, sigma, cooling in ((LIMITS_OPT, 64.0, 200.0, True),
+                                        (WINDOW, 64.0, 200.0, False),
+                                        (WINDOW, 72.0, 200.0, True),
+                                        (WINDOW, 70.0, 180.0, True)):
+        pid = VariablePid(P, TRIM, options=options)
+        pid.update(Z.B, 5e-4, est(T1=T1, sigma=sigma), measured_error=8e-4)
+        pid.update(Z.B, -1e-4, est(T1=T1, sigma=sigma), measured_error=2e-4)
+        v = pid.update(Z.H, -1e-4, est(T1=T1, T2=55.0, sigma=sigma), measured_error=2e-4)
+        assert (v == 0.0) is cooling
+        assert pid.status().mode == ("approach" if cooling else "hold")
+    # without the measured trim the option changes nothing
+    for options in (LIMITS_OPT, WINDOW):
+        pid = VariablePid(P, LIMITS, options=options)
+        pid.update(Z.B, 5e-4, est(T1=64.0), measured_error=8e-4)
+        pid.update(Z.B, -1e-4, est(T1=64.0), measured_error=2e-4)
+        assert pid.update(Z.H, -1e-4, est(T1=64.0, T2=55.0), measured_error=2e-4) > 0.0
+    assert VariablePidOptions().trim_window_guard is False
+    with pytest.raises(ValueError, match="trim_window_guard"):
+        VariablePidOptions(trim_window_guard=1)
+
+
 # ---- heat_pending_contraction (issue 15) ------------------------------------------------------
 PENDING = replace(LIMITS_OPT, heat_pending_contraction=True)
 

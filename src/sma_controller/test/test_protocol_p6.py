@@ -240,6 +240,11 @@ def test_tunings_trim_contract_hold_is_the_library_defaults_limits_p6_thesis_pre
     assert th["zone_selector"] == dict(THESIS_ZONE_SELECTOR)
     zs = ZoneSelector(P, **th["zone_selector"])
     assert (zs.hold_after_cooling, zs.error_deadband) == (False, 0.0)
+    # session 11: the default with the trim's window guard (not the default)
+    kw = pc.tuning_kwargs("trim_window")
+    assert kw["gains"] == VariablePidGains()
+    assert kw["options"] == VariablePidOptions(trim_window_guard=True) != VariablePidOptions()
+    assert kw["zone_selector"] == {"hold_after_free_cooling": True}
     with pytest.raises(ValueError, match="tuning"):
         pc.tuning_kwargs("defaults")
     rec = pc.tuning("p6")
@@ -257,7 +262,8 @@ def test_tunings_trim_contract_hold_is_the_library_defaults_limits_p6_thesis_pre
                                         "measured_guard": 0.0, "measured_clamp": 0.0,
                                         "measured_cutoff_hz": 2.0,
                                         "return_after_free_heating": False,
-                                        "heat_pending_contraction": False}}
+                                        "heat_pending_contraction": False,
+                                        "trim_window_guard": False}}
     assert pc.tuning()["name"] == "trim_contract_hold"
     assert pc.tuning()["variable_options"]["return_across_zones"] is True
     assert pc.tuning()["variable_options"]["contraction_overshoot"] == 6e-4

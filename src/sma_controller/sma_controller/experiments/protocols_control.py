@@ -233,10 +233,11 @@ TRANSITION_RATIO_MAX = 1.2
 #: without the zone selector's ``hold_after_free_heating`` (:data:`TRIM_ONLY`),
 #: "trim_contract" that with the variable PID's ``heat_pending_contraction``
 #: (:data:`TRIM_CONTRACT`), "trim_contract_hold" that with the zone selector's
-#: ``hold_after_free_cooling`` (:data:`TRIM_CONTRACT_HOLD`), "p6" the P6 tuning of issue 5
+#: ``hold_after_free_cooling`` (:data:`TRIM_CONTRACT_HOLD`), "trim_window" that with the
+#: variable PID's ``trim_window_guard`` (:data:`TRIM_WINDOW`), "p6" the P6 tuning of issue 5
 #: (module docstring), "thesis" thesis 9.1 / MODEL.md 9 (:func:`tuning_kwargs`)
 TUNINGS = ("limits", "recovery", "trim", "trim_only", "trim_contract", "trim_contract_hold",
-           "p6", "thesis")
+           "trim_window", "p6", "thesis")
 #: the "limits" tuning (issue 15, the library defaults before session 10), as the values
 #: of the fields whose defaults have changed since: VariablePidGains fields,
 #: VariablePidOptions fields, ZoneSelector arguments. The tunings below are the limits
@@ -276,6 +277,13 @@ TRIM_CONTRACT = {"gains": dict(TRIM["gains"]),
 #: field of :data:`LIMITS` at its changed default
 TRIM_CONTRACT_HOLD = {"gains": dict(TRIM["gains"]), "options": dict(TRIM_CONTRACT["options"]),
                       "zone_selector": {"hold_after_free_cooling": True}}
+#: the "trim_window" tuning's changes to the limits (issue 15, session 11; not the default):
+#: :data:`TRIM_CONTRACT_HOLD` with ``VariablePidOptions.trim_window_guard`` (the measured
+#: trim does not cool the estimate into its own martensite window: on rho+5_epsL-5 at
+#: h = 5 that cooling is what let the estimate's h and T1 run away, README)
+TRIM_WINDOW = {"gains": dict(TRIM["gains"]),
+               "options": {**TRIM_CONTRACT["options"], "trim_window_guard": True},
+               "zone_selector": dict(TRIM_CONTRACT_HOLD["zone_selector"])}
 #: the tuning of the library defaults (``--tuning`` default): "trim_contract_hold" since
 #: session 10 (issue 15: every target of the control benchmark on the nominal wire, and on
 #: the perturbed wires every step target, README); "limits", tuned on the control
@@ -289,7 +297,8 @@ def tuning_kwargs(name: str = DEFAULT_TUNING) -> dict[str, Any]:
     :func:`run_controller` for the tuning ``name`` (:data:`TUNINGS`)."""
     changes = {"limits": {"gains": {}, "zone_selector": {}}, "recovery": RECOVERY,
                "trim": TRIM, "trim_only": TRIM_ONLY, "trim_contract": TRIM_CONTRACT,
-               "trim_contract_hold": TRIM_CONTRACT_HOLD}.get(name)
+               "trim_contract_hold": TRIM_CONTRACT_HOLD,
+               "trim_window": TRIM_WINDOW}.get(name)
     if changes is not None:  # the limits with the tuning's changes
         return {"gains": VariablePidGains.limits().replace(**changes["gains"]),
                 "options": VariablePidOptions(**{**LIMITS["options"],

@@ -87,9 +87,10 @@ CONTROLLERS = ("variable", "fixed", "ideal")
 #: "trim_only": the variable PID with ``--tuning trim_only`` (protocols_control.TRIM_ONLY)
 #: "trim_contract": the variable PID with ``--tuning trim_contract``
 #: (protocols_control.TRIM_CONTRACT); "trim_contract_hold": ``--tuning trim_contract_hold``
-#: (protocols_control.TRIM_CONTRACT_HOLD)
+#: (protocols_control.TRIM_CONTRACT_HOLD); "trim_window": ``--tuning trim_window``
+#: (protocols_control.TRIM_WINDOW)
 ALL_CONTROLLERS = ("variable", "fixed", "ideal", "limits", "thesis", "p6", "recovery", "trim",
-                   "trim_only", "trim_contract", "trim_contract_hold", "adaptive")
+                   "trim_only", "trim_contract", "trim_contract_hold", "trim_window", "adaptive")
 ADAPTIVE_CORRECTIONS = ("dT_A", "dT_M")
 QUICK = {"loads": (200.0,), "convections": (5.0, 35.0), "references": REFERENCES,
          "seeds": (1,), "controllers": ("variable", "fixed", "ideal", "thesis")}
@@ -434,6 +435,7 @@ def plot(results: list[dict[str, Any]], out: Path, name: str = "control_bench.pn
               "thesis": "tab:orange", "p6": "tab:purple", "recovery": "tab:brown",
               "trim": "tab:olive", "trim_only": "tab:pink",
               "trim_contract": "tab:gray", "trim_contract_hold": "black",
+              "trim_window": "tab:blue",
               "adaptive": "tab:cyan", "limits": "darkred"}
     fig, axs = plt.subplots(3, 1, figsize=(max(10, 0.9 * len(conds) * len(ctls) / 2), 11),
                             sharex=True)

@@ -60,7 +60,8 @@ bumpless, see :mod:`sma_controller.control.pid`):
   ``variable.measured_clamp`` [strain fraction], ``variable.measured_cutoff_hz`` [Hz],
   ``variable.return_after_free_heating`` (bool; the "trim" tuning's, with
   ``variable.hold_ki_trim`` and the zone selector's ``hold_after_free_heating``),
-  ``variable.heat_pending_contraction`` (bool; the "trim_contract" tuning's). The
+  ``variable.heat_pending_contraction`` (bool; the "trim_contract" tuning's),
+  ``variable.trim_window_guard`` (bool; the "trim_window" tuning's, off by default). The
   defaults are the library's, i.e. the "trim_contract_hold" tuning
   (``sma_controller.experiments.protocols_control``, issue 15, since session 10; the
   "limits" tuning, the defaults before, is the same with ``variable.hold_ki_trim: 0.0``,
@@ -212,6 +213,11 @@ _OPTION_DOC: dict[str, tuple[str, str, float | None, float | None, tuple[str, ..
     "heat_pending_contraction": ("", "a contraction not yet at r is heated at the ceiling "
                                  "in zones b, c, e and h (issue 15; default true; "
                                  "limits tuning: false)", None, None, None),
+    "trim_window_guard": ("", "the measured trim does not cool the estimate into its own "
+                          "martensite window: no target fall below T_cool(estimated "
+                          "sigma), no approach at 0 V on by the trim's error below it "
+                          "(issue 15; default false; trim_window tuning: true)", None, None,
+                          None),
 }
 OPTION_KEYS = tuple(f.name for f in fields(VariablePidOptions))
 assert set(OPTION_KEYS) == set(_OPTION_DOC), "every VariablePidOptions field is a parameter"

@@ -473,6 +473,34 @@ class VariablePidOptions:
     warm2, rho+5_epsL-5, h = 5; the zone selector's ``hold_after_free_heating`` kept d
     on instead, which also held an elongation that had run 4e-4 past r in d at V_SAT for
     6 s). Needs the measured error; without it e_T = e.
+
+    ``trim_window_guard`` (issue 15, session 11; default off, the "trim_window" tuning of
+    ``sma_controller.experiments.protocols_control``): the measured trim
+    (``VariablePidGains.hold_ki_trim``) does not cool the *estimate* into its own
+    martensite window. Its integral stops lowering the hold target once the target is at
+    or below the estimate's martensite start T_cool(sigma_est) (:meth:`VariablePid.t_cool`,
+    the estimated load), and an approach at 0 V (and the carried return) no longer goes on
+    by the bias-corrected error e_T once the estimated T1 is below T_cool(sigma_est) (the
+    estimated and the guard's errors still end it, as without the trim). Why (control-bench,
+    rho+5_epsL-5, 200 MPa, h = 5, tuning seeds 11-20, traced): the first full-power
+    contraction leaves the estimate's h at 12.2-13.0 W/(m^2 K) (true 5: it absorbs the 5 %
+    smaller Joule heat) and the hold, which holds the estimated T1 at its entry, then heats
+    the true wire 71 -> 77 degC in 30 s to its austenite start, where it contracts
+    1.5-2.4e-4 past r. While the estimate holds still inside its window its zone is none, in
+    which its fractions carry no process noise, so that strain innovation can only go into
+    the thermal states: without the trim (the "limits" tuning, seed 16) h falls 12.2 -> 4.9 in
+    36 s and the true wire cools back to 70.7 degC held at r. The trim instead cools the
+    target by its full 3 degC within 15 s and the approach at 0 V after a noise exit to b
+    went on by e_T for 16 s more: the estimate cools inside its window, i.e. in its zone b,
+    where the update explains the contraction by its xi (0.266 -> 0.261) rather than h
+    (12.86 -> 11.85), and it ends 12-14 degC below its own martensite start untransformed
+    (T_cool 68.2 degC at its sigma 178.5 MPa, estimated T1 54-56). From there a free
+    cooling saturates its xi (1.0 against 0.37 true in 15 s; h runs away 10 -> 34, T1 48 ->
+    37 degC; seed 20: 1.47x the ideal on that step) or a full-power contraction makes the
+    update throw its T1 across its austenite window (56 -> 93 degC in 2 s, NIS 522; seed
+    18: estimated T1 290 degC, the wire never settled). With the guard: seeds 11, 18, 20 at
+    1.066, 1.079, 1.037x the ideal per period (1.209, 1.217, 1.179 without), no runaway
+    (README). Needs the measured trim; no effect without it.
     """
 
     error_source: str = "estimate"
@@ -485,6 +513,7 @@ class VariablePidOptions:
     measured_cutoff_hz: float = 2.0
     return_after_free_heating: bool = True
     heat_pending_contraction: bool = True
+    trim_window_guard: bool = False
 
     #: the fields whose defaults are the "trim_contract_hold" tuning of issue 15 (the
     #: defaults since session 10), at their values in the "limits" tuning (the defaults
@@ -500,7 +529,8 @@ class VariablePidOptions:
                              f"got {self.error_source!r}")
         if not isinstance(self.approach, bool):
             raise ValueError(f"approach: must be a bool, got {self.approach!r}")
-        for name in ("return_after_free_heating", "heat_pending_contraction"):
+        for name in ("return_after_free_heating", "heat_pending_contraction",
+                     "trim_window_guard"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name}: must be a bool, got {getattr(self, name)!r}")
         for name in ("approach_tolerance", "contraction_overshoot", "measured_guard",
@@ -658,6 +688,8 @@ class VariablePid:
         self._trim_i = 0.0  # measured trim: its target fall I_T [degC]
         self._trim_sat = 0  # measured trim: +1 hold at its ceiling, -1 at 0 W, else 0
         self._last_r: float | None = None  # the reference of the last tick (if given)
+        # trim_window_guard: (estimated T1, T_cool at the estimated load) of the tick
+        self._window: tuple[float, float] | None = None
         self._reset_move()
 
     def handover(self, integral_term: float) -> None:
@@ -761,14 +793,19 @@ class VariablePid:
             return self.v_sat * _clamp((g.t_max - T1) / g.t_max_band, 0.0, 1.0)
         return 0.0 if T1 >= g.t_max else self.v_sat
 
+    def t_cool(self, sigma: float) -> float:
+        """T_cool [degC]: the temperature where cooling starts martensite at the load
+        ``sigma`` [MPa], max(M_S, the zone b start ``Parameters.martensite_window``)."""
+        p = self.params
+        return max(p.M_S, p.martensite_window(sigma)[0])
+
     def hold_target(self, sigma: float, error: float, t1_entry: float = math.inf,
                     short_error: float | None = None) -> float:
         """Zone h target temperature T* [degC] for the load ``sigma`` [MPa], the error and
         the T1 at the entry into H (class docstring); ``short_error`` (default ``error``)
         is the error read on the too-short side, beyond ``hold_short_deadband``."""
-        p = self.params
         g = self._gains
-        t_cool = max(p.M_S, p.martensite_window(sigma)[0])
+        t_cool = self.t_cool(sigma)
         base = min(t1_entry + g.hold_cooling_margin, t_cool + g.hold_margin)
         d, ds = g.hold_deadband, g.hold_short_deadband
         es = error if short_error is None else short_error
@@ -819,6 +856,8 @@ class VariablePid:
         if z not in _ZONES or not all(_is_number(v) for v in vals) or not dt > 0.0:
             return self._fail(z)
         eps = float(estimate.strain if strain is None else strain)
+        if self.options.trim_window_guard:
+            self._window = (float(T1), self.t_cool(float(estimate.sigma)))
         e = self._clamped_error(float(error))
         g = self._gains
         zone_e = ControlZone(z)
@@ -1067,8 +1106,16 @@ class VariablePid:
         the wire is still too short by more than ``hold_trim_reach``; an approach at 0 V
         then goes on (VariablePidGains)."""
         g = self._gains
+        if self._in_window():
+            return False  # trim_window_guard (VariablePidOptions)
         return (g.hold_ki_trim > 0.0 and self._e_trim is not None
                 and self._e_trim > g.hold_trim_reach)
+
+    def _in_window(self) -> bool:
+        """``trim_window_guard`` (VariablePidOptions): the estimated T1 of the tick is below
+        the estimate's martensite start T_cool(sigma_est) (False when the option is off)."""
+        w = self._window
+        return self.options.trim_window_guard and w is not None and w[0] < w[1]
 
     def _heat_error(self, e: float) -> float:
         """The error that ends an approach at the ceiling: e, or the measured error less
@@ -1145,6 +1192,10 @@ class VariablePid:
             dz = 0.0
         if dz > 0.0 and self._trim_sat < 0:
             dz = 0.0
+        w = self._window
+        if (dz > 0.0 and self.options.trim_window_guard and w is not None
+                and target - self._trim_i <= w[1]):
+            dz = 0.0  # trim_window_guard: no further fall into the estimate's window
         self._trim_i = _clamp(self._trim_i + g.hold_ki_trim * dz * self._tick_dt,
                               -g.hold_trim_max, g.hold_trim_max_cool)
         return min(target - self._trim_i, top)

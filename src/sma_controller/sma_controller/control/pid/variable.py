@@ -490,17 +490,18 @@ class VariablePidOptions:
     which its fractions carry no process noise, so that strain innovation can only go into
     the thermal states: without the trim (the "limits" tuning, seed 16) h falls 12.2 -> 4.9 in
     36 s and the true wire cools back to 70.7 degC held at r. The trim instead cools the
-    target by its full 3 degC within 15 s and the approach at 0 V after a noise exit to b
-    went on by e_T for 16 s more: the estimate cools inside its window, i.e. in its zone b,
-    where the update explains the contraction by its xi (0.266 -> 0.261) rather than h
+    target by its full 3 degC within 14 s and the approach at 0 V after a noise exit to b
+    went on by e_T for 16-18 s more: the estimate cools inside its window, i.e. in its zone
+    b, where the update explains the contraction by its xi (0.266 -> 0.261) rather than h
     (12.86 -> 11.85), and it ends 12-14 degC below its own martensite start untransformed
     (T_cool 68.2 degC at its sigma 178.5 MPa, estimated T1 54-56). From there a free
     cooling saturates its xi (1.0 against 0.37 true in 15 s; h runs away 10 -> 34, T1 48 ->
     37 degC; seed 20: 1.47x the ideal on that step) or a full-power contraction makes the
-    update throw its T1 across its austenite window (56 -> 93 degC in 2 s, NIS 522; seed
-    18: estimated T1 290 degC, the wire never settled). With the guard: seeds 11, 18, 20 at
-    1.066, 1.079, 1.037x the ideal per period (1.209, 1.217, 1.179 without), no runaway
-    (README). Needs the measured trim; no effect without it.
+    update throw its T1 across its austenite window (54 -> 93 degC in 2 s; seed 18: later
+    an estimated T1 of 290 degC, the wire never settled). With the guard: seeds 11, 18, 20
+    at 1.066, 1.079, 1.037x the ideal per period (1.209, 1.217, 1.179 without), no runaway;
+    on the square references up to 0.08 more (the hold stays hotter; README). Needs the
+    measured trim; no effect without it.
     """
 
     error_source: str = "estimate"

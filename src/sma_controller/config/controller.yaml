@@ -80,6 +80,7 @@
       measured_cutoff_hz:   2.0       # [Hz] guard and clamp read e + low-pass(measured - estimated error) (issue 15)
       return_after_free_heating: true   # a hold entered from d starts with the return at 0 V, no contraction overshoot (issue 15; limits tuning: false)
       heat_pending_contraction: true   # a contraction not yet at r is heated at the ceiling in b, c, e and h (issue 15; limits tuning: false)
+      trim_window_guard: false  # the measured trim does not cool the estimate into its martensite window (issue 15; trim_window tuning: true)
     # calibration excursion (issue 14; README "Calibrating a wire from a recorded bag"): while the reference is NOT
     # active and excursion.start <= k t_s < excursion.start + excursion.duration (k the tick, 1e-9 s tolerance),
     # excursion.voltage open loop, the controller not stepped (the offline ClosedLoop's rest_voltage); 0 V elsewhere

@@ -95,6 +95,7 @@ from sma_controller.experiments.protocols_robustness import (
     NOMINAL_RUN,
     TARGETS,
     case_spec,
+    with_excursion,
 )
 
 #: prior standard deviations of the two estimated unknowns: the P5 initial ones
@@ -367,16 +368,11 @@ def information_bound(duration: float | None = None, frac: float = STEP_FRACTION
     reference, the run, the transient and the calibration schedules move by it)."""
     if not 0.0 < frac <= 1.0:
         raise ValueError(f"step fraction: in (0, 1], got {frac}")
-    if not 0.0 <= excursion <= 120.0:
-        raise ValueError(f"excursion: between 0 and 120 s, got {excursion}")
     run = dict(NOMINAL_RUN)
     if duration is not None:
         run["duration"] = float(duration)
         run["transient"] = min(NOMINAL_RUN["transient"], 0.5 * float(duration))
-    if excursion > 0.0:
-        run.update(excursion=float(excursion), delay=run["delay"] + excursion,
-                   duration=run["duration"] + excursion,
-                   transient=run["transient"] + excursion)
+    run = with_excursion(run, excursion)
     t, v = applied_voltages(nominal_run(run, seed, memory=memory))
     names = unknowns()
     cases = [{"name": n, "frac": frac, "voltages": v.tolist(), "run": run, "memory": memory}

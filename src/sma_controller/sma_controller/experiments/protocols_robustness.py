@@ -572,6 +572,20 @@ def add_arguments_robustness(parser: argparse.ArgumentParser) -> None:
     batch.add_batch_arguments(parser)
 
 
+def with_excursion(run: dict[str, Any], seconds: float) -> dict[str, Any]:
+    """``run`` (the :data:`NOMINAL_RUN` keys) with the excursion of ``--excursion``
+    (module docstring): ``seconds`` [s] at V_SAT inserted after the rest, so that the
+    reference's delay, the run and the transient move by it; ValueError outside
+    [0, 120 s]. The robustness cases and the bound (``bound --excursion``) both use it."""
+    e = float(seconds)
+    if not math.isfinite(e) or not 0.0 <= e <= 120.0:
+        raise ValueError(f"--excursion: between 0 and 120 s, got {e!r}")
+    if e == 0.0:
+        return dict(run)
+    return dict(run, excursion=e, delay=run["delay"] + e, duration=run["duration"] + e,
+                transient=run["transient"] + e)
+
+
 def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
     """The case dicts of the command line (see :func:`add_arguments_robustness`)."""
     sel = [s.strip() for s in str(args.cases).split(",") if s.strip()]
@@ -584,12 +598,7 @@ def build_cases(args: argparse.Namespace) -> list[dict[str, Any]]:
         run["duration"] = float(args.duration)
         run["transient"] = min(P5_TRANSIENT, 0.5 * float(args.duration))
     excursion = float(getattr(args, "excursion", 0.0) or 0.0)
-    if not math.isfinite(excursion) or not 0.0 <= excursion <= 120.0:
-        raise ValueError(f"--excursion: between 0 and 120 s, got {excursion!r}")
-    if excursion > 0.0:  # inserted after the rest: everything after it moves
-        run.update(excursion=excursion, delay=run["delay"] + excursion,
-                   duration=run["duration"] + excursion,
-                   transient=run["transient"] + excursion)
+    run = with_excursion(run, excursion)
     base = getattr(args, "parameters", None) or Parameters.thesis()
     base_plant: dict[str, float] = {}
     if getattr(args, "plant_params", None):
@@ -689,4 +698,4 @@ __all__ = ["CALIBRATION", "ESTIMATORS", "GRID", "NOISE_CASES", "NOMINAL_RUN", "S
            "TARGETS", "add_arguments_robustness", "build_cases",
            "calibration_windows", "case_spec", "draw_wire", "grid_cases",
            "monte_carlo_cases", "parse_estimator_kwargs", "run_calibrated", "run_one",
-           "run_robustness", "summary", "targets"]
+           "run_robustness", "summary", "targets", "with_excursion"]
